@@ -1,0 +1,262 @@
+"""The polyhedral bound P_w of Rimon-Burdick-Omata, exactly, as a batch of tiny linear solves.
+
+Two facts (DESIGN.md) make the bound a finite point set whose convex hull contains P_w and whose
+points all lie in P_w:
+
+* kappa = inf (the paper's arbitrary stiffnesses), F2: the vertices of every piece U_w cap K_Z are
+  *basic solutions* b_S(w) = -G_S^{-1} w (zeros off the support S, |S| = r), one per non-singular
+  support, and every basic solution lies in P_w = U_w cap cl(V). So
+  vert(P_w) <= B(w) <= P_w <= conv B(w).
+* kappa < inf (Corollary 3.2, stiffnesses in [s, kappa s]), F5: the extremes over the stiffness box
+  of any convex function are attained at the *corner* stiffness solutions
+  Delta f_Sigma(w) = -Sigma G^T (G Sigma G^T)^{-1} w, Sigma in {1, kappa}^D (F1). The all-kappa
+  corner repeats the all-one corner (scale invariance), so there are 2^D - 1 of them.
+
+Both are linear in w: each bound point is A_n w for a matrix A_n (D, r) that depends on the grasp
+only. :func:`vertex_maps` returns those matrices; :func:`polyhedral_bound` applies them to one or
+many wrenches. Everything is jit/vmap/grad-able; singular supports are masked with a double where so
+their gradients are zero, not NaN.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._numerics import singular_tol
+
+__all__ = [
+    "Bound",
+    "polyhedral_bound",
+    "vertex_maps",
+    "stiffness_solution",
+    "support_indices",
+    "corner_patterns",
+]
+
+
+@functools.lru_cache(maxsize=None)
+def support_indices(n_coords: int, rank: int) -> np.ndarray:
+    """All C(D, r) supports S (sorted coordinate index tuples), shape (C(D, r), r)."""
+    return np.array(list(itertools.combinations(range(n_coords), rank)), dtype=np.int32)
+
+
+@functools.lru_cache(maxsize=None)
+def corner_patterns(n_coords: int) -> np.ndarray:
+    """Stiffness corners as 0/1 patterns (1 = sigma_max), shape (2^D - 1, D).
+
+    The all-ones pattern is left out: it is the all-zeros corner scaled (F1 is scale invariant).
+    """
+    if n_coords > 20:
+        raise ValueError(
+            f"stiffness_ratio: a finite ratio enumerates 2^D - 1 corners; D = {n_coords} gives "
+            f"{2**n_coords - 1}, too many. Use stiffness_ratio=math.inf or fewer contacts."
+        )
+    bits = (np.arange(2**n_coords - 1)[:, None] >> np.arange(n_coords)[None, :]) & 1
+    return bits.astype(np.int8)
+
+
+@dataclasses.dataclass(frozen=True)
+class Bound:
+    """The bound's points for one grasp (and any batch of wrenches).
+
+    Attributes:
+        points: (..., N, D) candidate points: basic solutions (kappa = inf) or corner stiffness
+            solutions (kappa < inf). Every point with ``valid`` lies in P_w, and P_w lies in their
+            convex hull. Slots that are not valid hold a copy of a valid point (so that an unmasked
+            maximum of a convex function is still exact); mask with ``valid`` anyway.
+        valid: (..., N) which slots are genuine (non-singular supports).
+        dropped: (N,) supports treated as singular: |det G_S| / prod ||g_j|| <= ``tol`` (F6).
+            Exactly singular supports (concurrent lines, Example 3) belong here; a *near*-singular
+            one would have a huge vertex, so a nonempty ``dropped`` makes any certificate
+            conditional (``certify`` says so). Always empty for finite kappa unless G-bar is
+            rank deficient.
+        hadamard: (N,) the Hadamard ratio of each support (1 = orthogonal, 0 = singular); for
+            finite kappa, that of G Sigma G^T.
+        stiffness_ratio: kappa (static).
+        tol: the singularity tolerance used (static).
+        wrench_dim: r (static).
+    """
+
+    points: jax.Array
+    valid: jax.Array
+    dropped: jax.Array
+    hadamard: jax.Array
+    stiffness_ratio: float = dataclasses.field(default=math.inf, metadata=dict(static=True))
+    tol: float = dataclasses.field(default=0.0, metadata=dict(static=True))
+    wrench_dim: int = dataclasses.field(default=3, metadata=dict(static=True))
+
+    @property
+    def supports(self) -> np.ndarray:
+        """(N, r) coordinate supports (kappa = inf) or (N, D) 0/1 stiffness corners (kappa < inf)."""
+        D = self.points.shape[-1]
+        if math.isinf(self.stiffness_ratio):
+            return support_indices(D, self.wrench_dim)
+        return corner_patterns(D)
+
+    @property
+    def rank_deficient(self) -> jax.Array:
+        """True where no support is valid: G-bar does not have full rank r."""
+        return ~jnp.any(self.valid, axis=-1)
+
+
+jax.tree_util.register_dataclass(
+    Bound,
+    data_fields=["points", "valid", "dropped", "hadamard"],
+    meta_fields=["stiffness_ratio", "tol", "wrench_dim"],
+)
+
+
+def _check_ratio(stiffness_ratio) -> float:
+    try:
+        kappa = float(stiffness_ratio)
+    except (TypeError, jax.errors.ConcretizationTypeError) as e:
+        raise ValueError(
+            "stiffness_ratio: must be a concrete Python number (it fixes the number of bound "
+            "points); mark it static under jit"
+        ) from e
+    if not (kappa >= 1.0):
+        raise ValueError(f"stiffness_ratio: must be >= 1 (or math.inf), got {stiffness_ratio}")
+    return kappa
+
+
+def _check_gbar(Gbar):
+    Gbar = jnp.asarray(Gbar)
+    if Gbar.ndim != 2 or Gbar.shape[0] not in (3, 6):
+        raise ValueError(
+            f"Gbar: expected shape (3, D) or (6, D) for one grasp, got {Gbar.shape} "
+            "(batch with jax.vmap)"
+        )
+    if Gbar.shape[1] < Gbar.shape[0]:
+        raise ValueError(
+            f"Gbar: {Gbar.shape[1]} force coordinates cannot span the {Gbar.shape[0]}-dimensional "
+            "wrench space; too few contacts for the rank"
+        )
+    if not jnp.issubdtype(Gbar.dtype, jnp.floating):
+        Gbar = Gbar.astype(jnp.zeros(()).dtype)
+    return Gbar
+
+
+def _hadamard_ratio(M):
+    """|det M| / prod_j ||m_j|| for a batch of square matrices (no gradient: a decision only)."""
+    M = jax.lax.stop_gradient(M)
+    norms = jnp.prod(jnp.linalg.norm(M, axis=-2), axis=-1)
+    det = _det3(M) if M.shape[-1] == 3 else jnp.linalg.det(M)
+    return jnp.abs(det) / jnp.maximum(norms, jnp.finfo(M.dtype).tiny)
+
+
+def _det3(M):
+    a, b, c = M[..., :, 0], M[..., :, 1], M[..., :, 2]
+    return jnp.sum(a * jnp.cross(b, c), axis=-1)
+
+
+def _inv(M):
+    """Batched inverse; closed form (adjugate) for 3x3, which XLA on CPU runs far faster."""
+    if M.shape[-1] == 3:
+        a, b, c = M[..., :, 0], M[..., :, 1], M[..., :, 2]
+        rows = jnp.stack([jnp.cross(b, c), jnp.cross(c, a), jnp.cross(a, b)], axis=-2)
+        return rows / _det3(M)[..., None, None]
+    return jnp.linalg.inv(M)
+
+
+def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None):
+    """The linear maps of the bound: point n of P_w is ``A[n] @ w``.
+
+    Args:
+        Gbar: (r, D) grasp matrix of one grasp.
+        stiffness_ratio: kappa = sigma_max / sigma_min >= 1, or ``math.inf`` (the paper's bound).
+        tol: singularity threshold on the Hadamard ratio; default :func:`singular_tol` of the dtype.
+
+    Returns:
+        ``(A, valid, hadamard, tol)``: A (N, D, r); valid (N,) bool; hadamard (N,); tol float.
+        Invalid maps are zero.
+    """
+    Gbar = _check_gbar(Gbar)
+    kappa = _check_ratio(stiffness_ratio)
+    r, D = Gbar.shape
+    tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
+    eye = jnp.eye(r, dtype=Gbar.dtype)
+    if math.isinf(kappa):
+        S = support_indices(D, r)  # (N, r)
+        GS = jnp.transpose(Gbar[:, S], (1, 0, 2))  # (N, r, r): columns of the support
+        had = _hadamard_ratio(GS)
+        valid = had > tol
+        GS_safe = jnp.where(valid[:, None, None], GS, eye)  # double where: no NaN gradients
+        inv = jnp.where(valid[:, None, None], _inv(GS_safe), 0.0)  # (N, r, r)
+        scatter = jnp.asarray(np.eye(D, dtype=np.float64)[S], Gbar.dtype)  # (N, r, D)
+        A = -jnp.einsum("nsd,nsr->ndr", scatter, inv)
+        return A, valid, had, tol
+    Z = corner_patterns(D)
+    sigma = jnp.where(jnp.asarray(Z, bool), kappa, 1.0).astype(Gbar.dtype)  # (N, D)
+    SGt = sigma[:, :, None] * Gbar.T[None]  # (N, D, r) = Sigma G^T
+    M = jnp.einsum("rd,ndq->nrq", Gbar, SGt)  # G Sigma G^T, SPD when G has full rank
+    had = _hadamard_ratio(M)
+    valid = had > tol
+    M_safe = jnp.where(valid[:, None, None], M, eye)
+    Minv = jnp.where(valid[:, None, None], _inv(M_safe), 0.0)
+    A = -jnp.einsum("ndr,nrq->ndq", SGt, Minv)
+    return A, valid, had, tol
+
+
+def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
+    """The polyhedral bound P_w as its finite point set (Theorem 1 with F2 / F5).
+
+    Args:
+        Gbar: (r, D) grasp matrix (:func:`grasp_matrix`).
+        w: (..., r) external wrench(es) [N, N m], torque about the object origin; any batch axes.
+        stiffness_ratio: kappa = inf for the paper's arbitrary stiffnesses (basic solutions over
+            all C(D, r) supports), or a finite ratio >= 1 (2^D - 1 corner stiffness solutions).
+        tol: singularity threshold (F6); default from the dtype, see :func:`singular_tol`.
+
+    Returns:
+        :class:`Bound` with ``points`` (..., N, D) and ``valid`` (..., N).
+    """
+    Gbar = _check_gbar(Gbar)
+    w = jnp.asarray(w, Gbar.dtype)
+    if w.shape[-1:] != (Gbar.shape[0],):
+        raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    A, valid, had, tol = vertex_maps(Gbar, stiffness_ratio, tol)
+    pts = jnp.einsum("ndr,...r->...nd", A, w)
+    # Fill invalid slots with the first valid point: it lies in P_w, so unmasked maxima of convex
+    # functions stay exact and nothing outside P_w is ever reported.
+    first = jnp.argmax(valid)
+    pts = jnp.where(valid[:, None], pts, pts[..., first, None, :])
+    kappa = _check_ratio(stiffness_ratio)
+    return Bound(
+        points=pts,
+        valid=jnp.broadcast_to(valid, pts.shape[:-1]),
+        dropped=~valid,
+        hadamard=had,
+        stiffness_ratio=kappa,
+        tol=tol,
+        wrench_dim=Gbar.shape[0],
+    )
+
+
+def stiffness_solution(Gbar, w, sigma) -> jax.Array:
+    """Delta f_Sigma(w) = -Sigma G^T (G Sigma G^T)^{-1} w (F1; proof of Lemma 3.3).
+
+    The force change of the quasi-rigid model for contact stiffnesses ``sigma`` (D,), one per
+    coordinate (sigma^t, sigma^n per contact, in G-bar's column order), all > 0. ``w`` (..., r)
+    and ``sigma`` (..., D) broadcast against each other. Returns (..., D).
+    """
+    Gbar = _check_gbar(Gbar)
+    w = jnp.asarray(w, Gbar.dtype)
+    sigma = jnp.asarray(sigma, Gbar.dtype)
+    if sigma.shape[-1:] != (Gbar.shape[1],):
+        raise ValueError(f"sigma: expected trailing axis of size {Gbar.shape[1]}, got {sigma.shape}")
+    if w.shape[-1:] != (Gbar.shape[0],):
+        raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    batch = jnp.broadcast_shapes(w.shape[:-1], sigma.shape[:-1])
+    w = jnp.broadcast_to(w, batch + w.shape[-1:])
+    sigma = jnp.broadcast_to(sigma, batch + sigma.shape[-1:])
+    SGt = sigma[..., :, None] * Gbar.T  # (..., D, r)
+    M = jnp.einsum("rd,...dq->...rq", Gbar, SGt)
+    y = jnp.linalg.solve(M, w[..., None])
+    return -(SGt @ y)[..., 0]

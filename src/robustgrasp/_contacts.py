@@ -1,0 +1,245 @@
+"""Contacts: points, inward normals, contact frames and friction, as a pytree.
+
+A :class:`Contacts` holds k contacts of one model. Array fields are pytree leaves (so a batch of
+grasps is a ``Contacts`` with leading axes, built with ``jax.vmap``); the contact model is static
+metadata, as MJX's dataclasses do it.
+
+Frames (DESIGN.md section 1):
+
+* planar: tangent t = (n_y, -n_x), so that n = J t; the frame matrix is R = [t, n];
+* spatial: R = [t1, t2, n], right-handed, with t1 the projection onto the tangent plane of the
+  world axis least aligned with n (e_x, e_y or e_z, the first on ties) and t2 = n x t1. Pass
+  ``tangents=`` to choose t1 yourself. The per-coordinate stiffness model of the bound depends on
+  this frame (DESIGN.md F8), so the rule is fixed and part of the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._numerics import default_float, is_traced
+
+__all__ = ["Contacts", "PLANAR_MODELS", "SPATIAL_MODELS"]
+
+#: coordinates per contact, in order, for each model
+PLANAR_MODELS = {"frictionless": ("n",), "point": ("t", "n")}
+SPATIAL_MODELS = {
+    "frictionless": ("n",),
+    "point": ("t1", "t2", "n"),
+    "soft": ("t1", "t2", "n", "tau"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Contacts:
+    """k contacts on one object, all of one contact model.
+
+    Attributes:
+        points: (k, d) contact points in the object frame [m], d = 2 (planar) or 3 (spatial).
+        normals: (k, d) unit normals pointing *into* the object.
+        frames: (k, d, d) rotation matrices whose columns are the contact frame (t, n) planar or
+            (t1, t2, n) spatial, expressed in the object frame.
+        mu: (k,) Coulomb friction coefficients (>= 0).
+        torsion: (k,) soft-finger torsion coefficients gamma [m] (|tau_n| <= gamma f_n); zeros for
+            other models.
+        model: "frictionless", "point" or (spatial only) "soft". Static.
+    """
+
+    points: jax.Array
+    normals: jax.Array
+    frames: jax.Array
+    mu: jax.Array
+    torsion: jax.Array
+    model: str = dataclasses.field(default="point", metadata=dict(static=True))
+
+    # ---------------------------------------------------------------- constructors
+    @classmethod
+    def planar(
+        cls,
+        points,
+        normals,
+        mu=0.5,
+        model: Literal["point", "frictionless"] = "point",
+    ) -> Contacts:
+        """Planar contacts.
+
+        Args:
+            points: (k, 2) contact points in the object frame.
+            normals: (k, 2) normals pointing into the object (normalised here; must be nonzero).
+            mu: friction coefficient, scalar or (k,), >= 0. Ignored by ``"frictionless"``.
+            model: ``"point"`` (point contact with friction, coordinates (t, n)) or
+                ``"frictionless"`` (n only).
+        """
+        if model not in PLANAR_MODELS:
+            raise ValueError(
+                f"model: unknown planar contact model {model!r}; expected one of "
+                f"{sorted(PLANAR_MODELS)}"
+            )
+        points, normals, mu = _check_geometry(points, normals, mu, dim=2)
+        t = jnp.stack([normals[:, 1], -normals[:, 0]], axis=-1)
+        frames = jnp.stack([t, normals], axis=-1)
+        torsion = jnp.zeros_like(mu)
+        c = cls(points, normals, frames, mu, torsion, model)
+        _check_rank_count(c)
+        return c
+
+    @classmethod
+    def spatial(
+        cls,
+        points,
+        normals,
+        mu=0.5,
+        model: Literal["point", "soft", "frictionless"] = "point",
+        torsion=0.0,
+        tangents=None,
+    ) -> Contacts:
+        """Spatial contacts.
+
+        Args:
+            points: (k, 3) contact points in the object frame.
+            normals: (k, 3) normals pointing into the object (normalised here).
+            mu: friction coefficient, scalar or (k,), >= 0.
+            model: ``"frictionless"`` (f_n), ``"point"`` (f_t1, f_t2, f_n) or ``"soft"``
+                (f_t1, f_t2, f_n, tau_n), Dellaert's B_i.
+            torsion: soft-finger coefficient gamma [m], scalar or (k,), >= 0: |tau_n| <= gamma f_n.
+            tangents: optional (k, 3) reference directions for t1 (projected onto the tangent
+                plane); default: the frame rule in the module docstring.
+        """
+        if model not in SPATIAL_MODELS:
+            raise ValueError(
+                f"model: unknown spatial contact model {model!r}; expected one of "
+                f"{sorted(SPATIAL_MODELS)}"
+            )
+        points, normals, mu = _check_geometry(points, normals, mu, dim=3)
+        k = points.shape[0]
+        torsion = jnp.broadcast_to(jnp.asarray(torsion, points.dtype), (k,))
+        if not is_traced(torsion) and (
+            not np.all(np.isfinite(np.asarray(torsion))) or np.any(np.asarray(torsion) < 0)
+        ):
+            raise ValueError("torsion: soft-finger coefficients must be finite and >= 0")
+        if tangents is None:
+            # world axis least aligned with n (first on ties): piecewise constant, documented
+            axis = jnp.argmin(jnp.abs(normals) + jnp.array([0.0, 1e-9, 2e-9]), axis=-1)
+            ref = jax.nn.one_hot(axis, 3, dtype=points.dtype)
+        else:
+            ref = jnp.asarray(tangents, points.dtype)
+            if ref.shape != (k, 3):
+                raise ValueError(f"tangents: expected shape ({k}, 3), got {ref.shape}")
+        t1 = ref - jnp.sum(ref * normals, -1, keepdims=True) * normals
+        n1 = jnp.linalg.norm(t1, axis=-1, keepdims=True)
+        if tangents is not None and not is_traced(n1) and np.any(np.asarray(n1) < 1e-6):
+            raise ValueError("tangents: a reference direction is parallel to its normal")
+        t1 = t1 / n1
+        t2 = jnp.cross(normals, t1)
+        frames = jnp.stack([t1, t2, normals], axis=-1)
+        c = cls(points, normals, frames, mu, torsion, model)
+        _check_rank_count(c)
+        return c
+
+    # ---------------------------------------------------------------- derived, static
+    @property
+    def dim(self) -> int:
+        """2 (planar) or 3 (spatial)."""
+        return self.points.shape[-1]
+
+    @property
+    def k(self) -> int:
+        """Number of contacts."""
+        return self.points.shape[-2]
+
+    @property
+    def wrench_dim(self) -> int:
+        """r: 3 planar, 6 spatial."""
+        return 3 if self.dim == 2 else 6
+
+    @property
+    def coords(self) -> tuple[str, ...]:
+        """Names of the force coordinates of one contact, in order."""
+        return (PLANAR_MODELS if self.dim == 2 else SPATIAL_MODELS)[self.model]
+
+    @property
+    def n_coords(self) -> int:
+        """D, the number of contact-force coordinates (columns of G-bar)."""
+        return self.k * len(self.coords)
+
+    @property
+    def normal_index(self) -> np.ndarray:
+        """(k,) positions of the normal coordinates f_i^n in the force vector."""
+        c = len(self.coords)
+        return np.arange(self.k) * c + self.coords.index("n")
+
+    @property
+    def tangent_index(self) -> np.ndarray:
+        """(k, n_t) positions of the tangential coordinates (n_t = 0, 1 or 2)."""
+        c = len(self.coords)
+        cols = [j for j, name in enumerate(self.coords) if name.startswith("t") and name != "tau"]
+        return np.arange(self.k)[:, None] * c + np.array(cols, dtype=int)[None, :]
+
+    @property
+    def torsion_index(self) -> np.ndarray:
+        """(k, 0 or 1) positions of the soft-finger torsion coordinates."""
+        c = len(self.coords)
+        cols = [j for j, name in enumerate(self.coords) if name == "tau"]
+        return np.arange(self.k)[:, None] * c + np.array(cols, dtype=int)[None, :]
+
+    @property
+    def tangents(self) -> jax.Array:
+        """(k, d) first tangent t (planar) or t1 (spatial)."""
+        return self.frames[..., :, 0]
+
+    def replace(self, **changes) -> Contacts:
+        """A copy with some fields replaced (frames are *not* recomputed: use the constructors)."""
+        return dataclasses.replace(self, **changes)
+
+
+jax.tree_util.register_dataclass(
+    Contacts,
+    data_fields=["points", "normals", "frames", "mu", "torsion"],
+    meta_fields=["model"],
+)
+
+
+def _check_geometry(points, normals, mu, dim):
+    dtype = default_float()
+    points = jnp.asarray(points, dtype)
+    normals = jnp.asarray(normals, dtype)
+    if points.ndim != 2 or points.shape[-1] != dim:
+        raise ValueError(f"points: expected shape (k, {dim}), got {points.shape}")
+    if normals.shape != points.shape:
+        raise ValueError(f"normals: expected shape {points.shape} like points, got {normals.shape}")
+    k = points.shape[0]
+    if k == 0:
+        raise ValueError("points: need at least one contact")
+    mu = jnp.asarray(mu, dtype)
+    if mu.ndim > 1 or (mu.ndim == 1 and mu.shape[0] != k):
+        raise ValueError(f"mu: expected a scalar or shape ({k},), got {mu.shape}")
+    mu = jnp.broadcast_to(mu, (k,))
+    if not is_traced(points, normals, mu):
+        p, n, m = np.asarray(points), np.asarray(normals), np.asarray(mu)
+        if not np.all(np.isfinite(p)):
+            raise ValueError("points: contain NaN or inf")
+        if not np.all(np.isfinite(n)):
+            raise ValueError("normals: contain NaN or inf")
+        if np.any(np.linalg.norm(n, axis=-1) < 1e-12):
+            raise ValueError("normals: a normal is zero; normals must be nonzero (unit) vectors")
+        if not np.all(np.isfinite(m)):
+            raise ValueError("mu: contains NaN or inf")
+        if np.any(m < 0):
+            raise ValueError(f"mu: friction coefficients must be >= 0, got {m.min()}")
+    normals = normals / jnp.linalg.norm(normals, axis=-1, keepdims=True)
+    return points, normals, mu
+
+
+def _check_rank_count(c: Contacts):
+    if c.n_coords < c.wrench_dim:
+        raise ValueError(
+            f"points: {c.k} {c.model!r} contact(s) give {c.n_coords} force coordinates, fewer "
+            f"than the wrench-space dimension {c.wrench_dim}; the grasp matrix cannot have full "
+            "rank (need at least "
+            f"{-(-c.wrench_dim // len(c.coords))} contacts)"
+        )

@@ -1,0 +1,98 @@
+"""The grasp matrix G-bar, its null space and the particular solution -G-bar^+ w.
+
+G-bar maps contact-force coordinates to the object wrench (paper eq. (7); Dellaert's G = [Ad^T B_i]).
+Column order is the paper's: (f_1^t, f_1^n, f_2^t, f_2^n, ...) planar, (t1, t2, n[, tau]) per
+contact spatial. Single grasp in, single result out: batch with ``jax.vmap``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import lie
+from ._contacts import Contacts
+
+__all__ = [
+    "grasp_matrix",
+    "wrench_basis",
+    "null_space",
+    "particular_solution",
+    "plucker_lines",
+    "equilibrium_residual",
+]
+
+
+def wrench_basis(dim: int, model: str) -> np.ndarray:
+    """Dellaert's B_i: contact-frame unit wrenches of one contact's coordinates.
+
+    Planar (3, c): columns e_t, e_n (point) or e_n (frictionless). Spatial (6, c): forces along
+    t1, t2, n and (soft finger) a torque about n.
+    """
+    if dim == 2:
+        cols = {"point": [0, 1], "frictionless": [1]}[model]
+        return np.eye(3)[:, cols]
+    cols = {"frictionless": [2], "point": [0, 1, 2], "soft": [0, 1, 2, 5]}[model]
+    return np.eye(6)[:, cols]
+
+
+def grasp_matrix(contacts: Contacts) -> jax.Array:
+    """G-bar, shape (3, D) planar or (6, D) spatial, built as [Ad^T_{T_i^{-1}} B_i]_i.
+
+    T_i = (R_i, p_i) is contact i's frame in the object frame (columns (t, n) or (t1, t2, n)).
+    A force coordinate along direction d at p has column (d, p x d); a soft-finger torsion
+    coordinate has column (0, n).
+    """
+    if contacts.points.ndim != 2:
+        raise ValueError(
+            f"contacts: grasp_matrix takes one grasp (points of shape (k, d)); got points of "
+            f"shape {contacts.points.shape}: use jax.vmap(grasp_matrix) for a batch"
+        )
+    B = jnp.asarray(wrench_basis(contacts.dim, contacts.model), contacts.points.dtype)
+    blocks = jax.vmap(lambda R, p: lie.wrench_map(R, p) @ B)(contacts.frames, contacts.points)
+    # blocks: (k, r, c) -> (r, k*c) with contact-major column order
+    k, r, c = blocks.shape
+    return jnp.transpose(blocks, (1, 0, 2)).reshape(r, k * c)
+
+
+def null_space(Gbar, rank=None) -> jax.Array:
+    """An orthonormal basis E (D, D - r) of ker G-bar (via SVD), so U_w = {E nu - G^+ w}.
+
+    Any basis parametrises U; the paper's Example 3 uses a non-orthonormal one. ``rank`` defaults
+    to the number of rows of G-bar (full rank).
+    """
+    Gbar = jnp.asarray(Gbar)
+    r = Gbar.shape[0] if rank is None else rank
+    _, _, Vt = jnp.linalg.svd(Gbar, full_matrices=True)
+    return Vt[r:].T
+
+
+def particular_solution(Gbar, w) -> jax.Array:
+    """-G-bar^+ w = -G^T (G G^T)^{-1} w, the minimum-norm force change (Lemma 3.3: always in P_w).
+
+    ``w`` may carry leading batch axes (..., r); the result is (..., D).
+    """
+    Gbar = jnp.asarray(Gbar)
+    w = jnp.asarray(w, Gbar.dtype)
+    y = jnp.linalg.solve(Gbar @ Gbar.T, jnp.moveaxis(w, -1, 0).reshape(Gbar.shape[0], -1))
+    out = -(Gbar.T @ y)
+    return jnp.moveaxis(out.reshape((Gbar.shape[1],) + w.shape[:-1]), 0, -1)
+
+
+def plucker_lines(contacts: Contacts):
+    """The contact lines (m, n) of Dellaert's note: m = p x n (scalar planar, 3-vector spatial).
+
+    The twist constraint of contact i is (m_i, n_i)^T (omega, v) >= 0 in Dellaert's (omega, v)
+    order, i.e. n_i . v + m_i . omega >= 0 in robustgrasp's (v, omega) order.
+    """
+    p, n = contacts.points, contacts.normals
+    m = lie.cross2(p, n) if contacts.dim == 2 else jnp.cross(p, n)
+    return m, n
+
+
+def equilibrium_residual(Gbar, forces) -> jax.Array:
+    """||G-bar f|| / ||f||: zero for an equilibrium (internal) preload, f in ker G-bar."""
+    Gbar = jnp.asarray(Gbar)
+    f = jnp.asarray(forces, Gbar.dtype)
+    return jnp.linalg.norm(f @ Gbar.T, axis=-1) / jnp.maximum(jnp.linalg.norm(f, axis=-1), jnp.finfo(f.dtype).tiny)

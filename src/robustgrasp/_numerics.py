@@ -1,0 +1,51 @@
+"""Tolerances and safe operations, one place for every dtype-dependent number.
+
+Every tolerance in robustgrasp comes from :func:`singular_tol` or :func:`feas_tol` (the habit of
+jaxlie's ``get_epsilon``): a reader can find and change them here, and a certificate can report the
+exact value it used.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["singular_tol", "feas_tol", "safe_norm", "is_traced", "default_float"]
+
+
+def default_float():
+    """The floating dtype JAX uses now (float32 unless ``jax_enable_x64``)."""
+    return jnp.zeros(()).dtype
+
+
+def singular_tol(dtype) -> float:
+    """Threshold on the *Hadamard ratio* |det A| / prod_j ||a_j|| of a support matrix.
+
+    The ratio is scale-free and lies in [0, 1]; it is ~1 for well-conditioned supports and ~eps
+    for supports singular in exact arithmetic (concurrent lines of action). A support below this
+    threshold is treated as singular (DESIGN.md F6) and reported in ``Bound.dropped``. The value
+    is 1e3 * eps: 1.2e-4 in float32, 2.2e-13 in float64. Why not smaller: in float32 an exactly
+    singular 3x3 support computes with a ratio of up to ~1e-6. Why not larger: a contact moved by
+    1e-6 must still register as a genuine (huge) vertex in float64 (Example 3, F5).
+    """
+    return float(1e3 * np.finfo(np.dtype(dtype)).eps)
+
+
+def feas_tol(dtype) -> float:
+    """Relative slack tolerance for friction-cone checks: sqrt(eps) (3.5e-4 f32, 1.5e-8 f64)."""
+    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+
+
+def safe_norm(x, axis=-1, keepdims=False):
+    """Euclidean norm whose gradient at 0 is 0, not NaN (double-where, as optax.safe_norm)."""
+    sq = jnp.sum(x * x, axis=axis, keepdims=True)
+    pos = sq > 0
+    n = jnp.sqrt(jnp.where(pos, sq, 1.0))
+    n = jnp.where(pos, n, 0.0)
+    return n if keepdims else jnp.squeeze(n, axis=axis)
+
+
+def is_traced(*xs) -> bool:
+    """True if any argument is a JAX tracer (value checks are then skipped, shapes still checked)."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
