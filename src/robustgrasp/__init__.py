@@ -23,11 +23,19 @@ from ._grasp import plucker_lines as plucker_lines
 from ._grasp import wrench_basis as wrench_basis
 from ._numerics import feas_tol as feas_tol
 from ._numerics import singular_tol as singular_tol
+from ._pieces import Piece as Piece
+from ._pieces import Pieces as Pieces
+from ._pieces import bound_pieces as bound_pieces
+from ._pieces import occupied_quadrants as occupied_quadrants
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Bound",
+    "Piece",
+    "Pieces",
+    "bound_pieces",
+    "occupied_quadrants",
     "Contacts",
     "corner_patterns",
     "equilibrium_residual",
