@@ -27,6 +27,16 @@ from ._pieces import Piece as Piece
 from ._pieces import Pieces as Pieces
 from ._pieces import bound_pieces as bound_pieces
 from ._pieces import occupied_quadrants as occupied_quadrants
+from ._robust import PreloadResult as PreloadResult
+from ._robust import PreloadStatus as PreloadStatus
+from ._robust import force_bounds as force_bounds
+from ._robust import is_robust as is_robust
+from ._robust import lemma51_preload as lemma51_preload
+from ._robust import min_preload as min_preload
+from ._robust import robust_constraints as robust_constraints
+from ._robust import robust_margin as robust_margin
+from ._robust import smooth_robust_margin as smooth_robust_margin
+from ._wrenches import WrenchSet as WrenchSet
 
 __version__ = "0.1.0"
 
@@ -36,6 +46,16 @@ __all__ = [
     "Pieces",
     "bound_pieces",
     "occupied_quadrants",
+    "PreloadResult",
+    "PreloadStatus",
+    "WrenchSet",
+    "force_bounds",
+    "is_robust",
+    "lemma51_preload",
+    "min_preload",
+    "robust_constraints",
+    "robust_margin",
+    "smooth_robust_margin",
     "Contacts",
     "corner_patterns",
     "equilibrium_residual",

@@ -1,0 +1,163 @@
+"""Tiny dense linear programs, jit/vmap/grad-able: min c.x s.t. A x >= b.
+
+The preload LPs of robustgrasp have a handful of variables (the null-space coordinates of the
+preload, D - r of them) and a few dozen constraints, and synthesis solves 10^5 of them per second.
+Two exact methods, chosen by measurement (benchmarks/bench_preload.py, README):
+
+* ``"vertex"``: enumerate every basis (n active constraints out of L), solve each n x n system,
+  keep the best feasible one. Exact, branch-free, fully vectorised; the fastest by far while
+  C(L, n) is small (planar k = 3: 20 bases of 3 x 3). Degenerate bases are masked with a double
+  where.
+* ``"ipm"``: qpax's primal-dual interior point (Q = 0), then a *polish*: the n constraints with the
+  smallest normalised slack define a vertex, solved exactly, and accepted only if it is primal
+  feasible and its duals are >= 0 (an optimality certificate). Used when C(L, n) is large.
+
+Both differentiate through the optimal basis: x* = A_S^{-1} b_S, which is implicit differentiation
+of the KKT conditions at a non-degenerate vertex (jaxopt's ``custom_root`` would give the same).
+Rejected: jaxopt BoxOSQP (unmaintained; needed up to 4000 iterations and diverged silently on
+infeasible instances, issue 3) and scipy HiGHS (exact and the reference in tests, but neither
+jittable nor batched: ~1 ms per LP).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._numerics import singular_tol
+
+__all__ = ["LPSolution", "solve_lp", "n_bases"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LPSolution:
+    """x (n,), value (), feasible (), optimal () (certified by primal and dual feasibility)."""
+
+    x: jax.Array
+    value: jax.Array
+    feasible: jax.Array
+    optimal: jax.Array
+
+
+jax.tree_util.register_dataclass(
+    LPSolution, data_fields=["x", "value", "feasible", "optimal"], meta_fields=[]
+)
+
+
+def n_bases(n_constraints: int, n_vars: int) -> int:
+    return math.comb(n_constraints, n_vars)
+
+
+@functools.cache
+def _bases(L: int, n: int) -> np.ndarray:
+    return np.array(list(itertools.combinations(range(L), n)), dtype=np.int32)
+
+
+def _feas_tol(dtype) -> float:
+    # relative violation accepted for a vertex: 1e3 eps (2e-13 in float64, 1e-4 in float32)
+    return singular_tol(dtype)
+
+
+def _violation(A, b, x):
+    """max_l (b_l - A_l x) / (|b_l| + ||A_l|| ||x|| + 1e-30), the relative constraint violation."""
+    res = b - A @ x
+    scale = jnp.abs(b) + jnp.linalg.norm(A, axis=-1) * jnp.linalg.norm(x) + jnp.finfo(A.dtype).tiny
+    return jnp.max(res / scale)
+
+
+def _solve_basis(A_S, b_S):
+    """x = A_S^{-1} b_S with a double where on singular bases; returns (x, ok)."""
+    from ._bound import _hadamard_ratio, _inv
+
+    n = A_S.shape[-1]
+    ok = _hadamard_ratio(A_S) > singular_tol(A_S.dtype)
+    eye = jnp.eye(n, dtype=A_S.dtype)
+    M = jnp.where(ok[..., None, None], A_S, eye)
+    if n <= 3:
+        x = jnp.einsum("...ij,...j->...i", _inv(M), b_S)
+    else:
+        x = jnp.linalg.solve(M, b_S[..., None])[..., 0]
+    return jnp.where(ok[..., None], x, 0.0), ok
+
+
+def _lp_vertex(c, A, b):
+    L, n = A.shape
+    S = _bases(L, n)  # (B, n)
+    x, ok = _solve_basis(A[S], b[S])  # (B, n)
+    tol = _feas_tol(A.dtype)
+    res = b[None, :] - x @ A.T  # (B, L)
+    scale = (
+        jnp.abs(b)[None, :]
+        + jnp.linalg.norm(A, axis=-1)[None, :] * jnp.linalg.norm(x, axis=-1, keepdims=True)
+        + jnp.finfo(A.dtype).tiny
+    )
+    feas = ok & jnp.all(res <= tol * scale, axis=-1)
+    vals = jnp.where(feas, x @ c, jnp.inf)
+    best = jnp.argmin(vals)
+    xb = x[best]
+    feasible = feas[best]
+    # dual certificate of the chosen basis: A_S^T y = c, y >= 0
+    A_S = A[S[best]]
+    y, ok_y = _solve_basis(A_S.T, c)
+    optimal = feasible & ok_y & jnp.all(y >= -tol * (jnp.linalg.norm(c) + 1.0))
+    return LPSolution(xb, jnp.where(feasible, xb @ c, jnp.inf), feasible, optimal)
+
+
+def _lp_ipm(c, A, b, max_iter=60):
+    import qpax
+
+    L, n = A.shape
+    sg = jax.lax.stop_gradient
+    Q = jnp.zeros((n, n), A.dtype)
+    out = qpax.solve_qp(
+        Q, sg(c), jnp.zeros((0, n), A.dtype), jnp.zeros((0,), A.dtype), -sg(A), -sg(b),
+        solver_tol=1e-9 if A.dtype == jnp.float64 else 1e-5, max_iter=max_iter,
+    )
+    x_ipm = out[0]
+    # polish: the n constraints with the smallest normalised slack form the candidate basis
+    slack = (sg(A) @ x_ipm - sg(b)) / (jnp.linalg.norm(sg(A), axis=-1) + jnp.finfo(A.dtype).tiny)
+    act = jnp.argsort(slack)[:n]
+    x, ok = _solve_basis(A[act], b[act])
+    tol = _feas_tol(A.dtype)
+    feasible = ok & (_violation(A, b, x) <= tol)
+    y, ok_y = _solve_basis(A[act].T, c)
+    optimal = feasible & ok_y & jnp.all(y >= -tol * (jnp.linalg.norm(c) + 1.0))
+    # If the polish fails the IPM point is kept but not called optimal (per-instance flag).
+    x = jnp.where(optimal, x, x_ipm)
+    feasible = jnp.where(optimal, True, _violation(A, b, x_ipm) <= 1e3 * tol)
+    return LPSolution(x, jnp.where(feasible, x @ c, jnp.inf), feasible, optimal)
+
+
+def solve_lp(c, A, b, method: str = "auto", max_bases: int = 6000) -> LPSolution:
+    """min c.x subject to A x >= b (x free), for a bounded-below LP whose feasible set has a vertex.
+
+    Args:
+        c: (n,) objective.
+        A: (L, n) constraint matrix (full column rank, so a nonempty feasible set has a vertex).
+        b: (L,) right-hand side.
+        method: ``"vertex"``, ``"ipm"`` or ``"auto"`` (vertex enumeration when C(L, n) <=
+            ``max_bases``, else interior point + polish).
+
+    Returns:
+        :class:`LPSolution`. ``feasible`` is False when no vertex is feasible (the LP is then
+        infeasible: with full column rank a nonempty polyhedron has a vertex); ``value`` is +inf.
+    """
+    L, n = A.shape
+    if method == "auto":
+        method = "vertex" if n_bases(L, n) <= max_bases else "ipm"
+    if method == "vertex":
+        if n_bases(L, n) > 10 * max_bases:
+            raise ValueError(
+                f"method: vertex enumeration over C({L}, {n}) = {n_bases(L, n)} bases is too "
+                "large; use method='ipm'"
+            )
+        return _lp_vertex(c, A, b)
+    if method == "ipm":
+        return _lp_ipm(c, A, b)
+    raise ValueError(f"method: unknown LP method {method!r}; expected 'auto', 'vertex' or 'ipm'")
