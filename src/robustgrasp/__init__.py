@@ -14,6 +14,8 @@ from ._bound import polyhedral_bound as polyhedral_bound
 from ._bound import stiffness_solution as stiffness_solution
 from ._bound import support_indices as support_indices
 from ._bound import vertex_maps as vertex_maps
+from ._certify import Certificate as Certificate
+from ._certify import certify as certify
 from ._contacts import Contacts as Contacts
 from ._grasp import equilibrium_residual as equilibrium_residual
 from ._grasp import grasp_matrix as grasp_matrix
@@ -42,6 +44,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Bound",
+    "Certificate",
+    "certify",
     "Piece",
     "Pieces",
     "bound_pieces",
