@@ -7,6 +7,8 @@ resist a whole convex set of external wrenches whatever the contact stiffnesses 
 Public face only: the private modules (``_contacts``, ``_grasp``, ``_bound``, ...) are not API.
 """
 
+from . import cones as cones
+from . import kinematics as kinematics
 from . import lie as lie
 from ._bound import Bound as Bound
 from ._bound import corner_patterns as corner_patterns
@@ -16,6 +18,13 @@ from ._bound import support_indices as support_indices
 from ._bound import vertex_maps as vertex_maps
 from ._certify import Certificate as Certificate
 from ._certify import certify as certify
+from ._closure import ClosureResult as ClosureResult
+from ._closure import contact_screws as contact_screws
+from ._closure import contact_wrench_cone as contact_wrench_cone
+from ._closure import epsilon_metric as epsilon_metric
+from ._closure import force_closure as force_closure
+from ._closure import form_closure as form_closure
+from ._closure import task_wrench_quality as task_wrench_quality
 from ._contacts import Contacts as Contacts
 from ._grasp import equilibrium_residual as equilibrium_residual
 from ._grasp import grasp_matrix as grasp_matrix
@@ -75,4 +84,13 @@ __all__ = [
     "support_indices",
     "vertex_maps",
     "wrench_basis",
+    "ClosureResult",
+    "cones",
+    "contact_screws",
+    "contact_wrench_cone",
+    "epsilon_metric",
+    "force_closure",
+    "form_closure",
+    "kinematics",
+    "task_wrench_quality",
 ]

@@ -566,7 +566,5 @@ def positively_spans(vectors, tol: float = DEFAULT_TOL) -> bool:
     if span.shape[0] < n:
         return False
     m = e.shape[0]
-    res = _linprog(
-        np.ones(m), A_eq=e.T, b_eq=np.zeros(n), bounds=[(1, None)] * m
-    )
+    res = _linprog(np.ones(m), A_eq=e.T, b_eq=np.zeros(n), bounds=[(1, None)] * m)
     return res.status == 0
