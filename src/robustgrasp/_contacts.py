@@ -124,7 +124,7 @@ class Contacts:
             raise ValueError("torsion: soft-finger coefficients must be finite and >= 0")
         if tangents is None:
             # world axis least aligned with n (first on ties): piecewise constant, documented
-            axis = jnp.argmin(jnp.abs(normals) + jnp.array([0.0, 1e-9, 2e-9]), axis=-1)
+            axis = jnp.argmin(jnp.abs(normals) + jnp.array([[0.0, 1e-9, 2e-9]]), axis=-1)
             ref = jax.nn.one_hot(axis, 3, dtype=points.dtype)
         else:
             ref = jnp.asarray(tangents, points.dtype)
