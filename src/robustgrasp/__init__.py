@@ -10,6 +10,7 @@ Public face only: the private modules (``_contacts``, ``_grasp``, ``_bound``, ..
 from . import cones as cones
 from . import kinematics as kinematics
 from . import lie as lie
+from . import shapes as shapes
 from ._bound import Bound as Bound
 from ._bound import corner_patterns as corner_patterns
 from ._bound import polyhedral_bound as polyhedral_bound
@@ -75,6 +76,7 @@ __all__ = [
     "feas_tol",
     "grasp_matrix",
     "lie",
+    "shapes",
     "null_space",
     "particular_solution",
     "plucker_lines",
