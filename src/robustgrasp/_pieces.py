@@ -281,7 +281,10 @@ class Pieces:
     """Output of :func:`bound_pieces`: P_w = union of ``pieces``.
 
     Attributes:
-        pieces: tuple of :class:`Piece`, one per quadrant met by U_w (the index set I).
+        pieces: tuple of :class:`Piece`, one per quadrant met by U_w (the index set I), except
+            that a piece contained in another piece (a face of it, or an equal copy) is moved to
+            ``faces``: P_w is the union of ``pieces`` alone.
+        faces: the pieces of I contained in another piece (lower-dimensional touches).
         quadrants: (Q, D) the occupied quadrants tested (the index set J).
         met: (Q,) bool, the ASK answers (step 6).
         E: (D, m) null-space basis; x0: (D,) particular solution -G^+ w; w: (r,) the wrench.
@@ -293,6 +296,7 @@ class Pieces:
     """
 
     pieces: tuple
+    faces: tuple
     quadrants: np.ndarray
     met: np.ndarray
     E: np.ndarray
@@ -394,6 +398,32 @@ def _piece_vertices(E, x0, Z, facets, scale):
     slack = _VERTEX_TOL * (scale + row_norm[None, :] * np.abs(nus).max(-1)[:, None])
     feas = np.all(vals >= -slack, axis=1)
     return _dedupe(nus[feas], scale)
+
+
+def _maximal(pieces, scale):
+    """Split pieces into maximal ones and those contained in another (a face of it).
+
+    With closed quadrants, U_w cap cl(K_Z) can be a face of a neighbour's piece when U_w passes
+    through a lower-dimensional face of the quadrant fan (Example 1's endpoints lie on two
+    coordinate hyperplanes at once, so they are 0-dimensional pieces of 4 more quadrants). A
+    piece is convex, so it is contained in another iff its vertices are among the other's.
+    Equal pieces keep the first.
+    """
+
+    def subset(a, b):
+        t = 1e-8 * (scale + np.abs(b).max(initial=0.0))
+        return all(np.abs(b - x).max(axis=1).min() <= t for x in a)
+
+    keep, faces = [], []
+    for i, p in enumerate(pieces):
+        inside = any(
+            subset(p.vertices, q.vertices)
+            and (not subset(q.vertices, p.vertices) or j < i)
+            for j, q in enumerate(pieces)
+            if j != i
+        )
+        (faces if inside else keep).append(p)
+    return keep, faces
 
 
 def _affine_dim(X: np.ndarray, scale: float) -> int:
@@ -504,8 +534,10 @@ def bound_pieces(Gbar, w, quadrants=None, tol: float | None = None) -> Pieces:
                 dim=_affine_dim(vn, scale),
             )
         )
+    pieces, faces = _maximal(pieces, scale)
     return Pieces(
         pieces=tuple(pieces),
+        faces=tuple(faces),
         quadrants=Q,
         met=met,
         E=E,
