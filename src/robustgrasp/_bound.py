@@ -41,13 +41,13 @@ __all__ = [
 ]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def support_indices(n_coords: int, rank: int) -> np.ndarray:
     """All C(D, r) supports S (sorted coordinate index tuples), shape (C(D, r), r)."""
     return np.array(list(itertools.combinations(range(n_coords), rank)), dtype=np.int32)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def corner_patterns(n_coords: int) -> np.ndarray:
     """Stiffness corners as 0/1 patterns (1 = sigma_max), shape (2^D - 1, D).
 
@@ -256,7 +256,8 @@ def stiffness_solution(Gbar, w, sigma) -> jax.Array:
     batch = jnp.broadcast_shapes(w.shape[:-1], sigma.shape[:-1])
     w = jnp.broadcast_to(w, batch + w.shape[-1:])
     sigma = jnp.broadcast_to(sigma, batch + sigma.shape[-1:])
-    SGt = sigma[..., :, None] * Gbar.T  # (..., D, r)
+    GT = jnp.broadcast_to(Gbar.T, batch + Gbar.T.shape)
+    SGt = sigma[..., :, None] * GT  # (..., D, r)
     M = jnp.einsum("rd,...dq->...rq", Gbar, SGt)
     y = jnp.linalg.solve(M, w[..., None])
     return -(SGt @ y)[..., 0]

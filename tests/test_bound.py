@@ -1,0 +1,235 @@
+"""The bound engine: linearity (F1), containment of stiffness solutions, gradients, dtypes, jit."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import robustgrasp as rg
+
+
+def example3(shift=0.0):
+    ang = np.deg2rad([90.0, 210.0, 330.0])
+    p = np.stack([np.cos(ang), np.sin(ang)], 1)
+    n = -p.copy()
+    p[0, 0] += shift
+    return rg.Contacts.planar(p, n, mu=0.5)
+
+
+def random_planar(rng, k):
+    p = rng.normal(size=(k, 2))
+    n = -p + 0.5 * rng.normal(size=(k, 2))
+    return rg.Contacts.planar(p, n, mu=0.5)
+
+
+def test_stiffness_solution_solves_equilibrium_and_is_linear(rng):
+    G = rg.grasp_matrix(random_planar(rng, 3))
+    sigma = 10 ** rng.uniform(-3, 3, size=6)
+    w1, w2 = rng.normal(size=3), rng.normal(size=3)
+    f1 = rg.stiffness_solution(G, w1, sigma)
+    np.testing.assert_allclose(G @ f1, -w1, atol=1e-10)
+    f12 = rg.stiffness_solution(G, 2 * w1 - 3 * w2, sigma)
+    np.testing.assert_allclose(f12, 2 * f1 - 3 * rg.stiffness_solution(G, w2, sigma), atol=1e-10)
+    # F1: it is in V, i.e. -Sigma G^T qdot for some qdot
+    qdot = np.linalg.lstsq(-(sigma[:, None] * np.asarray(G).T), np.asarray(f1), rcond=None)[0]
+    np.testing.assert_allclose(-(sigma[:, None] * np.asarray(G).T) @ qdot, f1, atol=1e-10)
+
+
+@pytest.mark.parametrize("k", [3, 4, 5])
+def test_no_linear_functional_exceeds_bound_max(rng, k):
+    """Sampled stiffness solutions never exceed the bound's max along random directions."""
+    G = rg.grasp_matrix(random_planar(rng, k))
+    w = rng.normal(size=3)
+    B = rg.polyhedral_bound(G, w)
+    pts = np.asarray(B.points)[np.asarray(B.valid)]
+    sig = 10 ** rng.uniform(-3, 3, size=(4000, 2 * k))
+    F = np.asarray(rg.stiffness_solution(G, w, sig))
+    L = rng.normal(size=(200, 2 * k))
+    assert np.all((F @ L.T).max(0) <= (pts @ L.T).max(0) + 1e-9)
+
+
+def test_bound_points_lie_in_P(rng):
+    """Every valid point is in U_w and in the closure of V (a limit of stiffness solutions)."""
+    G = rg.grasp_matrix(random_planar(rng, 3))
+    w = rng.normal(size=3)
+    B = rg.polyhedral_bound(G, w)
+    S = B.supports
+    for n in np.flatnonzero(np.asarray(B.valid))[:8]:
+        b = np.asarray(B.points[n])
+        np.testing.assert_allclose(G @ b, -w, atol=1e-10)
+        sig = np.full(6, 1e-9)
+        sig[S[n]] = 1.0
+        np.testing.assert_allclose(rg.stiffness_solution(G, w, sig), b, atol=1e-6)
+
+
+def test_spatial_bound_contains_stiffness_solutions(rng):
+    p = rng.normal(size=(3, 3))
+    c = rg.Contacts.spatial(p, -p + 0.3 * rng.normal(size=(3, 3)), mu=0.5)
+    G = rg.grasp_matrix(c)
+    w = rng.normal(size=6)
+    B = rg.polyhedral_bound(G, w)
+    assert B.points.shape == (84, 9)
+    pts = np.asarray(B.points)[np.asarray(B.valid)]
+    F = np.asarray(rg.stiffness_solution(G, w, 10 ** rng.uniform(-3, 3, size=(3000, 9))))
+    L = rng.normal(size=(100, 9))
+    assert np.all((F @ L.T).max(0) <= (pts @ L.T).max(0) + 1e-8)
+
+
+def test_finite_ratio_corners_dominate_box_samples(rng):
+    G = rg.grasp_matrix(random_planar(rng, 3))
+    w = rng.normal(size=3)
+    for kappa in (3.0, 100.0):
+        B = rg.polyhedral_bound(G, w, stiffness_ratio=kappa)
+        assert B.points.shape == (63, 6) and bool(B.valid.all())
+        F = np.asarray(rg.stiffness_solution(G, w, rng.uniform(1, kappa, size=(5000, 6))))
+        L = rng.normal(size=(100, 6))
+        assert np.all((F @ L.T).max(0) <= (np.asarray(B.points) @ L.T).max(0) + 1e-10)
+    Binf = rg.polyhedral_bound(G, w)
+    ref = np.abs(Binf.points).max()
+    gaps = [
+        ref - np.abs(rg.polyhedral_bound(G, w, stiffness_ratio=kap).points).max()
+        for kap in (1e2, 1e4, 1e6, 1e8)
+    ]
+    assert all(g >= -1e-9 for g in gaps)  # corners stay inside the kappa = inf bound
+    assert all(a > b for a, b in zip(gaps, gaps[1:]))  # and approach it as kappa grows
+    assert gaps[-1] < 1e-4 * ref
+
+
+def test_example3_drops_exactly_the_four_singular_supports():
+    B = rg.polyhedral_bound(rg.grasp_matrix(example3()), jnp.array([0.0, 0.0, 1.0]))
+    dropped = [tuple(s) for s in np.asarray(B.supports)[np.asarray(B.dropped)]]
+    # triples of coordinates whose lines of action are concurrent: three normals (through the
+    # centre) and the three tangents (x, at each contact, through the same point at infinity?)
+    assert len(dropped) == 4
+    assert (1, 3, 5) in dropped  # the three normals meet at the centre
+    assert float(np.abs(B.points).max()) == pytest.approx(2 / np.sqrt(3), rel=1e-12)
+
+
+def test_example3_shift_kappa_continuity():
+    w = jnp.array([0.0, 0.0, 1.0])
+    ref = np.abs(rg.polyhedral_bound(rg.grasp_matrix(example3()), w, 100.0).points).max()
+    sh = np.abs(rg.polyhedral_bound(rg.grasp_matrix(example3(1e-6)), w, 100.0).points).max()
+    assert sh == pytest.approx(ref, rel=1e-4)
+    big = np.abs(rg.polyhedral_bound(rg.grasp_matrix(example3(1e-6)), w).points).max()
+    assert big > 1e4  # a near-singular support is kept: the kappa = inf bound explodes
+
+
+def extreme(points_fn, direction):
+    def f(p):
+        return jnp.max(points_fn(p) @ direction)
+
+    return f
+
+
+def test_gradient_of_bound_extreme_vs_finite_differences(rng):
+    c = random_planar(rng, 3)
+    w = jnp.asarray(rng.normal(size=3))
+    d = jnp.asarray(rng.normal(size=6))
+    n = c.normals
+
+    def f(p):
+        G = rg.grasp_matrix(rg.Contacts.planar(p, n, mu=0.5))
+        return jnp.max(rg.polyhedral_bound(G, w).points @ d)
+
+    p = c.points
+    g = jax.grad(f)(p)
+    eps = 1e-6
+    fd = np.zeros_like(np.asarray(p))
+    for idx in np.ndindex(*p.shape):
+        e = np.zeros_like(fd)
+        e[idx] = eps
+        fd[idx] = (f(p + e) - f(p - e)) / (2 * eps)
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
+    # and w.r.t. normals, for finite kappa
+    def fn(nn):
+        G = rg.grasp_matrix(rg.Contacts.planar(p, nn, mu=0.5))
+        return jnp.max(rg.polyhedral_bound(G, w, 10.0).points @ d)
+
+    gn = jax.grad(fn)(n)
+    fdn = np.zeros_like(np.asarray(n))
+    for idx in np.ndindex(*n.shape):
+        e = np.zeros_like(fdn)
+        e[idx] = eps
+        fdn[idx] = (fn(n + e) - fn(n - e)) / (2 * eps)
+    np.testing.assert_allclose(gn, fdn, rtol=1e-5, atol=1e-6)
+
+
+def test_gradients_finite_at_singular_supports():
+    c = example3()
+    w = jnp.array([0.0, 0.0, 1.0])
+
+    def f(p):
+        G = rg.grasp_matrix(rg.Contacts.planar(p, c.normals, mu=0.5))
+        return jnp.sum(jnp.abs(rg.polyhedral_bound(G, w).points))
+
+    g = jax.grad(f)(c.points)
+    assert np.all(np.isfinite(g))
+    # a rank-deficient grasp (all normals concurrent, frictionless): no valid support, no NaN
+    cf = rg.Contacts.planar(c.points, c.normals, model="frictionless")
+    B = rg.polyhedral_bound(rg.grasp_matrix(cf), w)
+    assert bool(B.rank_deficient)
+    gf = jax.grad(
+        lambda p: jnp.sum(
+            rg.polyhedral_bound(
+                rg.grasp_matrix(rg.Contacts.planar(p, c.normals, model="frictionless")), w
+            ).points
+        )
+    )(c.points)
+    assert np.all(np.isfinite(gf))
+
+
+def test_batched_wrenches_and_vmap_over_grasps(rng):
+    P = jnp.asarray(rng.normal(size=(6, 3, 2)))
+    W = jnp.asarray(rng.normal(size=(4, 2, 3)))
+
+    def one(p):
+        return rg.polyhedral_bound(rg.grasp_matrix(rg.Contacts.planar(p, -p, mu=0.5)), W).points
+
+    out = jax.jit(jax.vmap(one))(P)
+    assert out.shape == (6, 4, 2, 20, 6)
+    G = np.asarray(rg.grasp_matrix(rg.Contacts.planar(P[2], -P[2], mu=0.5)))
+    B = rg.polyhedral_bound(G, W[1, 0])
+    np.testing.assert_allclose(out[2, 1, 0], B.points, atol=1e-12)
+    # the same maps in a plain numpy loop (the benchmark's baseline)
+    S = rg.support_indices(6, 3)
+    for n, s in enumerate(S[:5]):
+        if B.valid[n]:
+            x = -np.linalg.solve(G[:, s], np.asarray(W[1, 0]))
+            np.testing.assert_allclose(np.asarray(B.points[n])[s], x, atol=1e-10)
+
+
+def test_float32_engine_agrees_with_float64(rng, float32):
+    p = rng.normal(size=(3, 2))
+    n = -p + 0.4 * rng.normal(size=(3, 2))
+    c32 = rg.Contacts.planar(p, n, mu=0.5)
+    assert c32.points.dtype == jnp.float32
+    B = rg.polyhedral_bound(rg.grasp_matrix(c32), jnp.ones(3, jnp.float32))
+    assert B.points.dtype == jnp.float32
+    G64 = rg._certify.numpy_grasp_matrix(c32)
+    A, keys, _ = rg._certify.numpy_bound_maps(G64)
+    ref = np.abs(A @ np.ones(3)).max()
+    assert float(np.abs(B.points).max()) == pytest.approx(ref, rel=1e-3)
+
+
+def test_no_recompilation_on_second_call(rng):
+    f = jax.jit(lambda G, w: rg.polyhedral_bound(G, w).points)
+    G = rg.grasp_matrix(random_planar(rng, 3))
+    f(G, jnp.ones(3)).block_until_ready()
+    n0 = f._cache_size()
+    f(G * 2.0, jnp.zeros(3)).block_until_ready()
+    assert f._cache_size() == n0 == 1
+
+
+def test_bad_bound_input():
+    G = rg.grasp_matrix(example3())
+    with pytest.raises(ValueError, match="w"):
+        rg.polyhedral_bound(G, jnp.ones(4))
+    with pytest.raises(ValueError, match="Gbar"):
+        rg.polyhedral_bound(jnp.ones((3, 2)), jnp.ones(3))
+    with pytest.raises(ValueError, match="stiffness_ratio"):
+        rg.polyhedral_bound(G, jnp.ones(3), stiffness_ratio=0.5)
+    with pytest.raises(ValueError, match="sigma"):
+        rg.stiffness_solution(G, jnp.ones(3), jnp.ones(5))
+    assert math.isinf(rg.polyhedral_bound(G, jnp.ones(3)).stiffness_ratio)
