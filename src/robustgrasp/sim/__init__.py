@@ -1,0 +1,42 @@
+"""Physical verification of grasps in MuJoCo (C) and MJX: do they hold under random stiffnesses?
+
+``robustgrasp.sim`` needs the ``[sim]`` extra (``mujoco``, ``mujoco-mjx``); ``import robustgrasp``
+does not. MuJoCo is imported lazily inside the functions that need it.
+
+* :class:`Scene` (contacts, preload, shape) and :func:`build_model` / :func:`build_mjcf`: the
+  grasp as a MuJoCo model (object on planar / free joints, spring-loaded sphere fingers, stiff
+  explicit contact pairs); the settings and their reasons are in :mod:`robustgrasp.sim._model`.
+* :func:`verify`: ramp every wrench of W (vertices and interior points) onto the grasp for random
+  stiffness draws, label each case held / slipped / broke and check the steady force change
+  against ``rg.polyhedral_bound`` (Theorem 1); returns a :class:`VerifyReport`.
+"""
+
+from ._model import Disc as Disc
+from ._model import Scene as Scene
+from ._model import SimSettings as SimSettings
+from ._model import build_mjcf as build_mjcf
+from ._model import build_model as build_model
+from ._model import shape_from_dict as shape_from_dict
+from ._verify import BROKE as BROKE
+from ._verify import HELD as HELD
+from ._verify import SLIPPED as SLIPPED
+from ._verify import VerifyReport as VerifyReport
+from ._verify import hull_distance as hull_distance
+from ._verify import sample_stiffness as sample_stiffness
+from ._verify import verify as verify
+
+__all__ = [
+    "BROKE",
+    "Disc",
+    "HELD",
+    "SLIPPED",
+    "Scene",
+    "SimSettings",
+    "VerifyReport",
+    "build_mjcf",
+    "build_model",
+    "hull_distance",
+    "sample_stiffness",
+    "shape_from_dict",
+    "verify",
+]

@@ -1,0 +1,622 @@
+"""The MuJoCo model of a quasi-rigid grasp: object, spring-loaded sphere fingers, stiff contacts.
+
+The model (MJCF built as a string, compiled with ``mujoco.MjModel.from_xml_string``):
+
+* **Object.** Planar: a body in the x-y plane on ``slide x``, ``slide y``, ``hinge z`` (joints
+  ``obj_x, obj_y, obj_th``), all anchored at the object origin, i.e. the frame of the contact
+  points. Spatial: a ``freejoint`` whose origin is the object origin. The centre of mass is put at
+  the origin (explicit ``<inertial>``), so generalized forces on the object joints are exactly the
+  wrench (f, tau) with tau about the object origin, the convention of ``rg.grasp_matrix``. The
+  slides come before the hinge, so they are world-aligned; the free joint's torque is in the body
+  frame: both equal the object frame to first order (rotations here are ~1e-3 rad).
+* **Fingers.** Contact i is a sphere (radius ``finger_radius``, default 3 mm) on slide joints along
+  its contact frame (t, n planar; t1, t2, n spatial; n only for frictionless contacts), axes fixed
+  in the world = the object's initial frame. Joint j has stiffness sigma_j (the paper's sigma_i^t,
+  sigma_i^n) and spring reference f0_j / sigma_j, so at the initial pose the springs push the object
+  with exactly the preload f0 (Gbar f0 = 0). The finger springs *are* the quasi-rigid contact
+  compliance; the MuJoCo contact itself is made far stiffer (below).
+* **Wrench.** One motor per object degree of freedom (gear = unit vector); ``ctrl`` is the wrench
+  (f_x, f_y, tau) or (f, tau), ramped by the caller.
+
+MuJoCo settings and why (measured with mujoco 4.0.1 / mujoco-mjx 3.17, DESIGN.md section 6; the
+defaults lose 30-90 % of the preload and let the object creep away under half its capacity):
+
+=============================  =====================================================================
+``cone="elliptic"``            Coulomb's cone itself, not a pyramid (the bound's cones are round).
+``impratio="100"``             friction constraints 100x harder than normal ones: MuJoCo's friction
+                               is regularised and creeps under load; this cuts creep to ~1e-9 m/s.
+``noslip_iterations="10"``     post-solve that removes residual tangential slip (C MuJoCo only;
+                               MJX ignores it and shows ~2e-7 m/s creep, still far below the slip
+                               criterion over a 1 s run).
+``solver="Newton"``            exact-enough constraint forces; ``tolerance`` 1e-12, 100 iters.
+``timestep=1e-3``,             implicit joint springs / dampers: stiff finger springs are stable.
+``integrator="implicitfast"``
+``<pair solref="0.002 1">``    contact time constant 2 ms = 2 dt (MuJoCo clamps values below 2 dt);
+``solimp="0.999 0.9999         impedance 0.999 from the first micron: steady penetration ~1e-7 m and
+0.001 0.5 2"``                 a contact stiffness ~1e8 x m_eff N/m, >= 100x the finger springs, so
+                               the contact is rigid next to the quasi-rigid springs (0.9999 as the
+                               first value was fragile).
+finger mass >= 2 sigma dt^2    keeps every finger mode resolved by the time step (omega dt <= 0.7).
+finger damping 2 sqrt(sigma m) critical damping per finger joint: quasi-static response, no ringing;
+                               the object joints get critical damping against the finger springs
+                               too. Damping changes no steady state (velocities are zero there).
+start at steady penetration    each finger starts at the penetration the preload produces
+                               (r = (1-d)/(d k) a0, MuJoCo's soft-constraint steady state), placed
+                               with ``mj_geomDistance`` (so a mesh's inscribed facets are fine); a
+                               short settle phase removes what is left before the load is applied.
+contype = conaffinity = 0      only the explicit finger-object pairs collide.
+=============================  =====================================================================
+
+Shapes: primitives where MuJoCo has them (planar ``Ellipse`` -> ellipsoid with its equator in the
+plane; ``Sphere``, ``Ellipsoid``, square ``Box``), otherwise a convex mesh of ``sample_boundary``
+points (planar shapes extruded along z). MuJoCo and MJX collide convex geometry only, so a
+non-convex shape is a ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+__all__ = ["Scene", "SimSettings", "build_mjcf", "build_model", "Disc", "shape_from_dict"]
+
+
+# ---------------------------------------------------------------------------------- settings
+@dataclasses.dataclass(frozen=True)
+class SimSettings:
+    """Numerical settings of the physics check (see the module docstring for the reasons).
+
+    Attributes:
+        timestep: [s].
+        settle_time: [s] zero-load phase at the start; forces and poses are measured from its end.
+        ramp_time: [s] the wrench grows linearly from 0 to w (quasi-static: >> the ~10-30 ms modes).
+        hold_time: [s] the wrench is held; the steady state is read at the end.
+        finger_radius: [m].
+        finger_mass_factor: finger mass = factor * sigma_max * dt^2 (>= 1 for a resolved mode).
+        object_mass: [kg] object mass; default None = the finger mass times the number of fingers.
+        object_damping: object joint damping as a fraction of critical (see _object_damping).
+        solref: contact (timeconst [s], dampratio).
+        solimp: contact impedance (d0, dwidth, width [m], midpoint, power).
+        impratio, noslip_iterations, iterations, tolerance: MuJoCo <option> values.
+        integrator: "implicitfast" (or "implicit").
+        slip_tol: [m] tangential slip of material points that counts as slipping (DESIGN: held
+            cases stay <= 1.2e-7 m, slipping ones >= 2e-4 m).
+        break_tol: [N] a normal spring force below this (over the hold phase) counts as broken.
+        mesh_points: boundary samples for a convex mesh.
+        contact_facet: [m] half-width of the flat facet put at each contact of a mesh (0: none).
+        object_geom: "primitive" (MuJoCo primitives where they exist, else mesh), "mesh" (always
+            a convex mesh with contact facets) or "auto": primitives on C MuJoCo, mesh on MJX,
+            whose ellipsoid collision is not accurate enough (``_mesh_xml``).
+    """
+
+    timestep: float = 1e-3
+    settle_time: float = 0.05
+    ramp_time: float = 0.30
+    hold_time: float = 0.15
+    finger_radius: float = 3e-3
+    finger_mass_factor: float = 2.0
+    object_mass: float | None = None
+    object_damping: float = 0.0
+    solref: tuple = (0.002, 1.0)
+    solimp: tuple = (0.999, 0.9999, 0.001, 0.5, 2.0)
+    impratio: float = 100.0
+    noslip_iterations: int = 10
+    iterations: int = 100
+    tolerance: float = 1e-12
+    integrator: str = "implicitfast"
+    slip_tol: float = 1e-5
+    break_tol: float = 1e-3
+    mesh_points: int = 96
+    contact_facet: float = 1.5e-3
+    object_geom: str = "auto"
+
+    @property
+    def n_settle(self) -> int:
+        return int(round(self.settle_time / self.timestep))
+
+    @property
+    def n_ramp(self) -> int:
+        return int(round(self.ramp_time / self.timestep))
+
+    @property
+    def n_hold(self) -> int:
+        return int(round(self.hold_time / self.timestep))
+
+    @property
+    def n_steps(self) -> int:
+        return self.n_settle + self.n_ramp + self.n_hold
+
+    def load_profile(self) -> np.ndarray:
+        """(n_steps,) the fraction of the wrench applied at each step: 0, linear ramp, 1."""
+        s = np.zeros(self.n_steps)
+        i0 = self.n_settle
+        s[i0 : i0 + self.n_ramp] = (np.arange(self.n_ramp) + 1) / self.n_ramp
+        s[i0 + self.n_ramp :] = 1.0
+        return s
+
+
+# ---------------------------------------------------------------------------------- shapes
+@dataclasses.dataclass(frozen=True)
+class Disc:
+    """A planar disc of radius ``radius`` centred at the origin (a stand-in primitive).
+
+    The full shape library is ``robustgrasp.shapes``; this class only lets the simulator run on a
+    disc without it. Interface as there: ``dim``, ``is_convex``, ``sample_boundary(n)``.
+    """
+
+    radius: float
+
+    dim = 2
+    is_convex = True
+
+    def sample_boundary(self, n):
+        s = 2 * np.pi * np.arange(n) / n
+        return self.radius * np.stack([np.cos(s), np.sin(s)], -1)
+
+
+def _shape_kind(shape) -> str:
+    return type(shape).__name__
+
+
+def _get(shape, *names):
+    for name in names:
+        if hasattr(shape, name):
+            return getattr(shape, name)
+    raise ValueError(
+        f"shape: a {_shape_kind(shape)} without any of the attributes {names}; cannot build it"
+    )
+
+
+def shape_from_dict(spec: dict):
+    """A shape from a JSON-style dict ``{"type": "Ellipse", "a": 0.05, "b": 0.025}``.
+
+    Uses ``robustgrasp.shapes`` (any class there, keyword arguments passed through); ``"Disc"``
+    works without it.
+    """
+    spec = dict(spec)
+    kind = spec.pop("type", None)
+    if kind is None:
+        raise ValueError("shape: a shape dict needs a 'type' field")
+    if kind == "Disc":
+        return Disc(**spec)
+    try:
+        from .. import shapes
+    except ImportError as e:  # pragma: no cover - shapes module missing
+        raise ValueError(f"shape: type {kind!r} needs robustgrasp.shapes ({e})") from e
+    cls = getattr(shapes, kind, None)
+    if cls is None:
+        raise ValueError(f"shape: unknown shape type {kind!r}")
+    kwargs = {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in spec.items()}
+    return cls(**kwargs)
+
+
+def _fmt(x) -> str:
+    return " ".join(f"{float(v):.17g}" for v in np.ravel(x))
+
+
+def _object_geom_xml(shape, dim, settings, contacts=None) -> tuple[str, str, float]:
+    """(asset xml, geom xml, characteristic radius [m]) for the object's collision geometry."""
+    if shape is None:
+        raise ValueError("shape: the simulator needs an object shape")
+    if not bool(getattr(shape, "is_convex", True)):
+        raise ValueError(
+            f"shape: {_shape_kind(shape)} is not convex; MuJoCo / MJX collide convex geometry "
+            "only (primitives and convex meshes). Use a convex shape or split it."
+        )
+    sdim = int(getattr(shape, "dim", dim))
+    if sdim != dim:
+        raise ValueError(f"shape: a {sdim}-D shape for {dim}-D contacts")
+    kind = _shape_kind(shape)
+    common = 'contype="0" conaffinity="0" rgba="0.6 0.7 0.9 1"'
+    center = getattr(shape, "center", None)
+    if center is not None and np.any(np.asarray(center) != 0):
+        pos = np.zeros(3)
+        pos[:dim] = np.asarray(center, float)
+    else:
+        pos = None
+    pos_attr = f' pos="{_fmt(pos)}"' if pos is not None else ""
+    if settings.object_geom == "mesh":
+        return _mesh_xml(shape, dim, settings, contacts, pos)
+    if settings.object_geom not in ("primitive", "auto"):
+        raise ValueError(
+            f"settings: object_geom must be 'auto', 'primitive' or 'mesh', got "
+            f"{settings.object_geom!r}"
+        )
+    if dim == 2 and kind in ("Ellipse", "Disc"):
+        if kind == "Disc":
+            a = b = float(shape.radius)
+        else:
+            a, b = float(_get(shape, "a")), float(_get(shape, "b"))
+        # the ellipsoid's equator is the ellipse; its in-plane normals are the ellipse's
+        c = max(a, b)
+        size = _fmt([a, b, c])
+        geom = f'<geom name="object" type="ellipsoid" size="{size}"{pos_attr} {common}/>'
+        return "", geom, max(a, b)
+    if dim == 3 and kind == "Sphere":
+        r = float(_get(shape, "radius"))
+        return "", f'<geom name="object" type="sphere" size="{r:.17g}"{pos_attr} {common}/>', r
+    if dim == 3 and kind == "Ellipsoid":
+        radii = np.asarray(_get(shape, "radii"), float)
+        return (
+            "",
+            f'<geom name="object" type="ellipsoid" size="{_fmt(radii)}"{pos_attr} {common}/>',
+            float(radii.max()),
+        )
+    if dim == 3 and kind == "Box" and float(getattr(shape, "rounding", 0.0)) == 0.0:
+        h = np.asarray(_get(shape, "half_extents"), float)
+        return (
+            "",
+            f'<geom name="object" type="box" size="{_fmt(h)}"{pos_attr} {common}/>',
+            float(np.linalg.norm(h)),
+        )
+    return _mesh_xml(shape, dim, settings, contacts, pos)
+
+
+def _mesh_xml(shape, dim, settings, contacts, pos):
+    """A convex mesh of boundary samples (MuJoCo takes the convex hull), with contact facets.
+
+    Around each contact point p_i a small flat facet of half-width ``contact_facet`` (in the
+    tangent plane, normal n_i) is added, and samples closer than that to p_i are removed: the
+    facet lies in the supporting plane at p_i, so it is a face of the hull, and the collision
+    normal there is exactly the design's n_i in C MuJoCo and MJX alike (a polygonal mesh would
+    otherwise tilt it by up to pi / n, and MJX's ellipsoid collision is off by ~1 degree and
+    ~2 um, enough to lose the preload). The shape is changed by ~facet^2 * curvature / 2 there.
+    """
+    kind = _shape_kind(shape)
+    if not hasattr(shape, "sample_boundary"):
+        raise ValueError(f"shape: {kind} has no sample_boundary(n); cannot mesh it")
+    pts = np.asarray(shape.sample_boundary(settings.mesh_points), float)
+    if pts.ndim != 2 or pts.shape[1] != dim:
+        raise ValueError(f"shape: sample_boundary returned shape {pts.shape}, expected (n, {dim})")
+    if pos is not None:
+        pts = pts + pos[:dim]
+    radius = float(np.max(np.linalg.norm(pts, axis=1)))
+    eps = settings.contact_facet
+    if contacts is not None and eps > 0:
+        P = np.asarray(contacts.points, float)
+        F = np.asarray(contacts.frames, float)
+        near = np.min(np.linalg.norm(pts[:, None, :] - P[None], axis=-1), axis=1) < 1.5 * eps
+        pts = pts[~near]
+        extra = []
+        for p, R in zip(P, F, strict=True):
+            if dim == 2:
+                extra += [p + eps * R[:, 0], p - eps * R[:, 0]]
+            else:
+                for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+                    extra.append(p + eps * (np.cos(phi) * R[:, 0] + np.sin(phi) * R[:, 1]))
+        pts = np.concatenate([pts, np.asarray(extra)])
+    if dim == 2:
+        # a prism of half-height h (the fingers touch at z = 0, far from its ends) closed by two
+        # pyramids: flat caps would be coplanar faces with many vertices, which MJX warns about
+        h = radius
+        apex = np.mean(pts, axis=0)
+        verts = np.concatenate(
+            [
+                np.c_[pts, np.full(len(pts), -h)],
+                np.c_[pts, np.full(len(pts), h)],
+                [[apex[0], apex[1], -2 * h], [apex[0], apex[1], 2 * h]],
+            ],
+            axis=0,
+        )
+    else:
+        verts = pts
+    common = 'contype="0" conaffinity="0" rgba="0.6 0.7 0.9 1"'
+    asset = f'<mesh name="object_mesh" vertex="{_fmt(verts)}"/>'
+    geom = f'<geom name="object" type="mesh" mesh="object_mesh" {common}/>'
+    return asset, geom, radius
+
+
+# ---------------------------------------------------------------------------------- scene
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """What the simulator needs of a design: contacts, preload and object shape.
+
+    Attributes:
+        contacts: ``rg.Contacts`` (planar or spatial, model "point" or "frictionless").
+        preload: (D,) preload f0 in the contact coordinates (Gbar f0 = 0) [N].
+        shape: the object's shape (``robustgrasp.shapes`` or :class:`Disc`), in the object frame.
+    """
+
+    contacts: object
+    preload: np.ndarray
+    shape: object
+
+    @classmethod
+    def from_design(cls, design) -> Scene:
+        """A :class:`Scene` from a Scene, a (contacts, preload, shape) tuple or any object with
+        ``.contacts``, ``.preload`` and ``.shape`` (e.g. a synthesis ``GraspDesign``)."""
+        if isinstance(design, Scene):
+            return design
+        if isinstance(design, tuple | list):
+            if len(design) != 3:
+                raise ValueError("design: a tuple must be (contacts, preload, shape)")
+            return cls(design[0], np.asarray(design[1], float), design[2])
+        try:
+            return cls(design.contacts, np.asarray(design.preload, float), design.shape)
+        except AttributeError as e:
+            raise ValueError(
+                "design: expected a Scene, a (contacts, preload, shape) tuple or an object with "
+                ".contacts, .preload and .shape"
+            ) from e
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """Index bookkeeping of a compiled model (numpy only)."""
+
+    dim: int
+    k: int
+    D: int
+    obj_nq: int  # 3 planar, 7 spatial
+    obj_nv: int  # 3 planar, 6 spatial
+    axes: np.ndarray  # (D, d) world axis of each finger joint (= contact coordinate direction)
+    coord_contact: np.ndarray  # (D,) contact index of each coordinate
+    finger_qpos: np.ndarray  # (D,) qpos address of coordinate j's slide
+    finger_dof: np.ndarray  # (D,) dof address
+    finger_joint: np.ndarray  # (D,) joint id
+    finger_body: np.ndarray  # (k,) body ids
+    finger_center: np.ndarray  # (k, d) initial finger centres (world = object frame)
+    normal_coord: np.ndarray  # (k,) coordinate index of each contact's normal
+    tangent_coord: np.ndarray  # (k, n_t)
+    finger_mass: float
+    object_mass: float
+    object_inertia: float
+    scale: float  # characteristic radius [m]
+
+
+def _object_damping(sigma, m_o, inertia, scale, settings):
+    """Object joint damping: ``object_damping`` x critical against the summed finger stiffness.
+
+    Default 0: the fingers' critical dampers already damp the object through the rigid contacts
+    (damping ratio ~ sqrt(m_f / (m_f + m_o)) ~ 0.6), while object damping sized on the summed
+    stiffness over-damps the grasp's soft modes (a 0.2 s creep was measured).
+    """
+    k_lin = float(np.sum(sigma))
+    z = settings.object_damping
+    return 2.0 * z * math.sqrt(k_lin * m_o), 2.0 * z * math.sqrt(k_lin * scale**2 * inertia)
+
+
+def _model_constants(scene: Scene, sigma_max: float, settings: SimSettings):
+    c = scene.contacts
+    k = c.k
+    m_f = settings.finger_mass_factor * sigma_max * settings.timestep**2
+    m_f = max(m_f, 1e-3)
+    m_o = settings.object_mass if settings.object_mass is not None else k * m_f
+    return m_f, m_o
+
+
+def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimSettings()):
+    """The MJCF string of the grasp (stiffnesses sigma (D,) [N/m] set on the finger joints).
+
+    Args:
+        scene: contacts, preload f0 (D,) and shape.
+        sigma: (D,) stiffness per contact coordinate, G-bar's column order [N/m].
+        sigma_max: the largest stiffness this model will be run with (fixes the finger mass, so
+            that models with other stiffnesses share one mass matrix); default max(sigma).
+        settings: :class:`SimSettings`.
+
+    Returns:
+        ``(xml, layout)``.
+    """
+    c = scene.contacts
+    dim, k = c.dim, c.k
+    if c.model not in ("point", "frictionless"):
+        raise ValueError(
+            f"contacts: model {c.model!r} is not simulated (point and frictionless contacts only)"
+        )
+    D = c.n_coords
+    f0 = np.asarray(scene.preload, float)
+    sigma = np.asarray(sigma, float)
+    if f0.shape != (D,):
+        raise ValueError(f"preload: expected shape ({D},), got {f0.shape}")
+    if sigma.shape != (D,) or not np.all(sigma > 0) or not np.all(np.isfinite(sigma)):
+        raise ValueError(f"sigma: expected ({D},) positive finite stiffnesses, got {sigma}")
+    sigma_max = float(sigma.max() if sigma_max is None else sigma_max)
+    s = settings
+    points = np.asarray(c.points, float)
+    normals = np.asarray(c.normals, float)
+    frames = np.asarray(c.frames, float)
+    mu = np.asarray(c.mu, float)
+    normal_idx = np.asarray(c.normal_index)
+    tangent_idx = np.asarray(c.tangent_index).reshape(k, -1)
+    ncpc = len(c.coords)
+    if np.any(f0[normal_idx] <= 0):
+        raise ValueError("preload: every normal preload must be > 0 (a finger must touch)")
+
+    asset, geom, scale = _object_geom_xml(scene.shape, dim, s, c)
+    m_f, m_o = _model_constants(scene, sigma_max, s)
+    inertia = m_o * scale**2 / 2.0
+    # axes of each coordinate in world (= object initial) frame, padded to 3-D
+    axes = np.zeros((D, 3))
+    coord_contact = np.repeat(np.arange(k), ncpc)
+    for i in range(k):
+        for j, name in enumerate(c.coords):
+            col = {"t": 0, "t1": 0, "t2": 1, "n": dim - 1}[name]
+            axes[i * ncpc + j, :dim] = frames[i][:, col]
+    d_ratio = (1 - s.solimp[0]) / s.solimp[0]
+    k_imp = 1.0 / (s.solimp[0] ** 2 * s.solref[0] ** 2 * s.solref[1] ** 2)
+    # steady penetration r = (1-d)/(d k) * a0 with a0 = f0_n / m_eff (docstring)
+    pen = d_ratio * f0[normal_idx] * (1 / m_f + 1 / m_o) / k_imp
+    centers = points - (s.finger_radius - pen)[:, None] * normals
+
+    c_lin, c_rot = _object_damping(sigma, m_o, inertia, scale, s)
+    lines = [
+        '<mujoco model="robustgrasp">',
+        '  <compiler angle="radian" autolimits="true"/>',
+        f'  <option timestep="{s.timestep:.17g}" gravity="0 0 0" cone="elliptic" '
+        f'impratio="{s.impratio:.17g}" noslip_iterations="{s.noslip_iterations}" solver="Newton" '
+        f'iterations="{s.iterations}" tolerance="{s.tolerance:.17g}" '
+        f'integrator="{s.integrator}"/>',
+        "  <asset>" + asset + "</asset>" if asset else "",
+        "  <worldbody>",
+        '    <body name="object" pos="0 0 0">',
+        f'      <inertial pos="0 0 0" mass="{m_o:.17g}" '
+        f'diaginertia="{_fmt([inertia, inertia, inertia])}"/>',
+    ]
+    if dim == 2:
+        lines += [
+            f'      <joint name="obj_x" type="slide" axis="1 0 0" damping="{c_lin:.17g}"/>',
+            f'      <joint name="obj_y" type="slide" axis="0 1 0" damping="{c_lin:.17g}"/>',
+            f'      <joint name="obj_th" type="hinge" axis="0 0 1" damping="{c_rot:.17g}"/>',
+        ]
+    else:
+        lines += [
+            f'      <joint name="obj" type="free" damping="{c_lin:.17g}"/>',
+        ]
+    lines += ["      " + geom, "    </body>"]
+    pos3 = np.zeros((k, 3))
+    pos3[:, :dim] = centers
+    for i in range(k):
+        lines.append(f'    <body name="finger{i}" pos="{_fmt(pos3[i])}">')
+        lines.append(
+            f'      <inertial pos="0 0 0" mass="{m_f:.17g}" '
+            f'diaginertia="{_fmt([m_f * 1e-4] * 3)}"/>'
+        )
+        for j in range(ncpc):
+            q = i * ncpc + j
+            damp = 2.0 * math.sqrt(sigma[q] * m_f)
+            lines.append(
+                f'      <joint name="f{i}_{c.coords[j]}" type="slide" axis="{_fmt(axes[q])}" '
+                f'stiffness="{sigma[q]:.17g}" springref="{f0[q] / sigma[q]:.17g}" '
+                f'damping="{damp:.17g}"/>'
+            )
+        lines.append(
+            f'      <geom name="finger{i}" type="sphere" size="{s.finger_radius:.17g}" '
+            'contype="0" conaffinity="0" rgba="0.9 0.4 0.3 1"/>'
+        )
+        lines.append("    </body>")
+    lines.append("  </worldbody>")
+    lines.append("  <contact>")
+    for i in range(k):
+        condim = 1 if c.model == "frictionless" else 3
+        lines.append(
+            f'    <pair geom1="finger{i}" geom2="object" condim="{condim}" '
+            f'friction="{_fmt([mu[i], mu[i], 0.0, 0.0, 0.0])}" solref="{_fmt(s.solref)}" '
+            f'solimp="{_fmt(s.solimp)}" margin="0"/>'
+        )
+    lines.append("  </contact>")
+    lines.append("  <actuator>")
+    if dim == 2:
+        for name in ("obj_x", "obj_y", "obj_th"):
+            lines.append(f'    <motor joint="{name}" gear="1"/>')
+    else:
+        for j in range(6):
+            g = np.zeros(6)
+            g[j] = 1.0
+            lines.append(f'    <motor joint="obj" gear="{_fmt(g)}"/>')
+    lines.append("  </actuator>")
+    lines.append("</mujoco>")
+    xml = "\n".join(line for line in lines if line)
+    layout = dict(
+        dim=dim,
+        k=k,
+        D=D,
+        obj_nq=3 if dim == 2 else 7,
+        obj_nv=3 if dim == 2 else 6,
+        axes=axes[:, :dim],
+        coord_contact=coord_contact,
+        normal_coord=normal_idx,
+        tangent_coord=tangent_idx,
+        finger_center=centers,
+        finger_mass=m_f,
+        object_mass=m_o,
+        object_inertia=inertia,
+        scale=scale,
+    )
+    return xml, layout
+
+
+def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimSettings()):
+    """Compile the grasp model and place the fingers at the steady penetration.
+
+    The fingers are moved along their normals (with ``mj_geomDistance``) until each sphere
+    penetrates the object by the steady-state depth; a finger that cannot reach the object within
+    half its radius means the contact point is not on the shape's boundary: ``ValueError``.
+
+    Returns:
+        ``(model, layout)``: an ``mujoco.MjModel`` and a :class:`_Layout` with the indices.
+    """
+    import mujoco
+
+    xml, lay = build_mjcf(scene, sigma, sigma_max, settings)
+    model = mujoco.MjModel.from_xml_string(xml)
+    c = scene.contacts
+    dim, k = lay["dim"], lay["k"]
+    ncpc = len(c.coords)
+    jid = np.array(
+        [
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"f{i}_{c.coords[j]}")
+            for i in range(k)
+            for j in range(ncpc)
+        ]
+    )
+    bid = np.array(
+        [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"finger{i}") for i in range(k)]
+    )
+    gobj = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    normals = np.asarray(c.normals, float)
+    centers = lay["finger_center"].copy()
+    points = np.asarray(c.points, float)
+    r = settings.finger_radius
+    target_pen = r - np.linalg.norm(points - centers, axis=1)  # the steady depth from build_mjcf
+    data = mujoco.MjData(model)
+    fromto = np.zeros(6)
+    for _ in range(3):  # Newton on the signed distance along n (linear for flat / round faces)
+        mujoco.mj_forward(model, data)
+        moved = False
+        for i in range(k):
+            g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"finger{i}")
+            dist = mujoco.mj_geomDistance(model, data, g, gobj, 0.5 * r, fromto)
+            if dist >= 0.5 * r:
+                raise ValueError(
+                    f"contacts: finger {i} at point {points[i]} does not reach the object within "
+                    f"{0.5 * r:.3g} m: the contact point is not on the shape's boundary"
+                )
+            err = dist + target_pen[i]  # want dist = -pen
+            if abs(err) > 1e-12:
+                moved = True
+                centers[i] += err * normals[i]
+                p3 = np.zeros(3)
+                p3[:dim] = centers[i]
+                model.body_pos[bid[i]] = p3
+        if not moved:
+            break
+    layout = _Layout(
+        dim=dim,
+        k=k,
+        D=lay["D"],
+        obj_nq=lay["obj_nq"],
+        obj_nv=lay["obj_nv"],
+        axes=lay["axes"],
+        coord_contact=lay["coord_contact"],
+        finger_qpos=np.asarray(model.jnt_qposadr[jid]),
+        finger_dof=np.asarray(model.jnt_dofadr[jid]),
+        finger_joint=jid,
+        finger_body=bid,
+        finger_center=centers,
+        normal_coord=np.asarray(lay["normal_coord"]),
+        tangent_coord=np.asarray(lay["tangent_coord"]),
+        finger_mass=lay["finger_mass"],
+        object_mass=lay["object_mass"],
+        object_inertia=lay["object_inertia"],
+        scale=lay["scale"],
+    )
+    return model, layout
+
+
+def set_stiffness(model, layout: _Layout, preload, sigma, settings: SimSettings = SimSettings()):
+    """Write stiffnesses sigma (D,) (and the matching spring references and dampings) in place."""
+    sigma = np.asarray(sigma, float)
+    f0 = np.asarray(preload, float)
+    model.jnt_stiffness[layout.finger_joint] = sigma
+    model.qpos_spring[layout.finger_qpos] = f0 / sigma
+    model.dof_damping[layout.finger_dof] = 2.0 * np.sqrt(sigma * layout.finger_mass)
+    c_lin, c_rot = _object_damping(
+        sigma, layout.object_mass, layout.object_inertia, layout.scale, settings
+    )
+    if layout.dim == 2:
+        model.dof_damping[:3] = [c_lin, c_lin, c_rot]
+    else:
+        model.dof_damping[:6] = [c_lin] * 3 + [c_rot] * 3

@@ -1,0 +1,573 @@
+"""``verify``: ramp every wrench of W onto the grasp under random stiffnesses and watch it hold.
+
+Each *case* is one stiffness draw sigma (D,) and one wrench w (r,). The simulation (both backends
+run the same model, :mod:`robustgrasp.sim._model`):
+
+1. settle ``settle_time`` with no load (the steady state of the preload; forces and poses are
+   measured from here, so the residual preload error of the initial placement cancels);
+2. ramp the wrench linearly from 0 to w over ``ramp_time`` (quasi-static: much slower than the
+   10-30 ms modes of the fingers and object);
+3. hold it for ``hold_time`` and read the steady state.
+
+Labels (DESIGN.md section 6): **broke** if some contact's normal spring force fell below
+``break_tol`` (1e-3 N) at any time after settling (a lost contact relaxes its spring to zero, so
+this also catches separation); else **slipped** if the tangential slip of material points (finger
+point vs. the object's material point at the contact) exceeds ``slip_tol`` (1e-5 m) at some contact;
+else **held**.
+
+The force check (Theorem 1): the steady force change Delta f = f(end) - f(settled), in the current
+contact frames (rotated with the object), must lie in the library's bound: the convex hull of
+``rg.polyhedral_bound(Gbar, w, stiffness_ratio=kappa)`` (the 2^D - 1 corner stiffness solutions
+for the draws' ratio kappa, or the C(D, r) basic solutions if D > 12). Membership is an LP (scipy
+HiGHS) that returns the infinity-norm distance from Delta f to the hull. Tolerance:
+``bound_rtol * max_n ||b_n||_inf + bound_atol`` with defaults 5 % and 1e-4 N. Why: the bound is
+*first order* (DESIGN.md section 6). The real steady state differs from
+-Sigma G^T (G Sigma G^T)^{-1} w by the preload's geometric stiffness (relative size
+f0 / (sigma |p|), reported as ``quasi_rigid_ratio``), by finite rotation (|theta| ~ 1e-3) and by the
+contact's own compliance (~1/250 of the springs'), each well under 1 % in the quasi-rigid regime;
+5 % leaves room for near-capacity cases, 1e-4 N is ~100x the spring-force resolution (creep).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+
+import numpy as np
+
+from ._model import Scene, SimSettings, build_model, set_stiffness
+
+__all__ = [
+    "VerifyReport",
+    "verify",
+    "sample_stiffness",
+    "hull_distance",
+    "HELD",
+    "SLIPPED",
+    "BROKE",
+]
+
+HELD, SLIPPED, BROKE = 0, 1, 2
+_LABELS = ("held", "slipped", "broke")
+
+
+def sample_stiffness(n, n_coords, stiffness, stiffness_ratio, seed=0) -> np.ndarray:
+    """n log-uniform stiffness draws in [s, kappa s]^D, shape (n, D) [N/m].
+
+    sigma_j = s * kappa^u_j, u_j ~ U(0, 1) independent: every ratio sigma_i / sigma_j lies within
+    kappa (Corollary 3.2's stiffness box).
+    """
+    kappa = float(stiffness_ratio)
+    if not (kappa >= 1.0) or math.isinf(kappa):
+        raise ValueError(
+            f"stiffness_ratio: draws need a finite ratio >= 1, got {stiffness_ratio} "
+            "(the physics cannot sample arbitrary stiffnesses; pass e.g. 10 or 1000)"
+        )
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(0.0, 1.0, size=(int(n), int(n_coords)))
+    return float(stiffness) * kappa**u
+
+
+def hull_distance(points, x) -> float:
+    """min over the convex hull of ``points`` (N, D) of ||y - x||_inf, by an LP (scipy HiGHS)."""
+    from scipy.optimize import linprog
+
+    P = np.asarray(points, float)
+    x = np.asarray(x, float)
+    N, D = P.shape
+    # variables (lambda (N), t); min t s.t. |P^T lambda - x| <= t, sum lambda = 1, lambda >= 0
+    c = np.zeros(N + 1)
+    c[-1] = 1.0
+    ones = np.ones((D, 1))
+    A_ub = np.block([[P.T, -ones], [-P.T, -ones]])
+    b_ub = np.concatenate([x, -x])
+    A_eq = np.concatenate([np.ones(N), [0.0]])[None, :]
+    res = linprog(
+        c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0], bounds=[(0, None)] * (N + 1),
+        method="highs",
+    )
+    if res.status != 0:  # pragma: no cover - the LP is always feasible and bounded
+        raise RuntimeError(f"hull_distance: LP failed: {res.message}")
+    return float(res.fun)
+
+
+# ---------------------------------------------------------------------------------- report
+@dataclasses.dataclass(frozen=True)
+class VerifyReport:
+    """The outcome of :func:`verify` over (stiffness draws S, wrenches M).
+
+    Attributes:
+        held: (S, M) bool, the case held (no slip, no break).
+        status: (S, M) int: 0 held, 1 slipped, 2 broke.
+        wrenches: (M, r) the wrenches tried [N, N m about the object origin].
+        is_vertex: (M,) True for vertices of W, False for random interior points.
+        sigmas: (S, D) the stiffness draws [N/m].
+        slip: (S, M, k) tangential slip of material points at each contact [m].
+        min_normal: (S, M, k) smallest normal spring force after settling [N].
+        forces: (S, M, D) steady contact forces at the end, current contact frames [N].
+        preload_forces: (S, M, D) the settled forces before loading [N] (~ the preload).
+        force_change: (S, M, D) forces - preload_forces.
+        predicted: (S, M, D) the quasi-rigid model's -Sigma G^T (G Sigma G^T)^{-1} w.
+        bound_distance: (S, M) inf-norm distance from force_change to the bound's hull [N].
+        bound_tol: (S, M) the tolerance used for in_bound [N].
+        in_bound: (S, M) bound_distance <= bound_tol.
+        residual_speed: (S, M) max |qvel| at the end (quasi-static check) [m/s, rad/s].
+        quasi_rigid_ratio: (S,) max f0 / (min sigma * L), L the object's size: << 1 is the
+            paper's regime.
+        stiffness_ratio: kappa of the draws; bound_ratio: kappa used for the bound (inf if D > 12).
+        backend: "mujoco" or "mjx"; settings: the SimSettings; timings: dict with compile_s,
+            run_s, cases_per_s, n_cases.
+    """
+
+    held: np.ndarray
+    status: np.ndarray
+    wrenches: np.ndarray
+    is_vertex: np.ndarray
+    sigmas: np.ndarray
+    slip: np.ndarray
+    min_normal: np.ndarray
+    forces: np.ndarray
+    preload_forces: np.ndarray
+    force_change: np.ndarray
+    predicted: np.ndarray
+    bound_distance: np.ndarray
+    bound_tol: np.ndarray
+    in_bound: np.ndarray
+    residual_speed: np.ndarray
+    quasi_rigid_ratio: np.ndarray
+    stiffness_ratio: float
+    bound_ratio: float
+    backend: str
+    settings: SimSettings
+    timings: dict
+
+    @property
+    def slipped(self) -> np.ndarray:
+        return self.status == SLIPPED
+
+    @property
+    def broke(self) -> np.ndarray:
+        return self.status == BROKE
+
+    @property
+    def all_held(self) -> bool:
+        return bool(np.all(self.held))
+
+    def labels(self) -> np.ndarray:
+        """(S, M) strings "held" / "slipped" / "broke"."""
+        return np.asarray(_LABELS)[self.status]
+
+    def summary_rows(self) -> list[dict]:
+        """One row per wrench: counts over the draws, max slip, bound agreement."""
+        rows = []
+        for j in range(self.wrenches.shape[0]):
+            st = self.status[:, j]
+            held_mask = st == HELD
+            rows.append(
+                dict(
+                    wrench=" ".join(f"{v:+.3g}" for v in self.wrenches[j]),
+                    kind="vertex" if self.is_vertex[j] else "interior",
+                    held=int(np.sum(st == HELD)),
+                    slipped=int(np.sum(st == SLIPPED)),
+                    broke=int(np.sum(st == BROKE)),
+                    max_slip=float(np.max(self.slip[:, j])),
+                    in_bound=f"{int(np.sum(self.in_bound[held_mask, j]))}/{int(held_mask.sum())}",
+                    max_bound_dist=float(np.max(self.bound_distance[:, j])),
+                )
+            )
+        return rows
+
+    def summary(self) -> str:
+        """A markdown table of :meth:`summary_rows` with a totals line."""
+        rows = self.summary_rows()
+        head = "| wrench | kind | held | slipped | broke | max slip [m] | in bound | max dist [N] |"
+        lines = [head, "|" + "---|" * 8]
+        for r in rows:
+            lines.append(
+                f"| {r['wrench']} | {r['kind']} | {r['held']} | {r['slipped']} | {r['broke']} | "
+                f"{r['max_slip']:.2e} | {r['in_bound']} | {r['max_bound_dist']:.2e} |"
+            )
+        n = self.status.size
+        t = self.timings
+        lines.append(
+            f"\n{int(self.held.sum())}/{n} cases held, {int(self.slipped.sum())} slipped, "
+            f"{int(self.broke.sum())} broke; force changes of held cases in the bound: "
+            f"{int(self.in_bound[self.held].sum())}/{int(self.held.sum())} "
+            f"(kappa = {self.bound_ratio:g}); backend {self.backend}, "
+            f"{t.get('cases_per_s', float('nan')):.1f} cases/s"
+        )
+        return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------- helpers
+def _wrench_vertices(W, r) -> np.ndarray:
+    if hasattr(W, "vertices") or hasattr(W, "require_vertices"):
+        V = W.require_vertices() if hasattr(W, "require_vertices") else W.vertices
+    else:
+        V = W
+    V = np.asarray(V, float)
+    if V.ndim == 1:
+        V = V[None, :]
+    if V.ndim != 2 or V.shape[1] != r:
+        raise ValueError(f"W: expected wrench vertices of shape (m, {r}), got {V.shape}")
+    return V
+
+
+def _rotation(q_obj, dim):
+    """Object rotation (d, d) from its qpos block."""
+    if dim == 2:
+        th = q_obj[2]
+        c, s = math.cos(th), math.sin(th)
+        return np.array([[c, -s], [s, c]])
+    w, x, y, z = q_obj[3:7] / np.linalg.norm(q_obj[3:7])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _forces(q, sigma, spring, layout, contacts):
+    """Contact forces (D,) from the finger springs, in the object's current contact frames."""
+    dim = layout.dim
+    fq = sigma * (spring - q[layout.finger_qpos])  # spring force along each finger axis
+    R = _rotation(q[: layout.obj_nq], dim)
+    F = np.zeros((layout.k, dim))
+    np.add.at(F, layout.coord_contact, fq[:, None] * layout.axes)
+    axes_now = layout.axes @ R.T  # coordinate directions rotated with the object
+    return np.sum(axes_now * F[layout.coord_contact], axis=1)
+
+
+def _slip(q, q0, layout, points, normals):
+    """(k,) tangential slip of the finger's material point relative to the object's [m]."""
+    dim = layout.dim
+    dq = q[layout.finger_qpos] - q0[layout.finger_qpos]
+    dx_f = np.zeros((layout.k, dim))
+    np.add.at(dx_f, layout.coord_contact, dq[:, None] * layout.axes)
+    R, R0 = _rotation(q[: layout.obj_nq], dim), _rotation(q0[: layout.obj_nq], dim)
+    x, x0 = q[:dim], q0[:dim]
+    dx_o = (x + points @ R.T) - (x0 + points @ R0.T)
+    rel = dx_f - dx_o
+    n_now = normals @ R.T
+    rel_t = rel - np.sum(rel * n_now, axis=1, keepdims=True) * n_now
+    return np.linalg.norm(rel_t, axis=1)
+
+
+# ---------------------------------------------------------------------------------- backends
+def _run_mujoco(models, base_data, wrenches_case, model_index, settings, layout, nthread, pbar):
+    """C MuJoCo, mujoco.rollout on threads. Returns q_settle, q_end, speed_end, min_normal."""
+    import mujoco
+    from mujoco import rollout
+
+    base = models[0]
+    nq, nv = base.nq, base.nv
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    nstate = mujoco.mj_stateSize(base, spec)
+    mujoco.mj_resetData(base, base_data)
+    x0 = np.empty(nstate)
+    mujoco.mj_getState(base, base_data, x0, spec)
+    prof = settings.load_profile()
+    n = len(wrenches_case)
+    out_qs = np.empty((n, nq))
+    out_qe = np.empty((n, nq))
+    out_v = np.empty(n)
+    out_fn = np.empty((n, layout.k))
+    datas = [mujoco.MjData(base) for _ in range(nthread)]
+    chunk = 128
+    i0 = settings.n_settle
+    ncoord = layout.normal_coord
+    qa = layout.finger_qpos[ncoord]
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        ms = [models[model_index[c]] for c in range(a, b)]
+        ctrl = wrenches_case[a:b, None, :] * prof[None, :, None]
+        state, _ = rollout.rollout(ms, datas, np.tile(x0, (b - a, 1)), ctrl)
+        qs = state[:, :, 1 : 1 + nq]
+        out_qs[a:b] = qs[:, i0 - 1]
+        out_qe[a:b] = qs[:, -1]
+        out_v[a:b] = np.max(np.abs(state[:, -1, 1 + nq : 1 + nq + nv]), axis=1)
+        for c in range(a, b):
+            m = models[model_index[c]]
+            fn = m.jnt_stiffness[layout.finger_joint[ncoord]] * (
+                m.qpos_spring[qa][None, :] - qs[c - a, i0:][:, qa]
+            )
+            out_fn[c] = fn.min(axis=0)
+        if pbar is not None:
+            pbar.update(b - a)
+    return out_qs, out_qe, out_v, out_fn, 0.0
+
+
+def _run_mjx(base_model, stiff, spring, damp, wrenches_case, settings, layout, chunk, pbar):
+    """MJX, jax.vmap over cases, float64, chunked. Returns as _run_mujoco plus compile time."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    with jax.enable_x64(True):
+        mx = mjx.put_model(base_model)
+        prof = jnp.asarray(settings.load_profile())
+        i0 = settings.n_settle
+        qa = jnp.asarray(layout.finger_qpos[layout.normal_coord])
+        ja = jnp.asarray(layout.finger_joint[layout.normal_coord])
+
+        def one(st, sp, dp, w):
+            m = mx.replace(jnt_stiffness=st, qpos_spring=sp, dof_damping=dp)
+            d = mjx.make_data(m)
+
+            def step(carry, s):
+                d, fmin = carry
+                d = mjx.step(m, d.replace(ctrl=w * s))
+                fn = m.jnt_stiffness[ja] * (m.qpos_spring[qa] - d.qpos[qa])
+                return (d, jnp.minimum(fmin, fn)), None
+
+            big = jnp.full(qa.shape, jnp.inf)
+            (d, _), _ = jax.lax.scan(step, (d, big), prof[:i0])
+            q_settle = d.qpos
+            (d, fmin), _ = jax.lax.scan(step, (d, big), prof[i0:])
+            return q_settle, d.qpos, jnp.max(jnp.abs(d.qvel)), fmin
+
+        run = jax.jit(jax.vmap(one))
+        n = len(wrenches_case)
+        chunk = max(1, min(chunk, n))
+        args = [np.asarray(x, float) for x in (stiff, spring, damp, wrenches_case)]
+
+        def pad(x, a, b):
+            y = x[a:b]
+            if b - a < chunk:
+                y = np.concatenate([y, np.repeat(y[-1:], chunk - (b - a), axis=0)])
+            return jnp.asarray(y)
+
+        t0 = time.perf_counter()
+        compiled = run.lower(*[pad(x, 0, chunk) for x in args]).compile()
+        compile_s = time.perf_counter() - t0
+        outs = [[], [], [], []]
+        for a in range(0, n, chunk):
+            b = min(n, a + chunk)
+            res = jax.block_until_ready(compiled(*[pad(x, a, b) for x in args]))
+            for lst, r in zip(outs, res, strict=True):
+                lst.append(np.asarray(r)[: b - a])
+            if pbar is not None:
+                pbar.update(b - a)
+    qs, qe, v, fn = (np.concatenate(o) for o in outs)
+    return qs, qe, v, fn, compile_s
+
+
+# ---------------------------------------------------------------------------------- verify
+def verify(
+    design,
+    W,
+    n_stiffness: int = 8,
+    stiffness_ratio: float = 10.0,
+    backend: str = "auto",
+    seed: int = 0,
+    preload_scale: float = 1.0,
+    n_interior: int = 4,
+    *,
+    stiffness: float | None = None,
+    sigmas=None,
+    wrenches=None,
+    settings: SimSettings = SimSettings(),
+    bound_rtol: float = 0.05,
+    bound_atol: float = 1e-4,
+    check_bound: bool = True,
+    chunk_size: int = 32,
+    nthread: int | None = None,
+    progress: bool = False,
+) -> VerifyReport:
+    """Simulate the grasp under every wrench of W and random contact stiffnesses.
+
+    Args:
+        design: a :class:`Scene`, a (contacts, preload, shape) tuple, or an object with
+            ``.contacts``, ``.preload`` (D,) and ``.shape`` (a synthesis ``GraspDesign``).
+        W: the wrench set: ``rg.WrenchSet`` (its vertices are used) or vertices (m, r).
+        n_stiffness: number of stiffness draws S.
+        stiffness_ratio: kappa; draws are log-uniform in [s, kappa s]^D (finite).
+        backend: "mujoco" (C MuJoCo, ``mujoco.rollout`` on ``nthread`` threads), "mjx"
+            (``jax.vmap``, float64, chunks of ``chunk_size``) or "auto" (MJX on GPU / TPU, else C).
+        seed: seeds the stiffness draws and the interior wrenches.
+        preload_scale: the preload simulated is ``preload_scale * design.preload``.
+        n_interior: random interior wrenches (Dirichlet mixtures of the vertices) added to them.
+        stiffness: base stiffness s [N/m]; default: quasi-rigid, max|f0| / (s L) = 1e-3 with L
+            the object's size (and at least the wrench's force scale over 1e-3 L).
+        sigmas: explicit (S, D) stiffness draws (overrides n_stiffness / stiffness); each row's
+            ratio must be within ``stiffness_ratio``.
+        wrenches: explicit (M, r) wrenches (overrides W's vertices and n_interior; all are
+            reported as vertices).
+        settings: :class:`SimSettings` (time step, phases, contact parameters, slip / break tol).
+        bound_rtol, bound_atol: tolerance of the bound check (module docstring).
+        check_bound: run the LP check (else in_bound is all True and distances 0).
+        chunk_size: MJX batch per call; batches >= 128 hung XLA's CPU thread pool here.
+        nthread: C MuJoCo threads (default os.cpu_count()).
+        progress: show a tqdm progress bar.
+
+    Returns:
+        :class:`VerifyReport`.
+    """
+    import robustgrasp as rg
+
+    scene = Scene.from_design(design)
+    c = scene.contacts
+    D, r, k = c.n_coords, c.wrench_dim, c.k
+    f0 = float(preload_scale) * np.asarray(scene.preload, float)
+    if f0.shape != (D,):
+        raise ValueError(f"design: preload must have shape ({D},), got {f0.shape}")
+    G = np.asarray(rg.grasp_matrix(c), float)
+    if np.linalg.norm(G @ f0) > 1e-6 * max(1.0, np.linalg.norm(f0)):
+        raise ValueError(
+            f"design: the preload is not an equilibrium, |Gbar f0| = {np.linalg.norm(G @ f0):.3g}"
+        )
+    if backend == "auto":
+        import jax
+
+        backend = "mjx" if jax.default_backend() in ("gpu", "tpu", "cuda", "rocm") else "mujoco"
+    if backend not in ("mujoco", "mjx"):
+        raise ValueError(f"backend: expected 'auto', 'mujoco' or 'mjx', got {backend!r}")
+    if settings.object_geom == "auto":
+        # MJX's ellipsoid collision is too coarse for micron-level contact (see _model._mesh_xml)
+        settings = dataclasses.replace(
+            settings, object_geom="mesh" if backend == "mjx" else "primitive"
+        )
+    rng = np.random.default_rng(seed)
+
+    # wrenches: vertices of W, then interior points
+    if wrenches is not None:
+        ws = np.asarray(wrenches, float).reshape(-1, r)
+        is_vertex = np.ones(len(ws), bool)
+    else:
+        V = _wrench_vertices(W, r)
+        n_int = int(n_interior) if len(V) > 1 else 0
+        lam = rng.dirichlet(np.ones(len(V)), size=n_int) if n_int else np.zeros((0, len(V)))
+        ws = np.concatenate([V, lam @ V])
+        is_vertex = np.r_[np.ones(len(V), bool), np.zeros(n_int, bool)]
+
+    # stiffness draws
+    pts = np.asarray(c.points, float)
+    kappa = float(stiffness_ratio)
+    if sigmas is not None:
+        sig = np.asarray(sigmas, float).reshape(-1, D)
+        if np.any(sig <= 0):
+            raise ValueError("sigmas: stiffnesses must be > 0")
+        ratios = sig.max(1) / sig.min(1)
+        if np.any(ratios > kappa * (1 + 1e-9)):
+            raise ValueError(
+                f"sigmas: a draw has ratio {ratios.max():.4g} > stiffness_ratio {kappa:g}"
+            )
+    else:
+        if stiffness is None:
+            L = max(float(np.max(np.linalg.norm(pts, axis=1))), 1e-3)
+            fscale = max(float(np.max(np.abs(f0))), float(np.max(np.abs(ws[:, : c.dim]))))
+            stiffness = fscale / (1e-3 * L)
+        sig = sample_stiffness(n_stiffness, D, stiffness, kappa, seed=rng.integers(2**31))
+    S, M = len(sig), len(ws)
+
+    model, layout = build_model(Scene(c, f0, scene.shape), sig[0], sig.max(), settings)
+    models = []
+    for s in range(S):
+        m = model if s == 0 else _copy_model(model)
+        set_stiffness(m, layout, f0, sig[s], settings)
+        models.append(m)
+    if S > 0:
+        set_stiffness(models[0], layout, f0, sig[0], settings)
+    case_draw = np.repeat(np.arange(S), M)
+    case_w = np.tile(ws, (S, 1))
+    n_cases = S * M
+
+    pbar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        pbar = tqdm(total=n_cases, desc=f"verify ({backend})", unit="case")
+    t0 = time.perf_counter()
+    try:
+        if backend == "mujoco":
+            import mujoco
+
+            nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
+            qs, qe, v, fn, compile_s = _run_mujoco(
+                models, mujoco.MjData(model), case_w, case_draw, settings, layout, nthread, pbar
+            )
+        else:
+            stiff = np.stack([models[i].jnt_stiffness for i in case_draw])
+            spring = np.stack([models[i].qpos_spring for i in case_draw])
+            damp = np.stack([models[i].dof_damping for i in case_draw])
+            qs, qe, v, fn, compile_s = _run_mjx(
+                model, stiff, spring, damp, case_w, settings, layout, chunk_size, pbar
+            )
+    finally:
+        if pbar is not None:
+            pbar.close()
+    run_s = time.perf_counter() - t0 - compile_s
+
+    # post-processing (numpy, per case)
+    normals = np.asarray(c.normals, float)
+    forces = np.empty((n_cases, D))
+    pre = np.empty((n_cases, D))
+    slip = np.empty((n_cases, k))
+    for i in range(n_cases):
+        m = models[case_draw[i]]
+        sp = m.qpos_spring[layout.finger_qpos]
+        sg = sig[case_draw[i]]
+        forces[i] = _forces(qe[i], sg, sp, layout, c)
+        pre[i] = _forces(qs[i], sg, sp, layout, c)
+        slip[i] = _slip(qe[i], qs[i], layout, pts, normals)
+    dF = forces - pre
+    status = np.full(n_cases, HELD)
+    status[np.any(slip > settings.slip_tol, axis=1)] = SLIPPED
+    status[np.any(fn < settings.break_tol, axis=1)] = BROKE
+    predicted = np.asarray(rg.stiffness_solution(G, case_w, sig[case_draw]))
+
+    bound_ratio = kappa if D <= 12 else math.inf
+    dist = np.zeros(n_cases)
+    tol = np.zeros(n_cases)
+    if check_bound:
+        bnd = rg.polyhedral_bound(G, ws, stiffness_ratio=bound_ratio)
+        P = np.asarray(bnd.points)
+        valid = np.asarray(bnd.valid)
+        for i in range(n_cases):
+            j = i % M
+            Pj = P[j][valid[j]]
+            tol[i] = bound_rtol * float(np.max(np.abs(Pj))) + bound_atol
+            dist[i] = hull_distance(Pj, dF[i])
+    in_bound = dist <= tol
+
+    L = max(float(np.max(np.linalg.norm(pts, axis=1))), 1e-3)
+    qr = float(np.max(np.abs(f0))) / (sig.min(axis=1) * L)
+    shp2 = (S, M)
+    return VerifyReport(
+        held=(status == HELD).reshape(shp2),
+        status=status.reshape(shp2),
+        wrenches=ws,
+        is_vertex=is_vertex,
+        sigmas=sig,
+        slip=slip.reshape(S, M, k),
+        min_normal=fn.reshape(S, M, k),
+        forces=forces.reshape(S, M, D),
+        preload_forces=pre.reshape(S, M, D),
+        force_change=dF.reshape(S, M, D),
+        predicted=predicted.reshape(S, M, D),
+        bound_distance=dist.reshape(shp2),
+        bound_tol=tol.reshape(shp2),
+        in_bound=in_bound.reshape(shp2),
+        residual_speed=v.reshape(shp2),
+        quasi_rigid_ratio=qr,
+        stiffness_ratio=kappa,
+        bound_ratio=bound_ratio,
+        backend=backend,
+        settings=settings,
+        timings=dict(
+            compile_s=compile_s,
+            run_s=run_s,
+            n_cases=n_cases,
+            cases_per_s=n_cases / max(run_s, 1e-12),
+        ),
+    )
+
+
+def _copy_model(model):
+    import copy
+
+    return copy.copy(model)
