@@ -231,6 +231,12 @@ def test_bad_input():
         rg.task_wrench_quality(c, np.zeros((2, 6)))
     with pytest.raises(ValueError, match="length_scale"):
         rg.epsilon_metric(c, length_scale=0.0)
+    # a 6-D L-inf Minkowski sum too large for qhull is refused up front (41^3 points)
+    s3 = rg.Contacts.spatial(
+        [[-1, 0, 0], [1, 0, 0], [0, 1, 0]], [[1, 0, 0], [-1, 0, 0], [0, -1, 0]], mu=0.5
+    )
+    with pytest.raises(ValueError, match="Minkowski"):
+        rg.epsilon_metric(s3, "linf", n_facets=40)
 
 
 # ----------------------------------------------------------------------------- quality

@@ -60,6 +60,9 @@ __all__ = [
     "task_wrench_quality",
 ]
 
+#: largest point set handed to qhull for the L-inf Minkowski sum (6-D hulls of ~6000 points
+#: already take ~10 s and have ~4e5 facets)
+_MAX_MINKOWSKI = 10_000
 #: pyramid sizes tried by force_closure(cone="coulomb") before giving up (status "undecided")
 _COULOMB_FACETS = (8, 32, 128, 512, 2048)
 
@@ -385,6 +388,11 @@ def wrench_set(
     full = _rank(w, 1e-9) == r
     for wi in w:
         opts = np.vstack([np.zeros((1, r)), wi])
+        if acc.shape[0] * opts.shape[0] > _MAX_MINKOWSKI:
+            raise ValueError(
+                f"norm: the L-inf Minkowski sum needs a hull of {acc.shape[0] * opts.shape[0]} "
+                f"points in {r}-D (limit {_MAX_MINKOWSKI}); use norm='l1' or fewer n_facets"
+            )
         acc = (acc[:, None, :] + opts[None, :, :]).reshape(-1, r)
         if full and _rank(acc, 1e-9) == r:
             acc = _hull_vertices(acc)
@@ -409,6 +417,11 @@ def epsilon_metric(
 
     Returns:
         epsilon in newtons (for unit normal forces).
+
+    Cost: exact facet enumeration (qhull). "l1" is cheap (a hull of k m + 1 points). "linf" is a
+    Minkowski sum whose facet count explodes in 6-D: measured here, spatial k = 4 with p = 8
+    takes ~15 s (4e5 facets), k = 5 with p = 4 ~6 s; inputs needing more than 10 000 hull
+    points raise ValueError. Planar grasps are milliseconds either way.
     """
     contacts = _check_contacts(contacts)
     pts = wrench_set(contacts, norm, n_facets, length_scale)
