@@ -94,7 +94,7 @@ class SimSettings:
     timestep: float = 1e-3
     settle_time: float = 0.05
     ramp_time: float = 0.30
-    hold_time: float = 0.15
+    hold_time: float = 0.30
     finger_radius: float = 3e-3
     finger_mass_factor: float = 2.0
     object_mass: float | None = None

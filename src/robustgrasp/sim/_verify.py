@@ -307,7 +307,8 @@ def _run_mjx(base_model, stiff, spring, damp, wrenches_case, settings, layout, c
     import jax.numpy as jnp
     from mujoco import mjx
 
-    with jax.enable_x64(True):
+    # MJX needs float64 (float32 exploded, DESIGN.md section 6) and broadcasts implicitly
+    with jax.enable_x64(True), jax.numpy_rank_promotion("allow"):
         mx = mjx.put_model(base_model)
         prof = jnp.asarray(settings.load_profile())
         i0 = settings.n_settle
@@ -518,7 +519,11 @@ def verify(
     status = np.full(n_cases, HELD)
     status[np.any(slip > settings.slip_tol, axis=1)] = SLIPPED
     status[np.any(fn < settings.break_tol, axis=1)] = BROKE
-    predicted = np.asarray(rg.stiffness_solution(G, case_w, sig[case_draw]))
+    # F1, in numpy (no JAX compile): -Sigma G^T (G Sigma G^T)^{-1} w per case
+    SGt = sig[case_draw][:, :, None] * G.T[None]
+    predicted = -np.einsum(
+        "cdr,cr->cd", SGt, np.linalg.solve(np.einsum("rd,cdq->crq", G, SGt), case_w[:, :, None])[:, :, 0]
+    )
 
     bound_ratio = kappa if D <= 12 else math.inf
     dist = np.zeros(n_cases)
