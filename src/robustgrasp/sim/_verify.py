@@ -521,9 +521,8 @@ def verify(
     status[np.any(fn < settings.break_tol, axis=1)] = BROKE
     # F1, in numpy (no JAX compile): -Sigma G^T (G Sigma G^T)^{-1} w per case
     SGt = sig[case_draw][:, :, None] * G.T[None]
-    predicted = -np.einsum(
-        "cdr,cr->cd", SGt, np.linalg.solve(np.einsum("rd,cdq->crq", G, SGt), case_w[:, :, None])[:, :, 0]
-    )
+    y = np.linalg.solve(np.einsum("rd,cdq->crq", G, SGt), case_w[:, :, None])[:, :, 0]
+    predicted = -np.einsum("cdr,cr->cd", SGt, y)
 
     bound_ratio = kappa if D <= 12 else math.inf
     dist = np.zeros(n_cases)
