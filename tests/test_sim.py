@@ -263,3 +263,28 @@ def test_mujoco_and_mjx_agree():
     held = rc.held
     np.testing.assert_allclose(rj.force_change[held], rc.force_change[held], atol=5e-3)
     np.testing.assert_allclose(rj.forces[held], rc.forces[held], atol=5e-3)
+
+
+def test_cli_verify_main(tmp_path, capsys):
+    """``robustgrasp verify design.json`` end to end on Example 6 (certified preload: exit 0)."""
+    from robustgrasp.sim._cli import verify_main
+
+    c, _ = example1_contacts()
+    f0 = chord_preload(c, 8.0)
+    design = dict(
+        dim=2, model="point", points=np.asarray(c.points).tolist(),
+        normals=np.asarray(c.normals).tolist(), mu=1.5, preload=f0.tolist(),
+        shape={"type": "Ellipse", "a": A, "b": B},
+        wrench_vertices=[[0.0, 0.0, 0.01], [0.0, 0.0, 0.03]],
+    )
+    path = tmp_path / "design.json"
+    path.write_text(__import__("json").dumps(design))
+    out_json = tmp_path / "out.json"
+    code = verify_main(
+        [str(path), "--n-stiffness", "1", "--n-interior", "0", "--no-progress", "--backend",
+         "mujoco", "--json-out", str(out_json)]
+    )
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "| wrench |" in text and "2/2 cases held" in text
+    assert __import__("json").loads(out_json.read_text())["labels"] == [["held", "held"]]
