@@ -1,0 +1,78 @@
+"""Simulated grasp cases per second: MJX on CPU (jax.vmap) vs C MuJoCo (mujoco.rollout, threads).
+
+One run of the same cases on both backends (Example 1's ellipse, two fingers, the same convex
+mesh model so that both collide the same geometry), compile time reported apart from the run.
+Run on purpose: ``python benchmarks/bench_sim.py [n_cases]``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+import numpy as np
+
+
+def _scene():
+    import robustgrasp as rg
+    from robustgrasp import shapes
+
+    a, b = 0.05, 0.025
+    t = 1.0 / math.hypot(a, b)
+    x0, y0 = a * a * t, b * b * t
+    pts = np.array([[-x0, y0], [-x0, -y0]])
+    nrm = np.array([[1.0, -1.0], [1.0, 1.0]]) / math.sqrt(2.0)
+    c = rg.Contacts.planar(pts, nrm, mu=1.5)
+    E = np.asarray(rg.null_space(rg.grasp_matrix(c)))[:, 0]
+    return c, E * 8.0 / E[1], shapes.Ellipse(a, b)
+
+
+def main(n_cases: int = 64, chunk_size: int = 32, print_table: bool = True) -> list[dict]:
+    """Time both backends on ``n_cases`` cases (n_cases / 4 stiffness draws x 4 torques).
+
+    Returns:
+        rows: dicts with backend, cases, compile_s, run_s, cases_per_s, steps_per_s, held.
+    """
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from robustgrasp import sim
+
+    c, f0, shape = _scene()
+    n_w = 4
+    n_s = max(1, n_cases // n_w)
+    ws = np.c_[np.zeros((n_w, 2)), np.linspace(0.01, 0.03, n_w)]
+    settings = sim.SimSettings(object_geom="mesh", mesh_points=48)
+    rows = []
+    for backend in ("mujoco", "mjx"):
+        rep = sim.verify(
+            (c, f0, shape), None, wrenches=ws, n_stiffness=n_s, stiffness_ratio=10.0,
+            backend=backend, settings=settings, check_bound=False, chunk_size=chunk_size,
+        )
+        t = rep.timings
+        rows.append(
+            dict(
+                backend=backend if backend == "mjx" else f"mujoco ({os.cpu_count()} threads)",
+                cases=t["n_cases"],
+                compile_s=t["compile_s"],
+                run_s=t["run_s"],
+                cases_per_s=t["cases_per_s"],
+                steps_per_s=t["cases_per_s"] * settings.n_steps,
+                held=int(rep.held.sum()),
+            )
+        )
+    if print_table:
+        print(f"{settings.n_steps} steps per case (dt {settings.timestep:g} s), mesh object\n")
+        print("| backend | cases | compile [s] | run [s] | cases/s | steps/s | held |")
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(
+                f"| {r['backend']} | {r['cases']} | {r['compile_s']:.1f} | {r['run_s']:.2f} | "
+                f"{r['cases_per_s']:.1f} | {r['steps_per_s']:.3g} | {r['held']} |"
+            )
+    return rows
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 64)
