@@ -48,11 +48,21 @@ from ._robust import min_preload as min_preload
 from ._robust import robust_constraints as robust_constraints
 from ._robust import robust_margin as robust_margin
 from ._robust import smooth_robust_margin as smooth_robust_margin
+from ._synthesis import Constraints as Constraints
+from ._synthesis import GraspDesign as GraspDesign
+from ._synthesis import grasp_preload as grasp_preload
+from ._synthesis import required_preload as required_preload
+from ._synthesis import synthesize as synthesize
 from ._wrenches import WrenchSet as WrenchSet
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Constraints",
+    "GraspDesign",
+    "grasp_preload",
+    "required_preload",
+    "synthesize",
     "Bound",
     "Certificate",
     "certify",
