@@ -84,6 +84,13 @@ _AREA_GRID = (128, 64)  # (u1, v2) cells of the area-sampling table of spatial s
 _static = dict(static=True)
 
 
+@jax.jit
+def _boundary_batch(shape, params):
+    # one compiled batch evaluator, keyed by the shape's pytree structure (sample_boundary is
+    # called eagerly for plots; op-by-op dispatch of the vmapped boundary is ~100x slower)
+    return jax.vmap(shape.boundary)(params)
+
+
 def _set(obj, **fields):
     for name, value in fields.items():
         object.__setattr__(obj, name, value)
@@ -164,7 +171,7 @@ class _Planar:
     def sample_boundary(self, n: int) -> jax.Array:
         """(n, 2) points at s = i / n, ordered counter-clockwise (equal arc-length spacing)."""
         s = jnp.arange(n, dtype=default_float()) / n
-        return jax.vmap(self.boundary)(s)[0]
+        return _boundary_batch(self, s)[0]
 
     def random_params(self, key, k: int) -> jax.Array:
         """(k,) parameters uniform in [0, 1), i.e. uniform in arc length (exactly)."""
@@ -770,7 +777,7 @@ class _Spatial:
         u2 = np.arccos(1 - 2 * i / n) / np.pi
         u1 = np.mod(i * (3 - np.sqrt(5)) / 2, 1.0)  # golden angle / (2 pi)
         u = jnp.asarray(np.stack([u1, u2], -1), default_float())
-        return jax.vmap(self.boundary)(u)[0]
+        return _boundary_batch(self, u)[0]
 
     def random_params(self, key, k: int) -> jax.Array:
         """(k, 2) parameters approximately uniform in surface *area*.
