@@ -18,9 +18,12 @@ Planar shapes (``dim = 2``, ``param_dim = 1``)
       spline, and the map s -> t(s) = s + g(s) is stored as a *periodic C^2 cubic spline* of the
       periodic part g on M uniform knots. M is doubled (256 ... 65536) until the measured
       relative speed error max_s ||dp/ds| / perimeter - 1| is below 1e-7; the achieved value is
-      the static field ``arc_length_error`` (typically 1e-9 .. 1e-8; positions are then off
-      arc length by at most ``arc_length_error * perimeter``). The *normal* does not depend on
-      this table's accuracy: it is J p'(t)/|p'(t)| of the exact native curve at t(s).
+      the static field ``arc_length_error`` (measured 2e-8 .. 8e-8 with M = 1024 .. 4096 for
+      the ellipse 2 x 1, superellipses n = 4, 10, a Fourier star and a 64-sample spline; a very
+      eccentric curve may stop at M = 65536 above the target: Ellipse(1, 0.05) gives 6e-7).
+      Positions are off exact arc length by at most ``arc_length_error * perimeter``. The
+      *normal* does not depend on this table's accuracy: it is J p'(t)/|p'(t)| of the exact
+      native curve at t(s).
     * :class:`Polygon` is exactly arc-length (edges and circular arcs).
 
 Spatial shapes (``dim = 3``, ``param_dim = 2``)
@@ -508,8 +511,9 @@ def from_points(points) -> SplineCurve:
             dropped. s = 0 is the first sample.
 
     Returns:
-        A :class:`SplineCurve`. 64 samples of an ellipse with axes 2 x 1 give the ellipse to
-        ~1e-5 in position and ~1e-7 in perimeter (measured in tests).
+        A :class:`SplineCurve`. 64 samples (equal angle steps) of the ellipse with semi-axes
+        2 x 1 reproduce it to 3.7e-6 in position, 6e-9 in the normal's cosine and 2.6e-7 in
+        perimeter (measured; the tests assert 1e-3).
     """
     try:
         P = np.asarray(points, np.float64)
