@@ -103,7 +103,7 @@ def _lp_vertex(c, A, b):
     xb = x[best]
     feasible = feas[best]
     # dual certificate of the chosen basis: A_S^T y = c, y >= 0
-    A_S = A[S[best]]
+    A_S = A[jnp.asarray(S)[best]]
     y, ok_y = _solve_basis(A_S.T, c)
     optimal = feasible & ok_y & jnp.all(y >= -tol * (jnp.linalg.norm(c) + 1.0))
     return LPSolution(xb, jnp.where(feasible, xb @ c, jnp.inf), feasible, optimal)
@@ -115,22 +115,35 @@ def _lp_ipm(c, A, b, max_iter=60):
     L, n = A.shape
     sg = jax.lax.stop_gradient
     Q = jnp.zeros((n, n), A.dtype)
-    out = qpax.solve_qp(
-        Q, sg(c), jnp.zeros((0, n), A.dtype), jnp.zeros((0,), A.dtype), -sg(A), -sg(b),
-        solver_tol=1e-9 if A.dtype == jnp.float64 else 1e-5, max_iter=max_iter,
+    with jax.numpy_rank_promotion("allow"):  # qpax broadcasts implicitly inside
+        out = qpax.solve_qp(
+            Q, sg(c), jnp.zeros((0, n), A.dtype), jnp.zeros((0,), A.dtype), -sg(A), -sg(b),
+            solver_tol=1e-9 if A.dtype == jnp.float64 else 1e-5, max_iter=max_iter,
+        )
+    x_ipm, z = out[0], out[2]
+    tol = _feas_tol(A.dtype)
+    # certificate of the interior point itself: primal feasible, dual feasible (z >= 0,
+    # A^T z = c) and a small duality gap c.x - b.z
+    gap_tol = 1e-7 if A.dtype == jnp.float64 else 1e-3
+    cnorm = jnp.linalg.norm(c) + 1.0
+    ipm_ok = (
+        (_violation(A, b, x_ipm) <= 1e3 * tol)
+        & jnp.all(z >= -gap_tol * cnorm)
+        & (jnp.linalg.norm(A.T @ z - c) <= gap_tol * cnorm)
+        & (jnp.abs(c @ x_ipm - b @ z) <= gap_tol * (jnp.abs(c @ x_ipm) + 1.0))
     )
-    x_ipm = out[0]
     # polish: the n constraints with the smallest normalised slack form the candidate basis
     slack = (sg(A) @ x_ipm - sg(b)) / (jnp.linalg.norm(sg(A), axis=-1) + jnp.finfo(A.dtype).tiny)
     act = jnp.argsort(slack)[:n]
     x, ok = _solve_basis(A[act], b[act])
-    tol = _feas_tol(A.dtype)
     feasible = ok & (_violation(A, b, x) <= tol)
     y, ok_y = _solve_basis(A[act].T, c)
-    optimal = feasible & ok_y & jnp.all(y >= -tol * (jnp.linalg.norm(c) + 1.0))
-    # If the polish fails the IPM point is kept but not called optimal (per-instance flag).
-    x = jnp.where(optimal, x, x_ipm)
-    feasible = jnp.where(optimal, True, _violation(A, b, x_ipm) <= 1e3 * tol)
+    polished = feasible & ok_y & jnp.all(y >= -tol * cnorm)
+    # The polished vertex carries exact gradients; otherwise the certified IPM point is used
+    # (gradients then flow only through the active rows' right-hand sides, see below).
+    x = jnp.where(polished, x, x_ipm)
+    optimal = polished | ipm_ok
+    feasible = polished | (_violation(A, b, x_ipm) <= 1e3 * tol)
     return LPSolution(x, jnp.where(feasible, x @ c, jnp.inf), feasible, optimal)
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 
 import jax
@@ -358,29 +359,58 @@ def min_preload(
     if not (isinstance(facets, int) and facets >= 3):
         raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
     spatial_exact = contacts.dim == 3 and cone == "exact" and contacts.model != "frictionless"
-    Gbar, A, valid, had = _bound_maps(contacts, stiffness_ratio)
-    rank_ok = jnp.any(valid) if math.isinf(float(stiffness_ratio)) else jnp.all(valid)
+    kappa = _check_ratio_value(stiffness_ratio)
+    if direction is not None:
+        d = _check_direction(contacts, direction)
+        if spatial_exact:
+            raise ValueError("direction: along a direction, use cone='pyramid' for spatial contacts")
+        return _scale_along_jit(contacts, wrenches, d, kappa, include_unloaded, facets)
+    return _min_preload_jit(
+        contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
+        int(cut_rounds),
+    )
+
+
+def _check_ratio_value(stiffness_ratio) -> float:
+    from ._bound import _check_ratio
+
+    return _check_ratio(stiffness_ratio)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6, 7, 8))
+def _min_preload_jit(
+    contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
+    cut_rounds,
+):
+    Gbar, A, valid, had = _bound_maps(contacts, kappa)
+    rank_ok = jnp.any(valid) if math.isinf(kappa) else jnp.all(valid)
     C, owner = _cone_rows(
         contacts, "exact" if spatial_exact else "pyramid", facets, _needs_normal_rows(contacts)
     )
     c = _row_offsets(A, valid, C, wrenches, include_unloaded)
-    D = contacts.n_coords
     ni = contacts.normal_index
     dtype = Gbar.dtype
-
-    if direction is not None:
-        d = _check_direction(contacts, direction)
-        return _scale_along(contacts, A, valid, wrenches, C, c, d, include_unloaded, rank_ok)
-
     E = _null_basis(Gbar, had)
     if spatial_exact:
-        # start from the circumscribed square: |t1|, |t2| <= mu f^n (valid cuts of the cone)
+        # Cutting planes, static shapes: start from the circumscribed square |t1|, |t2| <= mu f^n
+        # (valid cuts of the Coulomb cone); each round adds, per contact, the supporting plane of
+        # the cone at the worst bound force. Empty slots hold the trivial row 0 >= -1.
         C0, c0 = _cuts_initial(contacts, A, valid, wrenches, include_unloaded)
-        C, c = jnp.concatenate([C, C0]), jnp.concatenate([c, c0])
-        for _ in range(cut_rounds):
+        k, D = contacts.k, contacts.n_coords
+        n_base = C.shape[0] + C0.shape[0]
+        C = jnp.concatenate([C, C0, jnp.zeros((k * cut_rounds, D), dtype)])
+        c = jnp.concatenate([c, c0, -jnp.ones(k * cut_rounds, dtype)])
+        def one_round(rnd, Cc):
+            C, c = Cc
             sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype)
+            f = jnp.where(sol.feasible, f, 0.0)
             Cn, cn = _cuts_at(contacts, A, valid, wrenches, include_unloaded, f)
-            C, c = jnp.concatenate([C, Cn]), jnp.concatenate([c, cn])
+            start = n_base + rnd * k
+            C = jax.lax.dynamic_update_slice(C, Cn, (start, 0))
+            c = jax.lax.dynamic_update_slice(c, cn, (start,))
+            return C, c
+
+        C, c = jax.lax.fori_loop(0, cut_rounds, one_round, (C, c))
     sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype)
     viol = _exact_violation(contacts, A, valid, wrenches, include_unloaded, f, C, c, spatial_exact)
     tol_viol = 1e-6 if dtype == jnp.float64 else 1e-3
@@ -422,11 +452,13 @@ def _solve_preload_lp(C, c, E, ni, objective, method, dtype):
     return sol, E @ sol.x[:m]
 
 
-def _scale_along(contacts, A, valid, W, C, c, d, include_unloaded, rank_ok):
+@functools.partial(jax.jit, static_argnums=(3, 4, 5))
+def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets):
     """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over rows with (C d)_l > 0."""
-    spatial_exact = contacts.dim == 3 and contacts.model != "frictionless"
-    if spatial_exact:
-        raise ValueError("direction: along a direction, use cone='pyramid' for spatial contacts")
+    _, A, valid, _ = _bound_maps(contacts, kappa)
+    rank_ok = jnp.any(valid) if math.isinf(kappa) else jnp.all(valid)
+    C, _ = _cone_rows(contacts, "pyramid", facets, _needs_normal_rows(contacts))
+    c = _row_offsets(A, valid, C, W, include_unloaded)
     Cd = C @ d
     scale = jnp.abs(c) + jnp.linalg.norm(C, axis=-1) * jnp.linalg.norm(d)
     pos = Cd > 1e-12 * scale
@@ -470,14 +502,14 @@ def _cuts_initial(contacts, A, valid, W, include_unloaded):
 def _worst_points(contacts, A, valid, W, include_unloaded, f):
     """Per contact, the bound force f + b maximising ||f^t|| - mu f^n (polytope W)."""
     V = W.require_vertices()
-    pts = f + jnp.einsum("ndr,jr->jnd", A, V).reshape(-1, contacts.n_coords)  # (mN, D)
+    pts = f[None, :] + jnp.einsum("ndr,jr->jnd", A, V).reshape(-1, contacts.n_coords)  # (mN, D)
     vmask = jnp.tile(valid, V.shape[0])
     if include_unloaded:
         pts = jnp.concatenate([pts, f[None]])
         vmask = jnp.concatenate([vmask, jnp.ones(1, bool)])
     ti, ni = contacts.tangent_index, contacts.normal_index
     ft = pts[:, ti]  # (P, k, 2)
-    g = jnp.linalg.norm(ft, axis=-1) - contacts.mu * pts[:, ni]  # (P, k)
+    g = jnp.linalg.norm(ft, axis=-1) - contacts.mu[None, :] * pts[:, ni]  # (P, k)
     g = jnp.where(vmask[:, None], g, -jnp.inf)
     return ft, g
 
@@ -518,17 +550,17 @@ def _slacks(contacts, preload, W, stiffness_ratio, include_unloaded, cone, facet
         c = _row_offsets(A, valid, C, W, include_unloaded)
         return C @ f0 - c, scale
     V = W.vertices
-    pts = f0 + jnp.einsum("ndr,jr->jnd", A, V).reshape(-1, contacts.n_coords)
+    pts = f0[None, :] + jnp.einsum("ndr,jr->jnd", A, V).reshape(-1, contacts.n_coords)
     vmask = jnp.tile(valid, V.shape[0])
     if include_unloaded:
         pts = jnp.concatenate([pts, f0[None]])
         vmask = jnp.concatenate([vmask, jnp.ones(1, bool)])
     ti, ni = contacts.tangent_index, contacts.normal_index
     fn = pts[:, ni]
-    s = contacts.mu * fn - jnp.linalg.norm(pts[:, ti], axis=-1)
+    s = contacts.mu[None, :] * fn - jnp.linalg.norm(pts[:, ti], axis=-1)
     s = jnp.minimum(s, fn)
     if contacts.model == "soft":
-        s = jnp.minimum(s, contacts.torsion * fn - jnp.abs(pts[:, contacts.torsion_index[:, 0]]))
+        s = jnp.minimum(s, contacts.torsion[None, :] * fn - jnp.abs(pts[:, contacts.torsion_index[:, 0]]))
     s = jnp.where(vmask[:, None], s, jnp.inf)
     return s.reshape(-1), scale
 

@@ -211,7 +211,7 @@ class WrenchSet:
         g = jax.random.normal(k1, (n, r), self.center.dtype)
         g = g / jnp.linalg.norm(g, axis=-1, keepdims=True)
         rad = jax.random.uniform(k2, (n, 1), self.center.dtype) ** (1.0 / r)
-        return self.center + (rad * g) @ self.shape.T
+        return self.center[None, :] + (rad * g) @ self.shape.T
 
     def scale(self, s) -> WrenchSet:
         """s W (about the origin of wrench space)."""
@@ -231,7 +231,7 @@ class WrenchSet:
         if isinstance(w0, WrenchSet):  # pragma: no cover - handled in __add__
             raise TypeError
         if self.kind == "polytope":
-            return WrenchSet(self.vertices + w0, None, None, "polytope")
+            return WrenchSet(self.vertices + w0[None, :], None, None, "polytope")
         return WrenchSet(None, self.center + w0, self.shape, "ellipsoid")
 
     def __add__(self, other):
