@@ -65,6 +65,7 @@ class Contacts:
         normals,
         mu=0.5,
         model: Literal["point", "frictionless"] = "point",
+        check_rank: bool = True,
     ) -> Contacts:
         """Planar contacts.
 
@@ -74,6 +75,9 @@ class Contacts:
             mu: friction coefficient, scalar or (k,), >= 0. Ignored by ``"frictionless"``.
             model: ``"point"`` (point contact with friction, coordinates (t, n)) or
                 ``"frictionless"`` (n only).
+            check_rank: refuse contact sets with fewer force coordinates than the wrench
+                dimension (a grasp matrix that cannot have full rank). Pass False for kinematic
+                uses of a single contact; the bound engine still refuses such a G-bar.
         """
         if model not in PLANAR_MODELS:
             raise ValueError(
@@ -85,7 +89,8 @@ class Contacts:
         frames = jnp.stack([t, normals], axis=-1)
         torsion = jnp.zeros_like(mu)
         c = cls(points, normals, frames, mu, torsion, model)
-        _check_rank_count(c)
+        if check_rank:
+            _check_rank_count(c)
         return c
 
     @classmethod
@@ -97,6 +102,7 @@ class Contacts:
         model: Literal["point", "soft", "frictionless"] = "point",
         torsion=0.0,
         tangents=None,
+        check_rank: bool = True,
     ) -> Contacts:
         """Spatial contacts.
 
@@ -109,6 +115,7 @@ class Contacts:
             torsion: soft-finger coefficient gamma [m], scalar or (k,), >= 0: |tau_n| <= gamma f_n.
             tangents: optional (k, 3) reference directions for t1 (projected onto the tangent
                 plane); default: the frame rule in the module docstring.
+            check_rank: as for :meth:`planar`.
         """
         if model not in SPATIAL_MODELS:
             raise ValueError(
@@ -138,7 +145,8 @@ class Contacts:
         t2 = jnp.cross(normals, t1)
         frames = jnp.stack([t1, t2, normals], axis=-1)
         c = cls(points, normals, frames, mu, torsion, model)
-        _check_rank_count(c)
+        if check_rank:
+            _check_rank_count(c)
         return c
 
     # ---------------------------------------------------------------- derived, static
