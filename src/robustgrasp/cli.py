@@ -1,0 +1,391 @@
+"""The ``robustgrasp`` command line: demo, synthesize, bound, verify.
+
+Units and conventions (all sub-commands):
+  * lengths in m, forces in N, torques in N m;
+  * a planar wrench is (f_x, f_y, tau), a spatial one (f_x, f_y, f_z, tau_x, tau_y, tau_z), the
+    torque taken about the OBJECT ORIGIN (the frame of the shape and of the contact points);
+  * the wrench set W is the external load the grasp must resist (a box or a vertex list);
+  * contact normals point INTO the object; contact-force coordinates are ordered
+    (f_1^t, f_1^n, f_2^t, f_2^n, ...) planar, (t1, t2, n) per contact spatial;
+  * kappa (--kappa) is the stiffness ratio sigma_max / sigma_min; "inf" is the paper's bound
+    (arbitrary stiffnesses);
+  * the required preload is the largest (or, --objective sum, the total) normal preload [N].
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["main", "build_parser"]
+
+_DEMO_SHAPE = {"type": "Ellipse", "a": 0.05, "b": 0.025}
+
+
+def _setup_jax():
+    """float64 and JAX's persistent compilation cache (a second run skips the compiles)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get("ROBUSTGRASP_JAX_CACHE",
+                           os.path.join(os.path.expanduser("~"), ".cache", "robustgrasp", "jax"))
+    try:
+        os.makedirs(cache, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    except (OSError, AttributeError):  # pragma: no cover - read-only home or old jax
+        pass
+
+
+# ----------------------------------------------------------------------------- shapes and W
+_SHAPE_ARGS = {
+    "ellipse": ("Ellipse", ["a", "b"]),
+    "disc": ("Ellipse", ["a"]),
+    "superellipse": ("Superellipse", ["a", "b", "exponent"]),
+    "polygon": ("Polygon", None),
+    "sphere": ("Sphere", ["radius"]),
+    "ellipsoid": ("Ellipsoid", ["radii"]),
+    "box": ("Box", ["half_extents"]),
+}
+
+
+def shape_spec(kind: str, dims, rounding=0.0) -> dict:
+    """A JSON-able shape spec {"type": ..., fields} from the CLI's --shape / --dims."""
+    kind = kind.lower()
+    if kind not in _SHAPE_ARGS:
+        raise ValueError(f"--shape: unknown shape {kind!r}; choose from {sorted(_SHAPE_ARGS)}")
+    cls, names = _SHAPE_ARGS[kind]
+    d = [float(x) for x in dims]
+    if kind == "disc":
+        if len(d) != 1:
+            raise ValueError("--dims: a disc takes one number, the radius")
+        return {"type": "Ellipse", "a": d[0], "b": d[0]}
+    if kind == "polygon":
+        if len(d) < 6 or len(d) % 2:
+            raise ValueError("--dims: a polygon takes x1 y1 x2 y2 x3 y3 ... (ccw vertices)")
+        return {"type": "Polygon", "vertices": np.reshape(d, (-1, 2)).tolist(),
+                "rounding": float(rounding)}
+    if kind in ("ellipsoid", "box"):
+        if len(d) != 3:
+            raise ValueError(f"--dims: a {kind} takes three numbers")
+        spec = {"type": cls, names[0]: d}
+        if kind == "box":
+            spec["rounding"] = float(rounding)
+        return spec
+    if len(d) != len(names):
+        raise ValueError(f"--dims: a {kind} takes {len(names)} numbers ({', '.join(names)})")
+    return {"type": cls, **dict(zip(names, d))}
+
+
+def make_shape(spec: dict):
+    from . import shapes
+
+    spec = dict(spec)
+    cls = getattr(shapes, spec.pop("type"))
+    return cls(**spec)
+
+
+def _wrench_set(args, dim):
+    import robustgrasp as rg
+
+    r = 3 if dim == 2 else 6
+    if args.vertices:
+        with open(args.vertices) as fh:
+            text = fh.read()
+        try:
+            V = np.asarray(json.loads(text), float)
+        except json.JSONDecodeError:
+            V = np.loadtxt(args.vertices, ndmin=2)
+        if V.ndim != 2 or V.shape[1] != r:
+            raise ValueError(f"--vertices: expected an (m, {r}) array, got {V.shape}")
+        return rg.WrenchSet.from_vertices(V)
+    if args.box:
+        b = np.asarray(args.box, float)
+        if b.shape != (2 * r,):
+            raise ValueError(f"--box: expected {2 * r} numbers (lower then upper), got {b.size}")
+        return rg.WrenchSet.box(b[:r], b[r:])
+    f, t = float(args.force), float(args.torque)
+    half = np.array([f, f, t]) if dim == 2 else np.array([f] * 3 + [t] * 3)
+    return rg.WrenchSet.box(-half, half)
+
+
+# ----------------------------------------------------------------------------- output
+def _kappa(x) -> float:
+    x = str(x).strip().lower()
+    return math.inf if x in ("inf", "infinity", "none") else float(x)
+
+
+def design_json(design, spec) -> dict:
+    """The design as the JSON that ``robustgrasp verify`` and ``robustgrasp bound`` read."""
+    d = design.to_dict()
+    d["dim"] = int(design.shape.dim)
+    d["shape"] = spec
+    d["wrench_vertices"] = np.asarray(design.wrenches.vertices, float).tolist() \
+        if design.wrenches.is_polytope else None
+    return d
+
+
+def print_design(design, out=sys.stdout):
+    c = design.contacts
+    print(f"status: {design.status}  ({design.message})", file=out)
+    if c is None:
+        return
+    k = c.k
+    f0 = np.asarray(design.preload, float).reshape(k, -1)
+    names = c.coords
+    hdr = "  i  param            point [m]                    " + "  ".join(
+        f"f0_{n:>2} [N]" for n in names)
+    print(hdr, file=out)
+    P = np.asarray(c.points, float)
+    prm = np.asarray(design.params, float).reshape(k, -1)
+    for i in range(k):
+        ps = " ".join(f"{x:6.4f}" for x in prm[i])
+        pt = " ".join(f"{x:+8.5f}" for x in P[i])
+        fs = "  ".join(f"{x:+10.4f}" for x in f0[i])
+        print(f"  {i}  {ps:<15}  ({pt})  {' ' * max(0, 26 - len(pt))}{fs}", file=out)
+    print(f"required preload ({design.objective} of normal preloads): {float(design.value):.6g} N",
+          file=out)
+    print(f"robust margin (worst cone slack / max normal preload): {float(design.margin):.4g}",
+          file=out)
+    cert = design.certificate
+    if cert is not None:
+        print(f"certificate (float64): robust={cert.robust} margin={cert.margin:.3g} "
+              f"tol={cert.tol:.1g} conditional={getattr(cert, 'conditional', False)}", file=out)
+    print(f"time {design.time:.2f} s, {design.evaluations} LP evaluations", file=out)
+
+
+def _save_plot(design, path, history=True):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .plot import plot_grasp, plot_history
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    if history:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.5),
+                                 gridspec_kw=dict(width_ratios=[1.2, 1]))
+        plot_grasp(design, ax=axes[0])
+        plot_history(design, ax=axes[1])
+    else:
+        fig, ax = plt.subplots(figsize=(6, 5))
+        plot_grasp(design, ax=ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- commands
+def cmd_demo(args) -> int:
+    import robustgrasp as rg
+
+    spec = dict(_DEMO_SHAPE)
+    shape = make_shape(spec)
+    W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+    print("robustgrasp demo: 3 contacts on the ellipse a = 0.05 m, b = 0.025 m, mu = 0.5,")
+    print("kappa = inf (arbitrary stiffnesses), W = box |f_x|, |f_y| <= 1 N, |tau| <= 0.02 N m")
+    t0 = time.perf_counter()
+    design = rg.synthesize(shape, 3, W, mu=0.5, method="hybrid", seed=args.seed,
+                           progress=not args.no_progress)
+    print_design(design)
+    if design.contacts is not None:
+        _save_plot(design, args.out)
+        print(f"wrote {args.out}")
+    if args.json:
+        _write_json(design_json(design, spec), args.json)
+    print(f"total {time.perf_counter() - t0:.2f} s")
+    return 0 if design.certified else 1
+
+
+def _write_json(d, path):
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as fh:
+        json.dump(d, fh, indent=2, default=float)
+    print(f"wrote {path}")
+
+
+def cmd_synthesize(args) -> int:
+    import robustgrasp as rg
+
+    spec = shape_spec(args.shape, args.dims, args.rounding)
+    shape = make_shape(spec)
+    W = _wrench_set(args, shape.dim)
+    cons = rg.Constraints(min_spacing=args.min_spacing)
+    design = rg.synthesize(shape, args.contacts, W, mu=args.mu, stiffness_ratio=_kappa(args.kappa),
+                           method=args.method, objective=args.objective, seed=args.seed,
+                           constraints=cons, n_samples=args.samples, n_iters=args.iters,
+                           steps=args.steps, n_starts=args.starts, model=args.model,
+                           progress=not args.no_progress)
+    print_design(design)
+    if args.json:
+        _write_json(design_json(design, spec), args.json)
+    if args.plot and design.contacts is not None:
+        _save_plot(design, args.plot)
+        print(f"wrote {args.plot}")
+    return 0 if design.certified else (2 if design.status == "infeasible" else 1)
+
+
+def load_grasp(path):
+    """(contacts, W, preload or None, kappa or None) from a design / grasp JSON file."""
+    import robustgrasp as rg
+
+    with open(path) as fh:
+        d = json.load(fh)
+    for key in ("points", "normals", "wrench_vertices"):
+        if key not in d:
+            raise ValueError(f"grasp file: missing field {key!r}")
+    P = np.asarray(d["points"], float)
+    model = d.get("model", "point")
+    mu = d.get("mu", 0.5)
+    if P.shape[1] == 2:
+        c = rg.Contacts.planar(P, d["normals"], mu=mu, model=model)
+    else:
+        c = rg.Contacts.spatial(P, d["normals"], mu=mu, model=model)
+    W = rg.WrenchSet.from_vertices(d["wrench_vertices"])
+    return c, W, d.get("preload"), d.get("stiffness_ratio")
+
+
+def cmd_bound(args) -> int:
+    import jax.numpy as jnp
+
+    import robustgrasp as rg
+
+    c, W, f0, file_kappa = load_grasp(args.grasp)
+    kappa = _kappa(args.kappa) if args.kappa is not None else (
+        math.inf if file_kappa is None else float(file_kappa))
+    G = rg.grasp_matrix(c)
+    V = np.asarray(W.vertices, float)
+    b = rg.polyhedral_bound(G, jnp.asarray(V), kappa)
+    pts = np.asarray(b.points)
+    valid = np.asarray(b.valid)
+    print(f"{c.k} contacts ({c.model}), D = {c.n_coords}, kappa = {kappa}, |W| = {V.shape[0]}")
+    print(f"bound points per wrench vertex: {int(valid[0].sum())} valid of {valid.shape[1]} "
+          f"({int(np.asarray(b.dropped).sum())} singular supports dropped)")
+    out = {"kappa": None if math.isinf(kappa) else kappa, "vertices": []}
+    for j in range(V.shape[0]):
+        P = np.unique(np.round(pts[j][valid[j]], 12), axis=0)
+        out["vertices"].append({"w": V[j].tolist(), "points": P.tolist()})
+        if args.verbose:
+            print(f"  w = {V[j].tolist()}: {len(P)} distinct points")
+            for row in P:
+                print("    " + " ".join(f"{x:+.5g}" for x in row))
+    m, M = rg.force_bounds(c, W, kappa)
+    print("Lemma 5.1: m_i = min delta f_i^n, M_i = max |delta f_i^t| over the bound [N]")
+    for i in range(c.k):
+        print(f"  contact {i}: m = {float(m[i]):+.6g}  M = {float(M[i]):.6g}")
+    out["m"] = np.asarray(m, float).tolist()
+    out["M"] = np.asarray(M, float).tolist()
+    for obj in ("max", "sum"):
+        res = rg.min_preload(c, W, kappa, objective=obj, cone="pyramid" if c.dim == 3 else "exact")
+        val = float(res.value)
+        print(f"minimal robust preload ({obj} of normal preloads): {val:.6g} N  [{res.reason}]")
+        out[f"min_preload_{obj}"] = val
+        out[f"preload_{obj}"] = np.asarray(res.forces, float).tolist()
+    if f0 is not None:
+        cert = rg.certify(c, np.asarray(f0, float), W, stiffness_ratio=kappa)
+        print(f"file's preload: {cert.message}")
+        out["certificate"] = cert.to_dict()
+    if args.json:
+        _write_json(out, args.json)
+    return 0
+
+
+def cmd_verify(args) -> int:
+    try:
+        from .sim._cli import verify_main
+    except ImportError as e:
+        print(f"robustgrasp verify needs robustgrasp.sim (MuJoCo): {e}", file=sys.stderr)
+        return 3
+    return int(verify_main(args) or 0)
+
+
+# ----------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="robustgrasp",
+        description="Grasps that provably hold: synthesise contacts and preloads that resist a "
+        "whole convex set of external wrenches (Rimon-Burdick-Omata bound).",
+        epilog=__doc__.split("\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="synthesise a 3-contact grasp of an ellipse, print + plot it",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    d.add_argument("--out", default=os.path.join("out", "demo.png"), help="PNG of the grasp")
+    d.add_argument("--json", default=None, help="also write the design JSON here")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--no-progress", action="store_true", help="no progress bar")
+    d.set_defaults(func=cmd_demo)
+
+    s = sub.add_parser(
+        "synthesize", help="synthesise contacts and preloads for a shape and a wrench set",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="W defaults to the box |f_i| <= --force N, |tau_i| <= --torque N m (torque "
+        "about the object origin); --box gives lower then upper corners; --vertices an (m, r) "
+        "JSON or text file of wrench vertices.")
+    s.add_argument("--shape", default="ellipse", help=f"one of {sorted(_SHAPE_ARGS)}")
+    s.add_argument("--dims", type=float, nargs="+", default=[0.05, 0.025],
+                   help="shape sizes [m]: ellipse a b; disc r; superellipse a b exponent; "
+                   "polygon x1 y1 x2 y2 ...; sphere r; ellipsoid a b c; box hx hy hz")
+    s.add_argument("--rounding", type=float, default=0.0, help="polygon / box corner radius [m]")
+    s.add_argument("-k", "--contacts", type=int, default=3, help="number of contacts")
+    s.add_argument("--mu", type=float, default=0.5, help="friction coefficient")
+    s.add_argument("--kappa", default="inf", help="stiffness ratio (inf: arbitrary)")
+    s.add_argument("--model", default="point", choices=["point", "frictionless"])
+    s.add_argument("--force", type=float, default=1.0, help="force half-width of the box [N]")
+    s.add_argument("--torque", type=float, default=0.02, help="torque half-width [N m]")
+    s.add_argument("--box", type=float, nargs="+", default=None, help="lower... upper...")
+    s.add_argument("--vertices", default=None, help="file of wrench vertices (m, r)")
+    s.add_argument("--method", default="hybrid", choices=["hybrid", "sampling", "gradient"])
+    s.add_argument("--objective", default="max", choices=["max", "sum"])
+    s.add_argument("--min-spacing", type=float, default=0.0, help="contact spacing [m]")
+    s.add_argument("--samples", type=int, default=1024, help="CEM candidates per batch")
+    s.add_argument("--iters", type=int, default=10, help="CEM iterations")
+    s.add_argument("--steps", type=int, default=100, help="Adam steps")
+    s.add_argument("--starts", type=int, default=16, help="gradient starts")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--json", default=None, help="write the design JSON here")
+    s.add_argument("--plot", default=None, help="write a PNG of the grasp here")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(func=cmd_synthesize)
+
+    b = sub.add_parser("bound", help="the polyhedral bound, Lemma 5.1 m_i / M_i and the minimal "
+                       "preload of a grasp JSON (points, normals, mu, wrench_vertices)")
+    b.add_argument("grasp", help="design / grasp JSON (as written by synthesize --json)")
+    b.add_argument("--kappa", default=None, help="stiffness ratio (default: the file's or inf)")
+    b.add_argument("--json", default=None, help="write the results here")
+    b.add_argument("-v", "--verbose", action="store_true", help="print every bound point")
+    b.set_defaults(func=cmd_bound)
+
+    v = sub.add_parser("verify", help="simulate a design in MuJoCo (robustgrasp.sim)")
+    try:
+        from .sim._cli import add_verify_arguments
+
+        add_verify_arguments(v)
+    except ImportError:  # pragma: no cover - sim extra missing
+        v.add_argument("design")
+    v.set_defaults(func=cmd_verify)
+    return p
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``robustgrasp`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    _setup_jax()
+    try:
+        return int(args.func(args))
+    except ValueError as e:
+        print(f"robustgrasp {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

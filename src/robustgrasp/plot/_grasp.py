@@ -1,0 +1,195 @@
+"""Grasp figures: the object, contacts, friction cones, preload forces and worst-case forces.
+
+matplotlib is imported inside the functions, so ``import robustgrasp.plot`` costs nothing.
+Forces are drawn as the force the finger applies *to the object* at the contact point (pointing
+into the object for a normal push), scaled so that the largest drawn force is ``force_length`` of
+the object's size.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["plot_grasp", "plot_history", "worst_case_forces"]
+
+
+def _unpack(grasp):
+    from .._synthesis import GraspDesign
+
+    if isinstance(grasp, GraspDesign):
+        if grasp.contacts is None:
+            raise ValueError("design: an infeasible design has no contacts to draw")
+        return (grasp.shape, grasp.contacts, np.asarray(grasp.preload, np.float64),
+                grasp.wrenches, grasp.stiffness_ratio)
+    try:
+        shape, contacts, preload = grasp
+    except (TypeError, ValueError) as e:
+        raise ValueError("design: expected a GraspDesign or a (shape, contacts, preload) tuple") from e
+    f0 = None if preload is None else np.asarray(preload, np.float64)
+    return shape, contacts, f0, None, math.inf
+
+
+def worst_case_forces(contacts, preload, wrenches, stiffness_ratio=math.inf):
+    """Per contact, the bound force f0 + b (b over all bound points at all wrench vertices) that
+    uses the most friction: the largest ||f^t|| - mu f^n (F3: a vertex attains it).
+
+    Returns:
+        (k, c) contact-frame force coordinates of the worst force at each contact [N].
+    """
+    from .._certify import numpy_bound_maps, numpy_grasp_matrix
+
+    G = numpy_grasp_matrix(contacts)
+    A, _, _ = numpy_bound_maps(G, stiffness_ratio)
+    V = np.asarray(wrenches.require_vertices(), np.float64)
+    f0 = np.asarray(preload, np.float64)
+    pts = f0 + np.einsum("ndr,jr->njd", A, V).reshape(-1, G.shape[1])
+    pts = np.concatenate([pts, f0[None]])
+    ni, ti = contacts.normal_index, contacts.tangent_index
+    mu = np.asarray(contacts.mu, np.float64)
+    ft = np.linalg.norm(pts[:, ti], axis=-1) if ti.shape[1] else np.zeros((pts.shape[0], len(ni)))
+    use = ft - mu * pts[:, ni]
+    worst = np.argmax(use, axis=0)
+    c = len(contacts.coords)
+    return np.stack([pts[worst[i], i * c:(i + 1) * c] for i in range(contacts.k)])
+
+
+def _to_object(contacts, coords):
+    """(k, c) contact-frame coordinates -> (k, d) force vectors in the object frame."""
+    F = np.asarray(contacts.frames, np.float64)
+    names = contacts.coords
+    out = np.zeros((contacts.k, contacts.dim))
+    for j, name in enumerate(names):
+        if name == "tau":
+            continue
+        col = {"t": 0, "t1": 0, "t2": 1, "n": contacts.dim - 1}[name]
+        out += coords[:, j, None] * F[:, :, col]
+    return out
+
+
+def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=True,
+               show_worst=True, force_length=0.6, title=None):
+    """Draw a grasp: object outline, contacts, friction cones, preloads, worst-case forces.
+
+    Args:
+        grasp: a :class:`robustgrasp.GraspDesign`, or a tuple ``(shape, contacts, preload)``
+            (preload (D,) or None).
+        ax: a matplotlib axes (planar) or 3-D axes (spatial); created when None.
+        wrenches: W for the worst-case forces (default: the design's).
+        stiffness_ratio: kappa for the worst-case forces (default: the design's).
+        show_cones, show_worst: draw the friction cones / the worst-case forces f0 + b.
+        force_length: length of the largest drawn force, as a fraction of the object's size.
+        title: axes title (default: a summary of the design).
+
+    Returns:
+        The axes.
+    """
+    import matplotlib.pyplot as plt
+
+    shape, contacts, f0, W, kappa = _unpack(grasp)
+    W = wrenches if wrenches is not None else W
+    kappa = stiffness_ratio if stiffness_ratio is not None else kappa
+    dim = contacts.dim
+    if ax is None:
+        fig = plt.figure(figsize=(6, 5))
+        ax = fig.add_subplot(111, projection="3d" if dim == 3 else None)
+    P = np.asarray(contacts.points, np.float64)
+    N = np.asarray(contacts.normals, np.float64)
+    mu = np.asarray(contacts.mu, np.float64)
+    outline = np.asarray(shape.sample_boundary(400 if dim == 2 else 600), np.float64)
+    size = float(np.max(np.ptp(outline, axis=0)))
+    forces = {}
+    if f0 is not None:
+        c = len(contacts.coords)
+        forces["preload"] = _to_object(contacts, f0.reshape(contacts.k, c))
+        if show_worst and W is not None and W.is_polytope:
+            forces["worst"] = _to_object(contacts, worst_case_forces(contacts, f0, W, kappa))
+    fmax = max([np.max(np.linalg.norm(v, axis=-1)) for v in forces.values()] + [1e-300])
+    scale = force_length * size / fmax
+    if dim == 2:
+        closed = np.concatenate([outline, outline[:1]])
+        ax.fill(closed[:, 0], closed[:, 1], color="0.9", zorder=0)
+        ax.plot(closed[:, 0], closed[:, 1], color="0.3", lw=1.2)
+        ax.plot([0], [0], "+", color="0.5")
+        T = np.stack([N[:, 1], -N[:, 0]], -1)
+        if show_cones and contacts.model != "frictionless":
+            L = 0.35 * size
+            for i in range(contacts.k):
+                for sgn in (-1, 1):
+                    e = N[i] + sgn * mu[i] * T[i]
+                    e = e / np.linalg.norm(e)
+                    # the cone of pushing forces, drawn outside the object (behind the contact)
+                    ax.plot([P[i, 0], P[i, 0] - L * e[0]], [P[i, 1], P[i, 1] - L * e[1]],
+                            color="tab:green", lw=0.8, alpha=0.8)
+        for name, style in (("preload", dict(color="tab:blue", lw=2.0)),
+                            ("worst", dict(color="tab:red", lw=1.2, ls="--"))):
+            if name not in forces:
+                continue
+            Fv = forces[name] * scale
+            for i in range(contacts.k):
+                ax.annotate("", xy=P[i], xytext=P[i] - Fv[i],
+                            arrowprops=dict(arrowstyle="->", **style))
+            ax.plot([], [], label={"preload": "preload f0",
+                                   "worst": "worst case f0 + b"}[name], **style)
+        ax.plot(P[:, 0], P[:, 1], "o", color="k", ms=5, label="contacts")
+        for i in range(contacts.k):
+            ax.annotate(str(i), P[i] + 0.04 * size * (-N[i]), ha="center", va="center",
+                        fontsize=9)
+        ax.set_aspect("equal")
+        pad = 0.55 * size
+        ax.set_xlim(outline[:, 0].min() - pad, outline[:, 0].max() + pad)
+        ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.legend(loc="upper right", fontsize=8)
+    else:
+        ax.scatter(outline[:, 0], outline[:, 1], outline[:, 2], s=1, color="0.6", alpha=0.4)
+        ax.scatter(P[:, 0], P[:, 1], P[:, 2], color="k", s=25)
+        for name, color in (("preload", "tab:blue"), ("worst", "tab:red")):
+            if name in forces:
+                Fv = forces[name] * scale
+                S0 = P - Fv
+                ax.quiver(S0[:, 0], S0[:, 1], S0[:, 2], Fv[:, 0], Fv[:, 1], Fv[:, 2],
+                          color=color, label=name)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+    if title is None:
+        from .._synthesis import GraspDesign
+
+        if isinstance(grasp, GraspDesign):
+            title = (f"{type(shape).__name__}, k = {contacts.k}: required preload "
+                     f"{float(grasp.value):.4g} N ({grasp.status})")
+    if title:
+        ax.set_title(title, fontsize=10)
+    return ax
+
+
+def plot_history(design, ax=None):
+    """Best required preload [N] against the optimisation iteration (sampling, then gradient).
+
+    Returns:
+        The axes.
+    """
+    import matplotlib.pyplot as plt
+
+    h = design.history or {}
+    best = np.asarray(h.get("best", []), np.float64)
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 3.5))
+    if best.size == 0:
+        ax.set_title("no history")
+        return ax
+    phase = np.asarray(h.get("phase", np.zeros(best.size)), int)
+    it = np.arange(best.size)
+    for ph, color, label in ((0, "tab:orange", "sampling (CEM)"), (1, "tab:blue", "gradient")):
+        sel = phase == ph
+        if np.any(sel):
+            ax.plot(it[sel], np.where(np.isfinite(best[sel]), best[sel], np.nan), ".-",
+                    color=color, label=label, ms=3)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("best required preload [N]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return ax
