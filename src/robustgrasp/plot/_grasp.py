@@ -26,7 +26,9 @@ def _unpack(grasp):
     try:
         shape, contacts, preload = grasp
     except (TypeError, ValueError) as e:
-        raise ValueError("design: expected a GraspDesign or a (shape, contacts, preload) tuple") from e
+        raise ValueError(
+            "design: expected a GraspDesign or a (shape, contacts, preload) tuple"
+        ) from e
     f0 = None if preload is None else np.asarray(preload, np.float64)
     return shape, contacts, f0, None, math.inf
 
