@@ -1,7 +1,10 @@
 """Benchmark of the bound engine against its baselines (run on purpose: ``make bench``).
 
-This file so far holds the Appendix C baseline; the batched-engine and numpy-loop timings are
-added alongside it.
+Grasps per second of the jitted, vmapped engine (all basic solutions of every grasp at every wrench
+vertex, float64) against, in the same run, (a) a plain numpy loop computing the same basic
+solutions and (b) the paper's Appendix C route (sphere arrangement + LPs, ``bound_pieces``).
+Compile time is reported apart from run time (``.lower().compile()``, then the best of repeated
+``block_until_ready`` runs).
 """
 
 from __future__ import annotations
@@ -64,18 +67,112 @@ def _random_planar(rng, batch, k):
     return np.stack(out)
 
 
-if __name__ == "__main__":
+def _random_spatial(rng, batch, k):
+    import robustgrasp as rg
+
+    out = []
+    for _ in range(batch):
+        p = rng.normal(size=(k, 3))
+        n = -p + 0.3 * rng.normal(size=(k, 3))
+        out.append(np.asarray(rg.grasp_matrix(rg.Contacts.spatial(p, n, mu=1.0))))
+    return np.stack(out)
+
+
+def numpy_loop(Gbar_batch, W):
+    """Baseline (a): the same basic solutions with numpy, one grasp and one support at a time."""
+    import itertools
+
+    from robustgrasp._numerics import singular_tol
+
+    tol = singular_tol(np.float64)
+    t0 = time.perf_counter()
+    out = []
+    for G in Gbar_batch:
+        r, D = G.shape
+        pts = np.zeros((W.shape[0], len(list(itertools.combinations(range(D), r))), D))
+        for n, S in enumerate(itertools.combinations(range(D), r)):
+            M = G[:, S]
+            if abs(np.linalg.det(M)) <= tol * np.prod(np.linalg.norm(M, axis=0)):
+                continue
+            pts[:, n, list(S)] = -np.linalg.solve(M, W.T).T
+        out.append(pts)
+    dt = time.perf_counter() - t0
+    return dict(seconds=dt, grasps_per_s=len(Gbar_batch) / dt, points=np.array(out))
+
+
+def engine(Gbar_batch, W, repeats=3):
+    """The jitted, vmapped engine: returns compile seconds, best run seconds, grasps/s."""
+    import jax
+    import jax.numpy as jnp
+
+    import robustgrasp as rg
+
+    G = jnp.asarray(Gbar_batch)
+    Wj = jnp.asarray(W)
+    fn = jax.jit(jax.vmap(lambda g: rg.polyhedral_bound(g, Wj).points))
+    t0 = time.perf_counter()
+    compiled = fn.lower(G).compile()
+    t_compile = time.perf_counter() - t0
+    compiled(G).block_until_ready()
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = compiled(G)
+        out.block_until_ready()
+        best = min(best, time.perf_counter() - t0)
+    return dict(compile=t_compile, seconds=best, grasps_per_s=len(G) / best, points=np.asarray(out))
+
+
+def _box_vertices(r, n, rng):
+    if r == 3:
+        return np.array(
+            [[sx, sy, 0.1 * st] for sx in (-1, 1) for sy in (-1, 1) for st in (-1, 1)], float
+        )
+    return rng.uniform(-1, 1, (n, r)) * np.array([1, 1, 1, 0.1, 0.1, 0.1])
+
+
+def main(quick: bool = False):
+    """Run all cases; print and return the markdown table rows."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
     rng = np.random.default_rng(0)
-    G = _random_planar(rng, 20, 3)
-    # 8 wrench vertices: a box of forces and torques
-    W = np.array([[sx, sy, 0.1 * st] for sx in (-1, 1) for sy in (-1, 1) for st in (-1, 1)], float)
-    res = appendix_c_route(G, W)
-    print(
-        f"Appendix C route, planar k=3, 8 wrench vertices, {len(G)} grasps: "
-        f"{res['grasps_per_s']:.3f} grasps/s ({res['seconds_per_grasp'] * 1e3:.0f} ms/grasp, "
-        f"{res['n_lp'] / len(G):.0f} LPs/grasp, "
-        f"{res['seconds'] / res['n_lp'] * 1e3:.2f} ms/LP)"
-    )
+    cases = [
+        ("planar k=3", _random_planar, 3, 3, 2_000 if quick else 10_000, 200, 5),
+        ("planar k=6", _random_planar, 6, 3, 200 if quick else 1_000, 20, 0),
+        ("spatial k=4", _random_spatial, 4, 6, 100 if quick else 1_000, 5, 0),
+    ]
+    rows = [
+        "| case | supports | grasps | engine grasps/s | compile s | numpy loop grasps/s | "
+        "engine / numpy | Appendix C grasps/s | engine / Appendix C |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, make, k, r, B, n_np, n_app in cases:
+        G = make(rng, B, k)
+        W = _box_vertices(r, 8, rng)
+        e = engine(G, W)
+        a = numpy_loop(G[:n_np], W)
+        # same points where the support is non-singular (the engine fills the others with a
+        # valid point of P_w; the loop leaves zeros)
+        ok = np.any(a["points"] != 0, axis=-1)
+        np.testing.assert_allclose(e["points"][:n_np][ok], a["points"][ok], rtol=1e-7, atol=1e-7)
+        if n_app:
+            c = appendix_c_route(G[:n_app], W)
+            app, ratio = f"{c['grasps_per_s']:.3g}", f"{e['grasps_per_s'] / c['grasps_per_s']:.3g}x"
+        else:
+            app, ratio = "-", "-"
+        import math
+
+        rows.append(
+            f"| {name}, 8 wrench vertices, float64 | {math.comb(G.shape[2], r)} | {B} | "
+            f"{e['grasps_per_s']:.3g} | {e['compile']:.2f} | {a['grasps_per_s']:.3g} | "
+            f"{e['grasps_per_s'] / a['grasps_per_s']:.0f}x | {app} | {ratio} |"
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    import sys
+
+    print("\n".join(main(quick="--quick" in sys.argv)))

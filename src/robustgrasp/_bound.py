@@ -62,6 +62,16 @@ def corner_patterns(n_coords: int) -> np.ndarray:
     return bits.astype(np.int8)
 
 
+@functools.cache
+def _position_map(n_coords: int, rank: int) -> np.ndarray:
+    """(N, D): position of coordinate d within support n, or r where d is not in the support."""
+    S = support_indices(n_coords, rank)
+    idx = np.full((len(S), n_coords), rank, dtype=np.int32)
+    for n, s in enumerate(S):
+        idx[n, s] = np.arange(rank)
+    return idx
+
+
 @dataclasses.dataclass(frozen=True)
 class Bound:
     """The bound's points for one grasp (and any batch of wrenches).
@@ -221,12 +231,35 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
     w = jnp.asarray(w, Gbar.dtype)
     if w.shape[-1:] != (Gbar.shape[0],):
         raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
-    A, valid, had, tol = vertex_maps(Gbar, stiffness_ratio, tol)
-    pts = jnp.einsum("ndr,...r->...nd", A, w)
-    # Fill invalid slots with the first valid point: it lies in P_w, so unmasked maxima of convex
-    # functions stay exact and nothing outside P_w is ever reported.
-    first = jnp.argmax(valid)
-    pts = jnp.where(valid[:, None], pts, pts[..., first, None, :])
+    kappa = _check_ratio(stiffness_ratio)
+    if math.isinf(kappa):
+        # Fast path (the hot loop of sampling): solve for the r support coordinates only and
+        # place them with a static gather, instead of applying the (D, r) maps (3x less work).
+        r, D = Gbar.shape
+        tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
+        S = support_indices(D, r)
+        GS = jnp.transpose(Gbar[:, S], (1, 0, 2))
+        had = _hadamard_ratio(GS)
+        valid = had > tol
+        GS_safe = jnp.where(valid[:, None, None], GS, jnp.eye(r, dtype=Gbar.dtype))
+        # Invalid slots repeat the first valid support (a point of P_w, so unmasked maxima of
+        # convex functions stay exact): substituted in the tiny (N, r, r) and (N, D) arrays
+        # rather than in the large output.
+        first = jnp.argmax(valid)
+        ninv = -_inv(GS_safe)
+        ninv = jnp.where(valid[:, None, None], ninv, ninv[first])  # (N, r, r)
+        pos = jnp.asarray(_position_map(D, r))
+        pos = jnp.where(valid[:, None], pos, pos[first])
+        x = jnp.einsum("nij,...j->...ni", ninv, w)  # (..., N, r)
+        xp = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (1,), x.dtype)], axis=-1)
+        pts = jnp.take_along_axis(xp, jnp.broadcast_to(pos, x.shape[:-1] + (D,)), axis=-1)
+    else:
+        A, valid, had, tol = vertex_maps(Gbar, kappa, tol)
+        pts = jnp.einsum("ndr,...r->...nd", A, w)
+        # Fill invalid slots with the first valid point: it lies in P_w, so unmasked maxima of
+        # convex functions stay exact and nothing outside P_w is ever reported.
+        first = jnp.argmax(valid)
+        pts = jnp.where(valid[:, None], pts, pts[..., first, None, :])
     kappa = _check_ratio(stiffness_ratio)
     return Bound(
         points=pts,
