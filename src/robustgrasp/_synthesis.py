@@ -131,7 +131,7 @@ def _gauss_det(M):
         det = det * jnp.where(p == j, 1.0, -1.0) * top[j]
         pv = jnp.where(top[j] == 0, 1.0, top[j])
         for i in range(j + 1, n):
-            rows[i] = rows[i] - (rows[i][j] / pv) * top
+            rows[i] = rows[i] - (rows[i][j] / pv)[None] * top
     return det
 
 
@@ -149,13 +149,13 @@ def _gauss_solve(M, B):
             aug[i] = jnp.where(s, old, aug[i])
         aug[j] = top
         for i in range(j + 1, n):
-            aug[i] = aug[i] - (aug[i][j] / top[j]) * top
+            aug[i] = aug[i] - (aug[i][j] / top[j])[None] * top
     X = [None] * n
     for i in reversed(range(n)):
         acc = aug[i][n:]
         for j in range(i + 1, n):
-            acc = acc - aug[i][j] * X[j]
-        X[i] = acc / aug[i][i]
+            acc = acc - aug[i][j][None] * X[j]
+        X[i] = acc / aug[i][i][None]
     return jnp.stack(X)
 
 

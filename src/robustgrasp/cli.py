@@ -132,7 +132,8 @@ def design_json(design, spec) -> dict:
     return d
 
 
-def print_design(design, out=sys.stdout):
+def print_design(design, out=None):
+    out = sys.stdout if out is None else out
     c = design.contacts
     print(f"status: {design.status}  ({design.message})", file=out)
     if c is None:

@@ -1,0 +1,82 @@
+"""The command line, run in-process: demo, synthesize, bound, verify wiring, help text."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
+from robustgrasp.cli import build_parser, main
+
+
+def test_help_explains_units(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "N m" in out and "object origin" in out.lower() or "OBJECT ORIGIN" in out
+
+
+def test_demo_bound_roundtrip(tmp_path, capsys):
+    png, js = tmp_path / "demo.png", tmp_path / "demo.json"
+    assert main(["demo", "--out", str(png), "--json", str(js), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "required preload" in out and "certificate" in out and "robust=True" in out
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    d = json.loads(js.read_text())
+    assert d["status"] == "certified" and len(d["points"]) == 3 and d["shape"]["type"] == "Ellipse"
+    # bound: recompute the sum-objective minimal preload independently with HiGHS
+    bj = tmp_path / "bound.json"
+    assert main(["bound", str(js), "--json", str(bj)]) == 0
+    b = json.loads(bj.read_text())
+    P, N, mu = np.array(d["points"]), np.array(d["normals"]), np.array(d["mu"])
+    import robustgrasp as rg
+
+    c = rg.Contacts.planar(P, N, mu=mu)
+    G = numpy_grasp_matrix(c)
+    A, _, _ = numpy_bound_maps(G)
+    pts = np.einsum("ndr,jr->njd", A, np.array(d["wrench_vertices"])).reshape(-1, 6)
+    rows, rhs = [], []
+    for i in range(3):
+        for sgn in (1.0, -1.0):
+            row = np.zeros(6)
+            row[2 * i + 1], row[2 * i] = mu[i], -sgn
+            rows.append(row)
+            rhs.append(max(0.0, np.max(sgn * pts[:, 2 * i] - mu[i] * pts[:, 2 * i + 1])))
+    obj = np.zeros(6)
+    obj[1::2] = 1.0
+    ref = linprog(obj, A_ub=-np.array(rows), b_ub=-np.array(rhs), A_eq=G, b_eq=np.zeros(3),
+                  bounds=[(None, None)] * 6, method="highs")
+    assert b["min_preload_sum"] == pytest.approx(ref.fun, rel=1e-7)
+    assert b["min_preload_max"] == pytest.approx(d["value"], rel=1e-7)
+    # Lemma 5.1: m_i is the smallest normal change over the bound points
+    np.testing.assert_allclose(b["m"], pts[:, 1::2].min(axis=0), rtol=1e-9)
+    np.testing.assert_allclose(b["M"], np.abs(pts[:, 0::2]).max(axis=0), rtol=1e-9)
+
+
+def test_synthesize_json_plot(tmp_path, capsys):
+    js, png = tmp_path / "d.json", tmp_path / "d.png"
+    code = main(["synthesize", "--shape", "polygon", "--dims", "-0.03", "-0.02", "0.03", "-0.02",
+                 "0", "0.032", "--rounding", "0.002", "-k", "3", "--mu", "0.6", "--kappa", "10",
+                 "--iters", "4", "--steps", "25", "--json", str(js), "--plot", str(png),
+                 "--no-progress"])
+    assert code == 0
+    d = json.loads(js.read_text())
+    assert d["status"] == "certified" and d["stiffness_ratio"] == 10.0
+    assert d["certificate"]["robust"] and png.stat().st_size > 10_000
+
+
+def test_synthesize_infeasible_exit_code(capsys):
+    code = main(["synthesize", "--mu", "0", "--iters", "1", "--no-progress"])
+    assert code == 2
+    assert "infeasible" in capsys.readouterr().out
+
+
+def test_bad_shape_is_a_clean_error(capsys):
+    assert main(["synthesize", "--shape", "blob"]) == 2
+    assert "unknown shape" in capsys.readouterr().err
+
+
+def test_verify_subcommand_is_wired():
+    args = build_parser().parse_args(["verify", "design.json"])
+    assert args.func.__name__ == "cmd_verify"

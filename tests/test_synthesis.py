@@ -1,0 +1,225 @@
+"""Grasp synthesis: the objective against independent LPs and finite differences, designs against
+random search, known optima, constraints, infeasible problems and jit-cache reuse."""
+
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+import robustgrasp as rg
+from robustgrasp import _synthesis as S
+from robustgrasp import shapes
+from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
+
+CI = os.environ.get("CI", "").lower() == "true"
+ELLIPSE = shapes.Ellipse(0.05, 0.025)
+TRIANGLE = shapes.Polygon(np.array([[-0.03, -0.02], [0.03, -0.02], [0.0, 0.032]]), rounding=0.002)
+W_BOX = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+
+
+def highs_max_preload(contacts, W, kappa=math.inf):
+    """Reference: min max_i f_i^n s.t. G f = 0, mu f^n -+ f^t >= max_b (+-b^t - mu b^n), HiGHS."""
+    G = numpy_grasp_matrix(contacts)
+    A, _, _ = numpy_bound_maps(G, kappa)
+    V = np.asarray(W.vertices, float)
+    pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, G.shape[1])
+    k, D = contacts.k, G.shape[1]
+    mu = np.asarray(contacts.mu, float)
+    rows, rhs = [], []
+    for i in range(k):
+        for sgn in (1.0, -1.0):
+            row = np.zeros(D + 1)
+            row[2 * i + 1], row[2 * i] = mu[i], -sgn
+            rows.append(row)
+            rhs.append(max(0.0, np.max(sgn * pts[:, 2 * i] - mu[i] * pts[:, 2 * i + 1])))
+        row = np.zeros(D + 1)
+        row[2 * i + 1], row[D] = -1.0, 1.0  # t >= f_i^n
+        rows.append(row)
+        rhs.append(0.0)
+    obj = np.zeros(D + 1)
+    obj[D] = 1.0
+    res = linprog(obj, A_ub=-np.array(rows), b_ub=-np.array(rhs),
+                  A_eq=np.concatenate([G, np.zeros((3, 1))], 1), b_eq=np.zeros(3),
+                  bounds=[(None, None)] * (D + 1), method="highs")
+    return res.fun if res.status == 0 else math.inf
+
+
+def test_required_preload_matches_highs(rng):
+    P = rng.uniform(size=(40, 3))
+    vals = jax.jit(jax.vmap(lambda u: rg.required_preload(u, ELLIPSE, W_BOX, 0.5)))(P)
+    ref = np.array([highs_max_preload(ELLIPSE.contacts(jnp.asarray(u), 0.5), W_BOX) for u in P])
+    fin = np.isfinite(ref)
+    assert fin.sum() >= 5 and (~fin).sum() >= 5  # both cases exercised
+    np.testing.assert_array_equal(np.isfinite(np.asarray(vals)), fin)
+    np.testing.assert_allclose(np.asarray(vals)[fin], ref[fin], rtol=1e-8)
+
+
+def test_grasp_preload_matches_engine_sum_and_kappa(rng):
+    P = rng.uniform(size=(6, 3))
+    for u in P:
+        c = ELLIPSE.contacts(jnp.asarray(u), 0.7)
+        for obj, kappa in (("sum", math.inf), ("max", 10.0)):
+            ref = rg.min_preload(c, W_BOX, kappa, objective=obj)
+            mine = rg.grasp_preload(jnp.asarray(u), ELLIPSE, W_BOX, 0.7, kappa, objective=obj)
+            assert bool(ref.feasible) == bool(mine.feasible)
+            if bool(ref.feasible):
+                np.testing.assert_allclose(float(mine.value), float(ref.value), rtol=1e-8)
+                assert float(rg.robust_margin(c, mine.forces, W_BOX, kappa)) >= -1e-9
+
+
+def test_gradient_matches_finite_differences():
+    u0 = jnp.array([0.1, 0.45, 0.75])
+    f = lambda u: rg.required_preload(u, ELLIPSE, W_BOX, 0.5)  # noqa: E731
+    assert np.isfinite(float(f(u0)))
+    g = np.asarray(jax.grad(f)(u0))
+    eps = 1e-6
+    fd = [(float(f(u0.at[i].add(eps))) - float(f(u0.at[i].add(-eps)))) / (2 * eps)
+          for i in range(3)]
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
+    # infeasible point: +inf with a zero (not NaN) gradient
+    ub = jnp.array([0.1, 0.12, 0.14])
+    assert np.isinf(float(f(ub)))
+    gb = np.asarray(jax.grad(lambda u: rg.required_preload(u, ELLIPSE, W_BOX, 0.5,
+                                                           infeasible_value=1e6))(ub))
+    assert np.all(gb == 0.0)
+
+
+def _random_feasible_best(shape, k, W, mu, n, seed=1):
+    key = jax.random.PRNGKey(seed)
+    if shape.dim == 2:
+        U = jax.random.uniform(key, (n, k))
+    else:
+        U = shape.random_params(key, n * k).reshape(n, k, 2)
+    f = jax.jit(jax.vmap(lambda u: rg.required_preload(u, shape, W, mu, facets=4)))
+    v = np.concatenate([np.asarray(f(U[i:i + 2048])) for i in range(0, n, 2048)])
+    return np.min(v), np.mean(np.isfinite(v))
+
+
+@pytest.mark.parametrize("shape", [ELLIPSE, TRIANGLE], ids=["ellipse", "triangle"])
+def test_design_certified_and_beats_random_search(shape):
+    d = rg.synthesize(shape, 3, W_BOX, mu=0.5, seed=0)
+    assert d.status == "certified" and d.certificate.robust
+    best, frac = _random_feasible_best(shape, 3, W_BOX, 0.5, 2000)
+    assert frac > 0
+    # the design's preload (HiGHS re-solve) matches the JAX objective at its parameters
+    assert float(d.value) == pytest.approx(float(rg.required_preload(
+        jnp.asarray(d.params), shape, W_BOX, 0.5)), rel=1e-7)
+    assert float(d.value) <= best * (1 + 1e-9), (float(d.value), best)
+    print(f"{type(shape).__name__}: design {float(d.value):.5g} N vs best of 2000 random "
+          f"{best:.5g} N ({100 * (1 - float(d.value) / best):.2f} % better)")
+
+
+def test_gradient_and_sampling_agree():
+    a = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, method="sampling", seed=0)
+    b = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, method="gradient", seed=0, n_starts=32,
+                      steps=150)
+    assert a.certified and b.certified
+    assert float(a.value) == pytest.approx(float(b.value), rel=0.02)
+
+
+def test_disc_pure_torque_equal_spacing():
+    disc = shapes.Ellipse(0.04, 0.04)
+    W = rg.WrenchSet.box([0.0, 0.0, -0.01], [0.0, 0.0, 0.01])
+    # kappa = 10, not inf: equally spaced disc contacts have concurrent normals (singular
+    # supports), where the kappa = inf bound is discontinuous (F5) and the optimum is an isolated
+    # point no search can approach; a finite stiffness ratio makes the objective continuous.
+    d = rg.synthesize(disc, 3, W, mu=0.5, stiffness_ratio=10.0, seed=0)
+    assert d.certified
+    s = np.sort(np.asarray(d.params))
+    gaps = np.diff(np.concatenate([s, s[:1] + 1.0]))
+    np.testing.assert_allclose(gaps, 1 / 3, atol=2e-3)
+    # equally spaced contacts at any rotation give the same (optimal) value
+    for rot in (0.0, 0.123):
+        eq = float(rg.required_preload(jnp.array([rot, rot + 1 / 3, rot + 2 / 3]), disc, W, 0.5,
+                                       stiffness_ratio=10.0))
+        assert float(d.value) == pytest.approx(eq, rel=1e-4)
+
+
+def test_constraints_respected():
+    cons = rg.Constraints(min_spacing=0.06, regions=[(0.0, 0.6)], fixed={0: 0.25})
+    d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, constraints=cons)
+    assert d.certified
+    s = np.asarray(d.params)
+    assert s[0] == pytest.approx(0.25, abs=1e-12)
+    assert np.all((s[1:] >= 0.0) & (s[1:] <= 0.6 + 1e-12))
+    per = float(ELLIPSE.perimeter)
+    for i in range(3):
+        for j in range(i + 1, 3):
+            dd = abs(s[i] - s[j])
+            assert min(dd, 1 - dd) * per >= 0.06 * (1 - 1e-6)
+    # the unconstrained optimum is better or equal
+    free = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0)
+    assert float(free.value) <= float(d.value) * (1 + 1e-9)
+
+
+def test_infeasible_problems_have_infeasible_status():
+    d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.0, seed=0, method="sampling", n_iters=2)
+    assert d.status == "infeasible" and d.contacts is None and d.certificate is None
+    assert not np.isfinite(float(d.value))
+    d2 = rg.synthesize(ELLIPSE, 2, W_BOX, mu=0.5, model="frictionless", seed=0)
+    assert d2.status == "infeasible" and "null space" in d2.message
+
+
+def test_no_retracing_on_second_call():
+    rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, n_iters=3, steps=25)
+    before = S._cache_size()
+    # same shape type and table size (a traced leaf), other W, mu and seed: no new compile
+    other = shapes.Ellipse(0.05, 0.025)
+    assert other._table.shape == ELLIPSE._table.shape
+    rg.synthesize(other, 3, 2.0 * W_BOX, mu=0.6, seed=1, n_iters=3, steps=25)
+    assert S._cache_size() == before
+
+
+def test_spatial_sphere_design_certified():
+    sph = shapes.Sphere(0.04)
+    W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
+    d = rg.synthesize(sph, 3, W, mu=0.8, seed=0, facets=4, n_samples=512, n_iters=4, steps=20,
+                      n_starts=4)
+    assert d.certified, d.message
+    best, _ = _random_feasible_best(sph, 3, W, 0.8, 512)
+    assert float(d.value) <= best * (1 + 1e-9)
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="method"):
+        rg.synthesize(ELLIPSE, 3, W_BOX, method="magic")
+    with pytest.raises(ValueError, match="wrenches"):
+        rg.synthesize(ELLIPSE, 3, rg.WrenchSet.box([0] * 6, [1] * 6))
+    with pytest.raises(ValueError, match="params"):
+        rg.required_preload(jnp.zeros((3, 2)), ELLIPSE, W_BOX, 0.5)
+
+
+SLOW_SHAPES = {
+    "ellipse": ELLIPSE,
+    "triangle": TRIANGLE,
+    "superellipse": lambda: shapes.Superellipse(0.04, 0.03, 4.0),
+    "fourier_star": lambda: shapes.FourierStar(np.array([0.04, 0.0, 0.0, 0.006, 0.0])),
+    "square": lambda: shapes.Polygon(np.array([[-.03, -.03], [.03, -.03], [.03, .03], [-.03, .03]]),
+                                     rounding=0.003),
+    "sphere": lambda: shapes.Sphere(0.04),
+    "box": lambda: shapes.Box(np.array([0.04, 0.03, 0.02]), rounding=0.004),
+    "ellipsoid": lambda: shapes.Ellipsoid(np.array([0.05, 0.04, 0.03])),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(SLOW_SHAPES))
+def test_slow_designs_beat_10k_random(name):
+    shape = SLOW_SHAPES[name]
+    shape = shape() if callable(shape) else shape
+    n = 2000 if CI else 10_000
+    if shape.dim == 2:
+        W, mu = W_BOX, 0.5
+    else:
+        W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
+        mu = 0.8
+    d = rg.synthesize(shape, 3, W, mu=mu, seed=0, facets=4)
+    assert d.certified, d.message
+    best, frac = _random_feasible_best(shape, 3, W, mu, n)
+    assert float(d.value) <= best * (1 + 1e-9)
+    print(f"{name}: design {float(d.value):.5g} N, best of {n} random {best:.5g} N "
+          f"(feasible {100 * frac:.1f} %), {100 * (1 - float(d.value) / best):.2f} % better")
