@@ -198,9 +198,11 @@ def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None):
         had = _hadamard_ratio(GS)
         valid = had > tol
         GS_safe = jnp.where(valid[:, None, None], GS, eye)  # double where: no NaN gradients
-        inv = jnp.where(valid[:, None, None], _inv(GS_safe), 0.0)  # (N, r, r)
-        scatter = jnp.asarray(np.eye(D, dtype=np.float64)[S], Gbar.dtype)  # (N, r, D)
-        A = -jnp.einsum("nsd,nsr->ndr", scatter, inv)
+        ninv = jnp.where(valid[:, None, None], -_inv(GS_safe), 0.0)  # (N, r, r)
+        # place row j of -G_S^{-1} at coordinate S[n, j] by a static gather (a one-hot einsum
+        # here ran 5x slower under vmap on CPU)
+        padded = jnp.concatenate([ninv, jnp.zeros((len(S), 1, r), ninv.dtype)], axis=1)
+        A = padded[np.arange(len(S))[:, None], _position_map(D, r)]  # (N, D, r)
         return A, valid, had, tol
     Z = corner_patterns(D)
     sigma = jnp.where(jnp.asarray(Z, bool), kappa, 1.0).astype(Gbar.dtype)  # (N, D)

@@ -314,7 +314,9 @@ def _null_basis(Gbar, had):
     N = jnp.argsort(mask, stable=True)[: D - r]  # complement, in increasing order
     GS = Gbar[:, S]
     GN = Gbar[:, N]
-    X = -jnp.linalg.solve(GS, GN)  # (r, m)
+    from ._bound import _inv
+
+    X = -(_inv(GS) @ GN) if r == 3 else -jnp.linalg.solve(GS, GN)  # (r, m)
     E = jnp.zeros((D, D - r), Gbar.dtype).at[N].set(jnp.eye(D - r, dtype=Gbar.dtype))
     E = E.at[S].set(X)
     return E
