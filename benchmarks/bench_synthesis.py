@@ -1,0 +1,146 @@
+"""Benchmark: grasp synthesis on the paper's ellipse, k = 3, |W| = 8 (a box of forces and torque).
+
+Prints a markdown table: time to a certified design (cold = first call with compilation, warm =
+second call), candidates evaluated per second by the sampling kernel, and a scipy baseline doing
+the same search (random search over contact parameters, one HiGHS LP per candidate, same rows and
+bound maps) for a fixed time budget, compared at equal design quality.
+
+Run: ``python -m benchmarks.bench_synthesis`` (``--budget`` seconds for the baseline).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _scipy_candidate(shape, u, W_vertices, mu):
+    """One candidate's exact max-objective preload with numpy bound maps + HiGHS."""
+    from scipy.optimize import linprog
+
+    import robustgrasp as rg
+    from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
+
+    pts_, nrm = [], []
+    for s in u:
+        p, n = shape.boundary(s)
+        pts_.append(np.asarray(p))
+        nrm.append(np.asarray(n))
+    c = rg.Contacts.planar(np.array(pts_), np.array(nrm), mu=mu)
+    G = numpy_grasp_matrix(c)
+    A, _, _ = numpy_bound_maps(G)
+    if A.shape[0] == 0:
+        return math.inf
+    pts = np.einsum("ndr,jr->njd", A, W_vertices).reshape(-1, 6)
+    rows, rhs = [], []
+    for i in range(3):
+        for sgn in (1.0, -1.0):
+            row = np.zeros(7)
+            row[2 * i + 1], row[2 * i] = mu, -sgn
+            rows.append(row)
+            rhs.append(max(0.0, np.max(sgn * pts[:, 2 * i] - mu * pts[:, 2 * i + 1])))
+        row = np.zeros(7)
+        row[2 * i + 1], row[6] = -1.0, 1.0
+        rows.append(row)
+        rhs.append(0.0)
+    obj = np.zeros(7)
+    obj[6] = 1.0
+    res = linprog(obj, A_ub=-np.array(rows), b_ub=-np.array(rhs),
+                  A_eq=np.concatenate([G, np.zeros((3, 1))], 1), b_eq=np.zeros(3),
+                  bounds=[(None, None)] * 7, method="highs")
+    return res.fun if res.status == 0 else math.inf
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--budget", type=float, default=20.0, help="scipy baseline time budget [s]")
+    ap.add_argument("--batch", type=int, default=4096)
+    args = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+
+    import robustgrasp as rg
+    from robustgrasp import _synthesis as S
+    from robustgrasp import shapes
+
+    shape = shapes.Ellipse(0.05, 0.025)
+    W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+    mu = 0.5
+    rows = []
+
+    t = time.perf_counter()
+    cold = rg.synthesize(shape, 3, W, mu=mu, seed=0)
+    t_cold = time.perf_counter() - t
+    warm_times, warm_vals, warm_evals = [], [], []
+    for seed in (1, 2, 3):
+        t = time.perf_counter()
+        d = rg.synthesize(shape, 3, W, mu=mu, seed=seed)
+        warm_times.append(time.perf_counter() - t)
+        warm_vals.append(float(d.value))
+        warm_evals.append(d.evaluations)
+        assert d.certified
+    t_warm = float(np.median(warm_times))
+    rows.append(("time to certified design, cold (with compile)", f"{t_cold:.2f} s",
+                 f"value {float(cold.value):.5g} N, {cold.status}"))
+    rows.append(("time to certified design, warm (median of 3)", f"{t_warm:.2f} s",
+                 f"values {', '.join(f'{v:.5g}' for v in warm_vals)} N; target < 1 s"))
+
+    # sampling kernel throughput (exact LP per candidate)
+    cfg = S._make_config(shape, 3, "point", math.inf, "max", "pyramid", 8, True, mu)
+    mu_j = jnp.full(3, mu)
+    f = jax.jit(lambda p: S._evaluate_soa(p, shape, mu_j, W, cfg)[0])
+    for B in (1024, args.batch):
+        P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
+        f(P).block_until_ready()
+        reps = max(1, int(20000 / B))
+        t = time.perf_counter()
+        for _ in range(reps):
+            f(P).block_until_ready()
+        rate = reps * B / (time.perf_counter() - t)
+        rows.append((f"sampling: exact candidates / s (batch {B})", f"{rate:,.0f}",
+                     f"{len(S._lp_bases(cfg))} LP bases of 4x4 per candidate; target >= 1e5"))
+
+    # scipy baseline: random search, one HiGHS LP per candidate, for the time budget
+    V = np.asarray(W.vertices, float)
+    rng = np.random.default_rng(0)
+    best, n, t0 = math.inf, 0, time.perf_counter()
+    t_best = 0.0
+    while time.perf_counter() - t0 < args.budget:
+        v = _scipy_candidate(shape, rng.uniform(size=3), V, mu)
+        n += 1
+        if v < best:
+            best, t_best = v, time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
+    sp_rate = n / elapsed
+    ours = min(warm_vals)
+    rows.append(("scipy baseline: candidates / s (HiGHS per candidate)", f"{sp_rate:,.0f}",
+                 f"{n} candidates in {elapsed:.1f} s"))
+    rows.append(("scipy baseline: best value found in budget", f"{best:.5g} N",
+                 f"ours {ours:.5g} N ({100 * (1 - ours / best):.2f} % lower)"))
+    # equal quality: the baseline has not reached our value within its budget, so its time to
+    # our quality is > the budget; its time to ITS best is a lower bound on the speedup too.
+    speed = elapsed / t_warm if best > ours else t_best / t_warm
+    rows.append(("speedup at equal design quality (lower bound)", f">= {speed:,.0f}x",
+                 "baseline budget / our warm time" if best > ours else
+                 "baseline time to its best / our warm time"))
+    rows.append(("throughput ratio (JAX kernel / scipy)", f"{rate / sp_rate:,.0f}x", ""))
+    # the same search (identical CEM + Adam schedule, hence identical design quality) with one
+    # HiGHS LP per evaluation would cost evaluations / scipy rate
+    ev = int(np.median(warm_evals))
+    t_same = ev / sp_rate
+    rows.append(("same search with scipy LPs (equal quality), estimated", f"{t_same:.1f} s",
+                 f"{ev} LP evaluations / {sp_rate:.0f} per s = {t_same / t_warm:,.0f}x our warm "
+                 "time; target >= 100x"))
+
+    print("| quantity | value | notes |")
+    print("|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]} |")
+
+
+if __name__ == "__main__":
+    main()
