@@ -71,25 +71,27 @@ def _violation(A, b, x):
     return jnp.max(res / scale)
 
 
-def _solve_basis(A_S, b_S):
-    """x = A_S^{-1} b_S with a double where on singular bases; returns (x, ok)."""
+def _solve_basis(A_S, b_S, return_inverse=False):
+    """x = A_S^{-1} b_S with a double where on singular bases; returns (x, ok[, inverse])."""
     from ._bound import _hadamard_ratio, _inv
 
     n = A_S.shape[-1]
     ok = _hadamard_ratio(A_S) > singular_tol(A_S.dtype)
     eye = jnp.eye(n, dtype=A_S.dtype)
     M = jnp.where(ok[..., None, None], A_S, eye)
-    if n <= 3:
-        x = jnp.einsum("...ij,...j->...i", _inv(M), b_S)
-    else:
-        x = jnp.linalg.solve(M, b_S[..., None])[..., 0]
-    return jnp.where(ok[..., None], x, 0.0), ok
+    inv = _inv(M) if n <= 3 else jnp.linalg.inv(M)
+    x = jnp.where(ok[..., None], jnp.einsum("...ij,...j->...i", inv, b_S), 0.0)
+    return (x, ok, inv) if return_inverse else (x, ok)
+
+
+def _dual_tol(dtype) -> float:
+    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
 
 
 def _lp_vertex(c, A, b):
     L, n = A.shape
     S = _bases(L, n)  # (B, n)
-    x, ok = _solve_basis(A[S], b[S])  # (B, n)
+    x, ok, inv = _solve_basis(A[S], b[S], return_inverse=True)  # (B, n)
     tol = _feas_tol(A.dtype)
     res = b[None, :] - x @ A.T  # (B, L)
     scale = (
@@ -99,13 +101,18 @@ def _lp_vertex(c, A, b):
     )
     feas = ok & jnp.all(res <= tol * scale, axis=-1)
     vals = jnp.where(feas, x @ c, jnp.inf)
-    best = jnp.argmin(vals)
+    vbest = jnp.min(vals)
+    # Dual certificate: a basis with A_S^T y = c, y >= 0 proves optimality. At a degenerate
+    # vertex only some of the bases through it have y >= 0, so look at every basis attaining
+    # the optimum and prefer a dual-feasible one (its gradient is then a valid one-sided one).
+    y = jnp.einsum("bji,j->bi", inv, c)  # (A_S^{-1})^T c
+    dtol = _dual_tol(A.dtype) * (jnp.linalg.norm(c) + 1.0)
+    near = feas & (vals <= vbest + dtol * (jnp.abs(vbest) + 1.0))
+    dual_ok = near & jnp.all(y >= -dtol, axis=-1)
+    best = jnp.where(jnp.any(dual_ok), jnp.argmax(dual_ok), jnp.argmin(vals))
     xb = x[best]
     feasible = feas[best]
-    # dual certificate of the chosen basis: A_S^T y = c, y >= 0
-    A_S = A[jnp.asarray(S)[best]]
-    y, ok_y = _solve_basis(A_S.T, c)
-    optimal = feasible & ok_y & jnp.all(y >= -tol * (jnp.linalg.norm(c) + 1.0))
+    optimal = feasible & jnp.any(dual_ok)
     return LPSolution(xb, jnp.where(feasible, xb @ c, jnp.inf), feasible, optimal)
 
 
@@ -138,7 +145,7 @@ def _lp_ipm(c, A, b, max_iter=60):
     x, ok = _solve_basis(A[act], b[act])
     feasible = ok & (_violation(A, b, x) <= tol)
     y, ok_y = _solve_basis(A[act].T, c)
-    polished = feasible & ok_y & jnp.all(y >= -tol * cnorm)
+    polished = feasible & ok_y & jnp.all(y >= -_dual_tol(A.dtype) * cnorm)
     # The polished vertex carries exact gradients; otherwise the certified IPM point is used
     # (gradients then flow only through the active rows' right-hand sides, see below).
     x = jnp.where(polished, x, x_ipm)
