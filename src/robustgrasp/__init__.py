@@ -10,7 +10,9 @@ Public face only: the private modules (``_contacts``, ``_grasp``, ``_bound``, ..
 from . import cones as cones
 from . import kinematics as kinematics
 from . import lie as lie
+from . import plot as plot
 from . import shapes as shapes
+from . import sim as sim
 from ._bound import Bound as Bound
 from ._bound import corner_patterns as corner_patterns
 from ._bound import polyhedral_bound as polyhedral_bound
@@ -58,6 +60,8 @@ from ._wrenches import WrenchSet as WrenchSet
 __version__ = "0.1.0"
 
 __all__ = [
+    "sim",
+    "plot",
     "Constraints",
     "GraspDesign",
     "grasp_preload",
