@@ -92,7 +92,7 @@ def main(argv=None):
     # sampling kernel throughput (exact LP per candidate)
     cfg = S._make_config(shape, 3, "point", math.inf, "max", "pyramid", 8, True, mu)
     mu_j = jnp.full(3, mu)
-    f = jax.jit(lambda p: S._evaluate_soa(p, shape, mu_j, W, cfg)[0])
+    f = jax.jit(lambda p: S._evaluate(p, shape, mu_j, W, cfg)[0])  # blocks of S._CHUNK
     for B in (1024, args.batch):
         P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
         f(P).block_until_ready()

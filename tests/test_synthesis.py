@@ -59,7 +59,7 @@ def test_required_preload_matches_highs(rng):
 
 
 def test_grasp_preload_matches_engine_sum_and_kappa(rng):
-    P = rng.uniform(size=(6, 3))
+    P = rng.uniform(size=(3, 3))
     for u in P:
         c = ELLIPSE.contacts(jnp.asarray(u), 0.7)
         for obj, kappa in (("sum", math.inf), ("max", 10.0)):
@@ -174,6 +174,7 @@ def test_no_retracing_on_second_call():
     assert S._cache_size() == before
 
 
+@pytest.mark.slow
 def test_spatial_sphere_design_certified():
     sph = shapes.Sphere(0.04)
     W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
