@@ -80,3 +80,40 @@ def test_bad_shape_is_a_clean_error(capsys):
 def test_verify_subcommand_is_wired():
     args = build_parser().parse_args(["verify", "design.json"])
     assert args.func.__name__ == "cmd_verify"
+
+
+def test_plots_planar_and_spatial(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import jax.numpy as jnp
+    import matplotlib.pyplot as plt
+
+    import robustgrasp as rg
+    from robustgrasp import shapes
+    from robustgrasp.plot import plot_grasp, plot_history, worst_case_forces
+
+    W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+    ell = shapes.Ellipse(0.05, 0.025)
+    c = ell.contacts(jnp.array([0.0, 0.33, 0.66]), 0.5)
+    res = rg.min_preload(c, W, objective="max")
+    # the worst-case force at each contact uses the most friction among all bound points
+    worst = worst_case_forces(c, np.asarray(res.forces), W)
+    use = np.abs(worst[:, 0]) - 0.5 * worst[:, 1]
+    assert np.all(use <= 1e-9)  # the preload is robust, so even the worst force is in the cone
+    ax = plot_grasp((ell, c, np.asarray(res.forces)), wrenches=W)
+    assert len(ax.lines) > 5
+    plt.close("all")
+    sph = shapes.Sphere(0.04)
+    cs = sph.contacts(jnp.array([[0.0, 0.3], [0.33, 0.6], [0.66, 0.8]]), 0.8)
+    ax = plot_grasp((sph, cs, None))
+    assert ax.name == "3d"
+    plt.close("all")
+    d = rg.synthesize(ell, 3, W, mu=0.5, seed=0, n_iters=2, steps=5)
+    ax = plot_history(d)
+    assert len(ax.lines) == 2
+    plt.close("all")
+    import jax
+
+    leaves = jax.tree_util.tree_leaves(d)  # GraspDesign is a pytree
+    assert any(np.asarray(x).shape == (3,) for x in leaves)

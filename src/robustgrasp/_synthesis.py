@@ -13,7 +13,18 @@ handful of fused, vectorised elementwise operations over thousands of candidates
 faster on CPU than the same code batched on the leading axis by ``vmap``, and >100x faster than a
 LAPACK ``solve`` per basis). The optimum is read at its basis, x* = A_B^{-1} b_B, so gradients with
 respect to the geometry are implicit differentiation of the KKT conditions at the optimal vertex
-(piecewise smooth; the objective has kinks where the optimal basis changes).
+(piecewise smooth; the objective has kinks where the optimal basis changes). Batches are
+evaluated in blocks of 256 candidates (``lax.map``) so every (bases x block) intermediate stays in
+cache: 3x faster than one block of 8192. Measured (benchmarks/bench_synthesis.py, 2 shared CPU
+cores, float64, ellipse k = 3, |W| = 8): ~28k exact candidates/s for the max objective (111 bases
+of 4x4; the bound and row offsets alone run at ~100k/s, the sum objective's 20 bases of 3x3 at
+~90k/s), warm certified design ~0.5 s.
+
+Jit caches: the kernels are module-level jitted functions whose static arguments are the LP
+options and the (hashable) search space; shapes, W and mu are traced pytrees. A second synthesis
+with the same shape type, k and options reuses the compiled code (``_cache_size()``); a shape of
+the same type whose table has another size (planar curves choose their arc-length table size) or
+another number of wrench vertices compiles anew.
 
 Search (:func:`synthesize`):
 
