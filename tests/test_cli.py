@@ -52,6 +52,10 @@ def test_demo_bound_roundtrip(tmp_path, capsys):
     # Lemma 5.1: m_i is the smallest normal change over the bound points
     np.testing.assert_allclose(b["m"], pts[:, 1::2].min(axis=0), rtol=1e-9)
     np.testing.assert_allclose(b["M"], np.abs(pts[:, 0::2]).max(axis=0), rtol=1e-9)
+    # the design file is what `robustgrasp verify` (robustgrasp.sim) reads
+    sim_cli = pytest.importorskip("robustgrasp.sim._cli")
+    scene, V, _ = sim_cli.load_design(str(js))
+    np.testing.assert_allclose(V, d["wrench_vertices"])
 
 
 def test_synthesize_json_plot(tmp_path, capsys):

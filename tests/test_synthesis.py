@@ -60,11 +60,13 @@ def test_required_preload_matches_highs(rng):
 
 def test_grasp_preload_matches_engine_sum_and_kappa(rng):
     P = rng.uniform(size=(3, 3))
-    for u in P:
-        c = ELLIPSE.contacts(jnp.asarray(u), 0.7)
-        for obj, kappa in (("sum", math.inf), ("max", 10.0)):
+    for obj, kappa in (("sum", math.inf), ("max", 10.0)):
+        gp = jax.jit(lambda u, obj=obj, kappa=kappa: rg.grasp_preload(
+            u, ELLIPSE, W_BOX, 0.7, kappa, objective=obj))
+        for u in P:
+            c = ELLIPSE.contacts(jnp.asarray(u), 0.7)
             ref = rg.min_preload(c, W_BOX, kappa, objective=obj)
-            mine = rg.grasp_preload(jnp.asarray(u), ELLIPSE, W_BOX, 0.7, kappa, objective=obj)
+            mine = gp(jnp.asarray(u))
             assert bool(ref.feasible) == bool(mine.feasible)
             if bool(ref.feasible):
                 np.testing.assert_allclose(float(mine.value), float(ref.value), rtol=1e-8)
@@ -72,20 +74,21 @@ def test_grasp_preload_matches_engine_sum_and_kappa(rng):
 
 
 def test_gradient_matches_finite_differences():
+    def raw(u):
+        return rg.required_preload(u, ELLIPSE, W_BOX, 0.5, infeasible_value=1e6)
+
+    f = jax.jit(raw)
+    vg = jax.jit(jax.value_and_grad(raw))
     u0 = jnp.array([0.1, 0.45, 0.75])
-    f = lambda u: rg.required_preload(u, ELLIPSE, W_BOX, 0.5)  # noqa: E731
-    assert np.isfinite(float(f(u0)))
-    g = np.asarray(jax.grad(f)(u0))
+    v, g = vg(u0)
+    assert float(v) < 1e6 and float(v) == pytest.approx(float(f(u0)), rel=1e-12)
     eps = 1e-6
     fd = [(float(f(u0.at[i].add(eps))) - float(f(u0.at[i].add(-eps)))) / (2 * eps)
           for i in range(3)]
-    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
-    # infeasible point: +inf with a zero (not NaN) gradient
-    ub = jnp.array([0.1, 0.12, 0.14])
-    assert np.isinf(float(f(ub)))
-    gb = np.asarray(jax.grad(lambda u: rg.required_preload(u, ELLIPSE, W_BOX, 0.5,
-                                                           infeasible_value=1e6))(ub))
-    assert np.all(gb == 0.0)
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6)
+    # infeasible point: the documented finite penalty with a zero (not NaN) gradient
+    vb, gb = vg(jnp.array([0.1, 0.12, 0.14]))
+    assert float(vb) == 1e6 and np.all(np.asarray(gb) == 0.0)
 
 
 def _random_feasible_best(shape, k, W, mu, n, seed=1):
