@@ -118,10 +118,9 @@ def test_design_certified_and_beats_random_search(shape):
 
 def test_gradient_and_sampling_agree():
     a = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, method="sampling", seed=0)
-    b = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, method="gradient", seed=0, n_starts=32,
-                      steps=150)
+    b = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, method="gradient", seed=0)
     assert a.certified and b.certified
-    assert float(a.value) == pytest.approx(float(b.value), rel=0.02)
+    assert float(a.value) == pytest.approx(float(b.value), rel=0.01)
 
 
 def test_disc_pure_torque_equal_spacing():

@@ -812,9 +812,9 @@ def _obj_batch(z, shape, mu, W, cfg, space):
     return jnp.sum(jnp.where(ok, vals, 0.0)), (vals, ok)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "space", "n_steps", "lr0", "lr1", "total"))
-def _adam_chunk(z, best_z, best_v, m, v, lrs, offset, shape, mu, W, cfg, space, n_steps, lr0,
-                lr1, total):
+@functools.partial(jax.jit, static_argnames=("cfg", "space", "n_steps"))
+def _adam_chunk(z, best_z, best_v, m, v, lrs, offset, lr0, lr1, total, shape, mu, W, cfg, space,
+                n_steps):
     """n_steps safeguarded Adam steps for every start (batch B) at once.
 
     A step is kept only if the new point is feasible and meets the constraints; otherwise the
@@ -844,7 +844,7 @@ def _adam_chunk(z, best_z, best_v, m, v, lrs, offset, shape, mu, W, cfg, space, 
         v = b2 * v + (1 - b2) * g * g
         mh = m / (1 - b1**t)
         vh = v / (1 - b2**t)
-        frac = (offset + i) / max(total - 1, 1)
+        frac = (offset + i) / jnp.maximum(total - 1, 1)
         lr = lr1 + 0.5 * (lr0 - lr1) * (1 + jnp.cos(jnp.pi * frac))
         z = z - (lr * lrs).reshape(bshape) * mh / (jnp.sqrt(vh) + eps)
         return (z, best_z, best_v, m, v, lrs), (jnp.min(best_v), jnp.mean(ok))
@@ -989,7 +989,9 @@ def _highs_preload(contacts: Contacts, W: WrenchSet, cfg: _Config):
         obj[ni] = 1.0
         A_ub, b_ub, A_eq = -C, -c, G
     res = linprog(obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.zeros(r),
-                  bounds=[(None, None)] * len(obj), method="highs")
+                  bounds=[(None, None)] * len(obj), method="highs",
+                  options=dict(primal_feasibility_tolerance=1e-10,
+                               dual_feasibility_tolerance=1e-10))
     if res.status != 0:
         return None, math.inf
     f = res.x[:D]
@@ -1024,14 +1026,14 @@ def synthesize(
     method: str = "hybrid",
     objective: str = "max",
     model: str = "point",
-    n_starts: int = 16,
+    n_starts: int | None = None,
     seed: int = 0,
     constraints: Constraints | None = None,
     n_samples: int = 1024,
     n_iters: int = 10,
     elite_fraction: float = 0.03,
-    steps: int = 100,
-    lr: float = 0.01,
+    steps: int = 150,
+    lr: float = 0.003,
     include_unloaded: bool = True,
     facets: int = 8,
     cone: str = "pyramid",
@@ -1049,7 +1051,8 @@ def synthesize(
             (Adam from ``n_starts`` feasible starts).
         objective: ``"max"`` (largest normal preload, default) or ``"sum"`` [N].
         model: contact model, ``"point"`` or ``"frictionless"``.
-        n_starts: gradient starts (gradient) / refined elites (hybrid).
+        n_starts: gradient starts (gradient, default 64: the objective is non-convex, a start
+            finds its local optimum) / refined elites (hybrid, default 16).
         seed: PRNG seed (results are deterministic for a seed).
         constraints: a :class:`Constraints` (spacing, regions, fixed contacts).
         n_samples, n_iters, elite_fraction: CEM batch size, iterations and elite fraction.
@@ -1069,6 +1072,8 @@ def synthesize(
     if not isinstance(cons, Constraints):
         raise ValueError(f"constraints: expected a robustgrasp.Constraints, got "
                          f"{type(cons).__name__}")
+    if n_starts is None:
+        n_starts = 64 if method == "gradient" else 16
     for name, val in (("n_starts", n_starts), ("n_samples", n_samples), ("n_iters", n_iters),
                       ("steps", steps)):
         if not isinstance(val, (int, np.integer)) or val < (0 if name == "steps" else 1):
@@ -1166,8 +1171,9 @@ def synthesize(
         while done < steps:
             n_st = min(chunk, steps - done)
             z, bz, bv_arr, m_, v_, lrs, hb, hok = _adam_chunk(
-                z, bz, bv_arr, m_, v_, lrs, jnp.asarray(done), shape, mu_j, wrenches, cfg, space,
-                n_st, float(lr), float(lr) / 100, steps)
+                z, bz, bv_arr, m_, v_, lrs, jnp.asarray(done), jnp.asarray(lr, dtype),
+                jnp.asarray(lr / 100, dtype), jnp.asarray(steps), shape, mu_j, wrenches, cfg,
+                space, n_st)
             done += n_st
             evals += n_st * z0.shape[0]
             hb = np.asarray(hb)
@@ -1203,6 +1209,19 @@ def synthesize(
 
     cert = certify(contacts, f0, wrenches, stiffness_ratio=stiffness_ratio,
                    include_unloaded=include_unloaded)
+    if not cert.robust:
+        # HiGHS stops within its feasibility tolerance (1e-10 absolute); the JAX optimum is the
+        # exact vertex A_B^-1 b_B. Keep whichever preload the float64 check accepts.
+        res = grasp_preload(jnp.asarray(params, dtype), shape, wrenches, jnp.asarray(mu_arr, dtype),
+                            stiffness_ratio, objective, model, cone, facets, include_unloaded)
+        if bool(res.feasible):
+            f1 = np.asarray(res.forces, np.float64)
+            cert1 = certify(contacts, f1, wrenches, stiffness_ratio=stiffness_ratio,
+                            include_unloaded=include_unloaded)
+            if cert1.robust:
+                f0, cert = f1, cert1
+                ni = contacts.normal_index
+                value = float(np.max(f1[ni]) if objective == "max" else np.sum(f1[ni]))
     margin = float(robust_margin(contacts, jnp.asarray(f0, dtype), wrenches, stiffness_ratio,
                                  include_unloaded, "exact", facets))
     cond = bool(getattr(cert, "conditional", False))

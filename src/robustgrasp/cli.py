@@ -349,8 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--min-spacing", type=float, default=0.0, help="contact spacing [m]")
     s.add_argument("--samples", type=int, default=1024, help="CEM candidates per batch")
     s.add_argument("--iters", type=int, default=10, help="CEM iterations")
-    s.add_argument("--steps", type=int, default=100, help="Adam steps")
-    s.add_argument("--starts", type=int, default=16, help="gradient starts")
+    s.add_argument("--steps", type=int, default=150, help="Adam steps")
+    s.add_argument("--starts", type=int, default=None,
+                   help="gradient starts (default 64 gradient, 16 hybrid)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--json", default=None, help="write the design JSON here")
     s.add_argument("--plot", default=None, help="write a PNG of the grasp here")
