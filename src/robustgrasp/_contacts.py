@@ -223,10 +223,12 @@ def _check_geometry(points, normals, mu, dim):
     k = points.shape[0]
     if k == 0:
         raise ValueError("points: need at least one contact")
-    mu = jnp.asarray(mu, dtype)
+    # A mu given as numbers stays a numpy array (a constant even under jit / vmap): the robust LP
+    # decides from it, statically, whether explicit f^n >= 0 rows are needed (mu = 0).
+    mu = jnp.asarray(mu, dtype) if is_traced(mu) else np.asarray(mu, np.dtype(dtype))
     if mu.ndim > 1 or (mu.ndim == 1 and mu.shape[0] != k):
         raise ValueError(f"mu: expected a scalar or shape ({k},), got {mu.shape}")
-    mu = jnp.broadcast_to(mu, (k,))
+    mu = jnp.broadcast_to(mu, (k,)) if is_traced(mu) else np.broadcast_to(mu, (k,)).copy()
     if not is_traced(points, normals, mu):
         p, n, m = np.asarray(points), np.asarray(normals), np.asarray(mu)
         if not np.all(np.isfinite(p)):

@@ -145,7 +145,9 @@ def _cone_rows(contacts: Contacts, cone: str, facets: int, include_normal: bool)
 
 def _needs_normal_rows(contacts: Contacts) -> bool:
     # mu > 0 makes f^n >= 0 implied by the two Coulomb rows (their sum is 2 mu f^n); keep the
-    # explicit row only when mu may be zero (traced mu: keep it, it is only one more row).
+    # explicit row only when mu may be zero. A traced mu keeps it: safe, but the vertex LP then
+    # enumerates C(3k, k) instead of C(2k, k) bases (84 instead of 20 for k = 3), so Contacts
+    # keeps a mu given as a number concrete (numpy) even inside jit / vmap.
     if contacts.model == "frictionless":
         return False
     if is_traced(contacts.mu):
@@ -366,10 +368,14 @@ def min_preload(
         d = _check_direction(contacts, direction)
         if spatial_exact:
             raise ValueError("direction: along a direction, use cone='pyramid' for spatial contacts")
-        return _scale_along_jit(contacts, wrenches, d, kappa, include_unloaded, facets)
+        return _scale_along_jit(
+            contacts, wrenches, d, kappa, include_unloaded, facets, _needs_normal_rows(contacts)
+        )
+    # decided here, outside the jit boundary, where a mu given as a number is still concrete
+    normal_rows = _needs_normal_rows(contacts)
     return _min_preload_jit(
         contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
-        int(cut_rounds),
+        int(cut_rounds), normal_rows,
     )
 
 
@@ -379,16 +385,14 @@ def _check_ratio_value(stiffness_ratio) -> float:
     return _check_ratio(stiffness_ratio)
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6, 7, 8))
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6, 7, 8, 9))
 def _min_preload_jit(
     contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
-    cut_rounds,
+    cut_rounds, normal_rows,
 ):
     Gbar, A, valid, had = _bound_maps(contacts, kappa)
     rank_ok = jnp.any(valid) if math.isinf(kappa) else jnp.all(valid)
-    C, owner = _cone_rows(
-        contacts, "exact" if spatial_exact else "pyramid", facets, _needs_normal_rows(contacts)
-    )
+    C, owner = _cone_rows(contacts, "exact" if spatial_exact else "pyramid", facets, normal_rows)
     c = _row_offsets(A, valid, C, wrenches, include_unloaded)
     ni = contacts.normal_index
     dtype = Gbar.dtype
@@ -454,12 +458,12 @@ def _solve_preload_lp(C, c, E, ni, objective, method, dtype):
     return sol, E @ sol.x[:m]
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 5))
-def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets):
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
+def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_rows):
     """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over rows with (C d)_l > 0."""
     _, A, valid, _ = _bound_maps(contacts, kappa)
     rank_ok = jnp.any(valid) if math.isinf(kappa) else jnp.all(valid)
-    C, _ = _cone_rows(contacts, "pyramid", facets, _needs_normal_rows(contacts))
+    C, _ = _cone_rows(contacts, "pyramid", facets, normal_rows)
     c = _row_offsets(A, valid, C, W, include_unloaded)
     Cd = C @ d
     scale = jnp.abs(c) + jnp.linalg.norm(C, axis=-1) * jnp.linalg.norm(d)
