@@ -57,7 +57,8 @@ def main(quick: bool = False):
     n = np.array([[-S2, S2], [-S2, -S2]])
     for name, W, mus in (
         ("Example 5 (pull-away force)", rg.WrenchSet.point([-1.0, 0, 0]), (1.5, 2.0, 3.0, 5.0)),
-        ("Example 6 (torque interval)", rg.WrenchSet.box([0, 0, 0.5], [0, 0, 1.5]), (1.5, 2.0, 3.0)),
+        ("Example 6 (torque interval)", rg.WrenchSet.box([0, 0, 0.5], [0, 0, 1.5]),
+         (1.5, 2.0, 3.0)),
     ):
         res = [_ratios(rg.Contacts.planar(p, n, mu=mu), W) for mu in mus]
         res = [r for r in res if r]

@@ -13,7 +13,6 @@ Reports throughput ratios and agreement with HiGHS (max relative error over the 
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 

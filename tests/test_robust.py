@@ -394,7 +394,8 @@ def test_bad_input_errors():
 def test_wrench_set_constructions():
     B = rg.WrenchSet.box([-1, 0, -2], [1, 0, 2])
     assert B.vertices.shape == (4, 3)  # the degenerate axis adds no vertices
-    H = rg.WrenchSet.from_halfspaces(np.vstack([np.eye(3), -np.eye(3)]), np.r_[[1, 0, 2], [1, 0, 2]])
+    A = np.vstack([np.eye(3), -np.eye(3)])
+    H = rg.WrenchSet.from_halfspaces(A, np.r_[[1, 0, 2], [1, 0, 2]])
     assert {tuple(v) for v in np.asarray(H.vertices)} == {tuple(v) for v in np.asarray(B.vertices)}
     g = rg.WrenchSet.force_at([0.0, -9.81], [0.1, 0.0])
     np.testing.assert_allclose(g.vertices[0], [0, -9.81, -0.981])

@@ -104,7 +104,7 @@ class Bound:
 
     @property
     def supports(self) -> np.ndarray:
-        """(N, r) coordinate supports (kappa = inf) or (N, D) 0/1 stiffness corners (kappa < inf)."""
+        """(N, r) coordinate supports (kappa = inf) or (N, D) 0/1 stiffness corners (finite)."""
         D = self.points.shape[-1]
         if math.isinf(self.stiffness_ratio):
             return support_indices(D, self.wrench_dim)
@@ -285,7 +285,9 @@ def stiffness_solution(Gbar, w, sigma) -> jax.Array:
     w = jnp.asarray(w, Gbar.dtype)
     sigma = jnp.asarray(sigma, Gbar.dtype)
     if sigma.shape[-1:] != (Gbar.shape[1],):
-        raise ValueError(f"sigma: expected trailing axis of size {Gbar.shape[1]}, got {sigma.shape}")
+        raise ValueError(
+            f"sigma: expected trailing axis of size {Gbar.shape[1]}, got {sigma.shape}"
+        )
     if w.shape[-1:] != (Gbar.shape[0],):
         raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
     batch = jnp.broadcast_shapes(w.shape[:-1], sigma.shape[:-1])

@@ -270,7 +270,8 @@ def certify(
             f"NOT robust: margin {margin:.4g} at contact {ci}, wrench vertex {j}, support {key}; "
             + (
                 f"witness w = {np.round(witness_w, 6).tolist()} with stiffnesses "
-                f"{np.round(witness_sigma, 12).tolist()} leaves the cone (slack {witness_slack:.3g})"
+                f"{np.round(witness_sigma, 12).tolist()} leaves the cone "
+                f"(slack {witness_slack:.3g})"
                 if witness_sigma is not None
                 else "no finite-stiffness witness found"
             )

@@ -1,6 +1,7 @@
 """The grasp matrix G-bar, its null space and the particular solution -G-bar^+ w.
 
-G-bar maps contact-force coordinates to the object wrench (paper eq. (7); Dellaert's G = [Ad^T B_i]).
+G-bar maps contact-force coordinates to the object wrench (paper eq. (7); Dellaert's
+G = [Ad^T B_i]).
 Column order is the paper's: (f_1^t, f_1^n, f_2^t, f_2^n, ...) planar, (t1, t2, n[, tau]) per
 contact spatial. Single grasp in, single result out: batch with ``jax.vmap``.
 """
@@ -95,4 +96,5 @@ def equilibrium_residual(Gbar, forces) -> jax.Array:
     """||G-bar f|| / ||f||: zero for an equilibrium (internal) preload, f in ker G-bar."""
     Gbar = jnp.asarray(Gbar)
     f = jnp.asarray(forces, Gbar.dtype)
-    return jnp.linalg.norm(f @ Gbar.T, axis=-1) / jnp.maximum(jnp.linalg.norm(f, axis=-1), jnp.finfo(f.dtype).tiny)
+    nf = jnp.maximum(jnp.linalg.norm(f, axis=-1), jnp.finfo(f.dtype).tiny)
+    return jnp.linalg.norm(f @ Gbar.T, axis=-1) / nf

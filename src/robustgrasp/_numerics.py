@@ -47,5 +47,5 @@ def safe_norm(x, axis=-1, keepdims=False):
 
 
 def is_traced(*xs) -> bool:
-    """True if any argument is a JAX tracer (value checks are then skipped, shapes still checked)."""
+    """True if any argument is a JAX tracer (value checks are then skipped; shapes are not)."""
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))

@@ -295,7 +295,8 @@ def _check_direction(contacts: Contacts, direction):
         res = np.linalg.norm(G @ dd) / max(np.linalg.norm(dd), 1e-300)
         if not np.isfinite(res) or res > 1e-6:
             raise ValueError(
-                f"direction: must be an equilibrium preload (G-bar d = 0); ||G d|| / ||d|| = {res:.3g}"
+                "direction: must be an equilibrium preload (G-bar d = 0); "
+                f"||G d|| / ||d|| = {res:.3g}"
             )
         if np.any(dd[contacts.normal_index] <= 0):
             raise ValueError("direction: every normal component must be > 0")
@@ -367,7 +368,9 @@ def min_preload(
     if direction is not None:
         d = _check_direction(contacts, direction)
         if spatial_exact:
-            raise ValueError("direction: along a direction, use cone='pyramid' for spatial contacts")
+            raise ValueError(
+                "direction: along a direction, use cone='pyramid' for spatial contacts"
+            )
         return _scale_along_jit(
             contacts, wrenches, d, kappa, include_unloaded, facets, _needs_normal_rows(contacts)
         )
@@ -460,7 +463,7 @@ def _solve_preload_lp(C, c, E, ni, objective, method, dtype):
 
 @functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
 def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_rows):
-    """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over rows with (C d)_l > 0."""
+    """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over (C d)_l > 0."""
     _, A, valid, _ = _bound_maps(contacts, kappa)
     rank_ok = jnp.any(valid) if math.isinf(kappa) else jnp.all(valid)
     C, _ = _cone_rows(contacts, "pyramid", facets, normal_rows)
@@ -566,7 +569,8 @@ def _slacks(contacts, preload, W, stiffness_ratio, include_unloaded, cone, facet
     s = contacts.mu[None, :] * fn - jnp.linalg.norm(pts[:, ti], axis=-1)
     s = jnp.minimum(s, fn)
     if contacts.model == "soft":
-        s = jnp.minimum(s, contacts.torsion[None, :] * fn - jnp.abs(pts[:, contacts.torsion_index[:, 0]]))
+        tau = pts[:, contacts.torsion_index[:, 0]]
+        s = jnp.minimum(s, contacts.torsion[None, :] * fn - jnp.abs(tau))
     s = jnp.where(vmask[:, None], s, jnp.inf)
     return s.reshape(-1), scale
 

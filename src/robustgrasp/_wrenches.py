@@ -243,7 +243,9 @@ class WrenchSet:
             if self.kind == "polytope" and other.kind == "polytope":
                 V = (self.vertices[:, None, :] + other.vertices[None, :, :]).reshape(-1, self.dim)
                 return WrenchSet.from_vertices(V)
-            raise ValueError("wrenches: Minkowski sum with an ellipsoid is only defined with a point")
+            raise ValueError(
+                "wrenches: Minkowski sum with an ellipsoid is only defined with a point"
+            )
         return self.translate(other)
 
     __radd__ = __add__
