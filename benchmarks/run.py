@@ -10,7 +10,6 @@ from __future__ import annotations
 import datetime
 import os
 import platform
-import re
 import subprocess
 import sys
 import time
@@ -44,6 +43,22 @@ def machine() -> str:
     )
 
 
+def _tables(out: str) -> list[str]:
+    """The markdown tables in a benchmark's output (progress rows before a header are dropped)."""
+    lines = out.splitlines()
+    tables, i = [], 0
+    while i < len(lines):
+        if lines[i].startswith("|") and i + 1 < len(lines) and lines[i + 1].startswith("|---"):
+            j = i + 2
+            while j < len(lines) and lines[j].startswith("|"):
+                j += 1
+            tables.append("\n".join(lines[i:j]))
+            i = j
+        else:
+            i += 1
+    return tables
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     quick = "--quick" in argv
@@ -66,19 +81,7 @@ def main(argv=None):
         if proc.returncode != 0:
             print(proc.stderr[-4000:], file=sys.stderr)
             failed.append(script)
-        table = "\n".join(
-            line for line in out.splitlines() if line.startswith("|") or not line.strip()
-        )
-        # keep only the last copy of a table printed twice (progress rows, then the full table)
-        blocks = [b for b in re.split(r"\n\s*\n", table) if b.strip()]
-        seen, uniq = set(), []
-        for b in reversed(blocks):
-            rows = tuple(b.splitlines()[2:])
-            if rows and all(r in seen for r in rows):
-                continue
-            seen.update(rows)
-            uniq.append(b)
-        body = "\n\n".join(reversed(uniq)) if uniq else "```\n" + out.strip() + "\n```"
+        body = "\n\n".join(_tables(out)) or "```\n" + out.strip() + "\n```"
         sections.append(f"## {title}\n\n`{script} {' '.join(args)}` ({dt:.0f} s)\n\n{body}\n")
     if not quick and not only:
         readme = HERE / "README.md"

@@ -254,7 +254,9 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
         pos = jnp.where(valid[:, None], pos, pos[first])
         x = jnp.einsum("nij,...j->...ni", ninv, w)  # (..., N, r)
         xp = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (1,), x.dtype)], axis=-1)
-        pts = jnp.take_along_axis(xp, jnp.broadcast_to(pos, x.shape[:-1] + (D,)), axis=-1)
+        # advanced indexing with the (N, D) map broadcast over the wrench axes (a
+        # take_along_axis with an index broadcast to the output ran 20 % slower)
+        pts = xp[..., np.arange(len(S))[:, None], pos]
     else:
         A, valid, had, tol = vertex_maps(Gbar, kappa, tol)
         pts = jnp.einsum("ndr,...r->...nd", A, w)
