@@ -152,7 +152,8 @@ def main(quick: bool = False):
     print(rows[-1])
 
     # spatial k = 4
-    rows += ["", "| spatial k = 4, 8 wrench vertices | grasps | compile s | grasps/s |", "|---|---|---|---|"]
+    rows += ["", "| spatial k = 4, 8 wrench vertices | grasps | compile s | grasps/s |",
+             "|---|---|---|---|"]
     Bs = 20 if quick else 100
     p = rng.normal(size=(Bs, 4, 3))
     p /= np.linalg.norm(p, axis=-1, keepdims=True)
