@@ -406,3 +406,22 @@ def test_wrench_set_constructions():
     assert float(E.support(jnp.array([1.0, 0.0, 0.0]))) == pytest.approx(2.0)
     with pytest.raises(ValueError, match="vertices"):
         E.require_vertices()
+
+
+def test_traced_mu_keeps_normal_rows_and_gradient_in_mu_matches_fd(rng):
+    """mu as a traced value (gradients w.r.t. friction): same value, and d value / d mu vs FD."""
+    W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
+    c = random_grasp(rng, 3, mu=1.0)
+    while not bool(rg.min_preload(c, W).feasible):
+        c = random_grasp(rng, 3, mu=1.0)
+
+    def f(mu):
+        return rg.min_preload(rg.Contacts.planar(c.points, c.normals, mu=mu), W).value
+
+    v_traced = jax.jit(f)(jnp.asarray(1.0))
+    assert float(v_traced) == pytest.approx(float(rg.min_preload(c, W).value), rel=1e-10)
+    g = jax.grad(f)(jnp.asarray(1.0))
+    eps = 1e-6
+    fd = (f(1.0 + eps) - f(1.0 - eps)) / (2 * eps)
+    assert float(g) == pytest.approx(float(fd), rel=1e-4)
+    assert float(g) < 0  # more friction never needs more preload
