@@ -425,3 +425,22 @@ def test_traced_mu_keeps_normal_rows_and_gradient_in_mu_matches_fd(rng):
     fd = (f(1.0 + eps) - f(1.0 - eps)) / (2 * eps)
     assert float(g) == pytest.approx(float(fd), rel=1e-4)
     assert float(g) < 0  # more friction never needs more preload
+
+
+def test_float32_does_not_drop_genuinely_near_singular_supports():
+    """Regression (F6): coplanar spatial contacts have supports with Hadamard ratio ~2e-5. A
+    float32 tolerance of 1.2e-4 dropped them and reported 2056 N where float64 needs 3186 N."""
+    rng = np.random.default_rng(0)
+    ang = np.deg2rad([0.0, 120.0, 240.0])
+    p = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    n = -p + 0.1 * rng.normal(size=(3, 3))
+    W = rg.WrenchSet.box([-0.3] * 3 + [-0.05] * 3, [0.3] * 3 + [0.05] * 3)
+    ref = float(rg.min_preload(rg.Contacts.spatial(p, n, mu=0.8), W, cone="pyramid").value)
+    jax.config.update("jax_enable_x64", False)
+    try:
+        c32 = rg.Contacts.spatial(p, n, mu=0.8)
+        W32 = rg.WrenchSet.box([-0.3] * 3 + [-0.05] * 3, [0.3] * 3 + [0.05] * 3)
+        v32 = float(rg.min_preload(c32, W32, cone="pyramid").value)
+    finally:
+        jax.config.update("jax_enable_x64", True)
+    assert v32 == pytest.approx(ref, rel=1e-3)

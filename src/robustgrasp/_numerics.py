@@ -22,14 +22,21 @@ def default_float():
 def singular_tol(dtype) -> float:
     """Threshold on the *Hadamard ratio* |det A| / prod_j ||a_j|| of a support matrix.
 
-    The ratio is scale-free and lies in [0, 1]; it is ~1 for well-conditioned supports and ~eps
+    The ratio is scale-free and lies in [0, 1]; it is ~1 for well-conditioned supports and tiny
     for supports singular in exact arithmetic (concurrent lines of action). A support below this
-    threshold is treated as singular (DESIGN.md F6) and reported in ``Bound.dropped``. The value
-    is 1e3 * eps: 1.2e-4 in float32, 2.2e-13 in float64. Why not smaller: in float32 an exactly
-    singular 3x3 support computes with a ratio of up to ~1e-6. Why not larger: a contact moved by
-    1e-6 must still register as a genuine (huge) vertex in float64 (Example 3, F5).
+    threshold is treated as singular (DESIGN.md F6) and reported in ``Bound.dropped``.
+
+    float64: 1e3 eps = 2.2e-13. Exactly singular supports compute at <= 1e-17 (Example 3,
+    planar) and <= 6e-18 (spatial k = 3), while a contact moved by 1e-6 must still register as a
+    genuine (huge) vertex (Example 3, F5).
+
+    float32: 10 eps = 1.2e-6. Exactly singular supports compute at <= 1e-8 (measured as above),
+    and genuine near-singular supports of real grasps reach ~2e-5 (a spatial k = 3 grasp with
+    coplanar contacts): a larger threshold (1e3 eps = 1.2e-4 was tried) drops those, and a
+    float32 search then *exploits* the hidden vertices — optimistic, which F6 forbids.
     """
-    return float(1e3 * np.finfo(np.dtype(dtype)).eps)
+    eps = float(np.finfo(np.dtype(dtype)).eps)
+    return (1e3 if np.dtype(dtype) == np.float64 else 10.0) * eps
 
 
 def feas_tol(dtype) -> float:
