@@ -555,7 +555,8 @@ def _slacks(contacts, preload, W, stiffness_ratio, include_unloaded, cone, facet
     scale = jnp.max(jnp.abs(f0[contacts.normal_index])) + jnp.finfo(f0.dtype).tiny
     exact_soc = contacts.dim == 3 and cone == "exact" and contacts.model != "frictionless"
     if not exact_soc or not W.is_polytope:
-        C, _ = _cone_rows(contacts, "pyramid", facets if exact_soc is False else 64, True)
+        # exact cones with an ellipsoid W: the inscribed 64-facet pyramid (conservative)
+        C, _ = _cone_rows(contacts, "pyramid", 64 if exact_soc else facets, True)
         c = _row_offsets(A, valid, C, W, include_unloaded)
         return C @ f0 - c, scale
     V = W.vertices
