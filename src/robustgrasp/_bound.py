@@ -234,37 +234,41 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
     if w.shape[-1:] != (Gbar.shape[0],):
         raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
     kappa = _check_ratio(stiffness_ratio)
-    if math.isinf(kappa):
-        # Fast path (the hot loop of sampling): solve for the r support coordinates only and
-        # place them with a static gather, instead of applying the (D, r) maps (3x less work).
-        r, D = Gbar.shape
+    r, D = Gbar.shape
+    batch = w.shape[:-1]
+    if math.isinf(kappa) and math.comb(D, r) * D > 256:
+        # Large supports sets (planar k >= 5, spatial): solve for the r support coordinates only
+        # and place them with a gather; materialising the (N, D, r) maps cost 1.4-2x here.
         tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
         S = support_indices(D, r)
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))
         had = _hadamard_ratio(GS)
         valid = had > tol
         GS_safe = jnp.where(valid[:, None, None], GS, jnp.eye(r, dtype=Gbar.dtype))
-        # Invalid slots repeat the first valid support (a point of P_w, so unmasked maxima of
-        # convex functions stay exact): substituted in the tiny (N, r, r) and (N, D) arrays
-        # rather than in the large output.
+        # invalid slots repeat the first valid support (see below), substituted in the small
+        # (N, r, r) and (N, D) arrays rather than in the large output
         first = jnp.argmax(valid)
         ninv = -_inv(GS_safe)
-        ninv = jnp.where(valid[:, None, None], ninv, ninv[first])  # (N, r, r)
+        ninv = jnp.where(valid[:, None, None], ninv, ninv[first])
         pos = jnp.asarray(_position_map(D, r))
         pos = jnp.where(valid[:, None], pos, pos[first])
         x = jnp.einsum("nij,...j->...ni", ninv, w)  # (..., N, r)
         xp = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (1,), x.dtype)], axis=-1)
-        # advanced indexing with the (N, D) map broadcast over the wrench axes (a
-        # take_along_axis with an index broadcast to the output ran 20 % slower)
         pts = xp[..., np.arange(len(S))[:, None], pos]
     else:
         A, valid, had, tol = vertex_maps(Gbar, kappa, tol)
-        pts = jnp.einsum("ndr,...r->...nd", A, w)
-        # Fill invalid slots with the first valid point: it lies in P_w, so unmasked maxima of
-        # convex functions stay exact and nothing outside P_w is ever reported.
+        # Invalid slots repeat the first valid map: their points lie in P_w, so unmasked maxima
+        # of convex functions stay exact and nothing outside P_w is ever reported. Substituted
+        # in the small (N, D, r) maps, not in the large output.
         first = jnp.argmax(valid)
-        pts = jnp.where(valid[:, None], pts, pts[..., first, None, :])
-    kappa = _check_ratio(stiffness_ratio)
+        A = jnp.where(valid[:, None, None], A, A[first])
+        # points = A w as r broadcast multiply-adds, which XLA fuses into one pass writing the
+        # output (an einsum here ran 1.3-1.8x slower under vmap on CPU for planar k = 3).
+        lead = (1,) * len(batch)
+        pts = sum(
+            A[:, :, j].reshape(lead + A.shape[:2]) * w[..., j].reshape(batch + (1, 1))
+            for j in range(r)
+        )
     return Bound(
         points=pts,
         valid=jnp.broadcast_to(valid, pts.shape[:-1]),
