@@ -26,6 +26,22 @@ def key():
 
 
 @pytest.fixture
+def fd_grad():
+    """Central finite differences of a scalar function of one array: fd_grad(f, x, eps)."""
+
+    def grad(f, x, eps=1e-6):
+        x = np.asarray(x, np.float64)
+        out = np.zeros_like(x)
+        for idx in np.ndindex(*x.shape):
+            e = np.zeros_like(x)
+            e[idx] = eps
+            out[idx] = (float(f(x + e)) - float(f(x - e))) / (2 * eps)
+        return out
+
+    return grad
+
+
+@pytest.fixture
 def float32():
     """Run a test with x64 disabled (JAX's default float32)."""
     jax.config.update("jax_enable_x64", False)

@@ -116,14 +116,7 @@ def test_example3_shift_kappa_continuity():
     assert big > 1e4  # a near-singular support is kept: the kappa = inf bound explodes
 
 
-def extreme(points_fn, direction):
-    def f(p):
-        return jnp.max(points_fn(p) @ direction)
-
-    return f
-
-
-def test_gradient_of_bound_extreme_vs_finite_differences(rng):
+def test_gradient_of_bound_extreme_vs_finite_differences(rng, fd_grad):
     c = random_planar(rng, 3)
     w = jnp.asarray(rng.normal(size=3))
     d = jnp.asarray(rng.normal(size=6))
@@ -135,25 +128,14 @@ def test_gradient_of_bound_extreme_vs_finite_differences(rng):
 
     p = c.points
     g = jax.grad(f)(p)
-    eps = 1e-6
-    fd = np.zeros_like(np.asarray(p))
-    for idx in np.ndindex(*p.shape):
-        e = np.zeros_like(fd)
-        e[idx] = eps
-        fd[idx] = (f(p + e) - f(p - e)) / (2 * eps)
-    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(g, fd_grad(f, p), rtol=1e-5, atol=1e-6)
     # and w.r.t. normals, for finite kappa
     def fn(nn):
         G = rg.grasp_matrix(rg.Contacts.planar(p, nn, mu=0.5))
         return jnp.max(rg.polyhedral_bound(G, w, 10.0).points @ d)
 
     gn = jax.grad(fn)(n)
-    fdn = np.zeros_like(np.asarray(n))
-    for idx in np.ndindex(*n.shape):
-        e = np.zeros_like(fdn)
-        e[idx] = eps
-        fdn[idx] = (fn(n + e) - fn(n - e)) / (2 * eps)
-    np.testing.assert_allclose(gn, fdn, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(gn, fd_grad(fn, n), rtol=1e-5, atol=1e-6)
 
 
 def test_gradients_finite_at_singular_supports():

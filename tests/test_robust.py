@@ -297,7 +297,7 @@ def test_spatial_socp_between_circumscribed_and_inscribed_pyramids(rng):
 
 
 # ----------------------------------------------------------------------------- gradients, batch
-def test_min_preload_gradient_vs_finite_differences(rng):
+def test_min_preload_gradient_vs_finite_differences(rng, fd_grad):
     W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
     c = random_grasp(rng, 3, mu=1.0)
     while not bool(rg.min_preload(c, W).feasible):
@@ -307,13 +307,7 @@ def test_min_preload_gradient_vs_finite_differences(rng):
         return rg.min_preload(rg.Contacts.planar(p, c.normals, mu=1.0), W).value
 
     g = jax.grad(f)(c.points)
-    eps = 1e-6
-    fd = np.zeros((3, 2))
-    for idx in np.ndindex(3, 2):
-        e = np.zeros((3, 2))
-        e[idx] = eps
-        fd[idx] = (f(c.points + e) - f(c.points - e)) / (2 * eps)
-    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(g, fd_grad(f, c.points), rtol=1e-4, atol=1e-6)
 
 
 def test_vmap_over_grasps_matches_loop(rng):

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._bound import support_indices, vertex_maps
+from ._bound import _check_ratio, support_indices, vertex_maps
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
 from ._lp import solve_lp
@@ -364,7 +364,7 @@ def min_preload(
     if not (isinstance(facets, int) and facets >= 3):
         raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
     spatial_exact = contacts.dim == 3 and cone == "exact" and contacts.model != "frictionless"
-    kappa = _check_ratio_value(stiffness_ratio)
+    kappa = _check_ratio(stiffness_ratio)
     if direction is not None:
         d = _check_direction(contacts, direction)
         if spatial_exact:
@@ -380,12 +380,6 @@ def min_preload(
         contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
         int(cut_rounds), normal_rows,
     )
-
-
-def _check_ratio_value(stiffness_ratio) -> float:
-    from ._bound import _check_ratio
-
-    return _check_ratio(stiffness_ratio)
 
 
 @functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6, 7, 8, 9))
