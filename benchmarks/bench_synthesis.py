@@ -89,20 +89,30 @@ def main(argv=None):
     rows.append(("time to certified design, warm (median of 3)", f"{t_warm:.2f} s",
                  f"values {', '.join(f'{v:.5g}' for v in warm_vals)} N; target < 1 s"))
 
-    # sampling kernel throughput (exact LP per candidate)
+    # sampling kernel throughput (exact LP per candidate), compiled as synthesis compiles it
+    # (S.soa_jit: YNNPACK fusions off) and, for the record, with XLA's default options
     cfg = S._make_config(shape, 3, "point", math.inf, "max", "pyramid", 8, True, mu)
     mu_j = jnp.full(3, mu)
-    f = jax.jit(lambda p: S._evaluate(p, shape, mu_j, W, cfg)[0])  # blocks of S._CHUNK
-    for B in (1024, args.batch):
-        P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
-        f(P).block_until_ready()
-        reps = max(1, int(20000 / B))
-        t = time.perf_counter()
-        for _ in range(reps):
+    nb, m = S._lp_bases(cfg).shape
+
+    def kernel(p):
+        return S._evaluate(p, shape, mu_j, W, cfg)[0]  # blocks of S._CHUNK
+
+    soa_rates = []
+    for label, f in (("", S.soa_jit(kernel)), (", XLA default options", jax.jit(kernel))):
+        for B in (1024, args.batch):
+            P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
             f(P).block_until_ready()
-        rate = reps * B / (time.perf_counter() - t)
-        rows.append((f"sampling: exact candidates / s (batch {B})", f"{rate:,.0f}",
-                     f"{len(S._lp_bases(cfg))} LP bases of 4x4 per candidate; target >= 1e5"))
+            reps = max(1, int(40000 / B))
+            t = time.perf_counter()
+            for _ in range(reps):
+                f(P).block_until_ready()
+            r = reps * B / (time.perf_counter() - t)
+            if not label:
+                soa_rates.append(r)
+            rows.append((f"sampling: exact candidates / s (batch {B}{label})", f"{r:,.0f}",
+                         f"{nb} systems of {m}x{m} per candidate; target >= 1e5"))
+    rate = max(soa_rates)
 
     # scipy baseline: random search, one HiGHS LP per candidate, for the time budget
     V = np.asarray(W.vertices, float)

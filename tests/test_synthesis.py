@@ -226,3 +226,59 @@ def test_slow_designs_beat_10k_random(name):
     assert float(d.value) <= best * (1 + 1e-9)
     print(f"{name}: design {float(d.value):.5g} N, best of {n} random {best:.5g} N "
           f"(feasible {100 * frac:.1f} %), {100 * (1 - float(d.value) / best):.2f} % better")
+
+
+def test_max_objective_k4_matches_highs(rng):
+    # k = 4 planar: m = 5 null-space coordinates, candidate systems with up to 4 equal normal
+    # preloads (j = 2..4 active epigraph rows eliminated) -- against HiGHS on the epigraph LP
+    P = rng.uniform(size=(24, 4))
+    vals = jax.jit(jax.vmap(lambda u: rg.required_preload(u, ELLIPSE, W_BOX, 0.3)))(P)
+    ref = np.array([highs_max_preload(ELLIPSE.contacts(jnp.asarray(u), 0.3), W_BOX) for u in P])
+    fin = np.isfinite(ref)
+    assert fin.sum() >= 5
+    np.testing.assert_array_equal(np.isfinite(np.asarray(vals)), fin)
+    np.testing.assert_allclose(np.asarray(vals)[fin], ref[fin], rtol=1e-8)
+
+
+def test_candidate_count_formula():
+    # the analytic count (used to choose vertex enumeration or the IPM before enumerating)
+    # against the enumerated systems
+    for shape, k, obj, model in ((ELLIPSE, 3, "max", "point"), (ELLIPSE, 5, "max", "point"),
+                                 (ELLIPSE, 4, "sum", "point"),
+                                 (ELLIPSE, 5, "max", "frictionless"),
+                                 (shapes.Sphere(0.03), 3, "max", "point")):
+        cfg = S._make_config(shape, k, model, math.inf, obj, "pyramid", 4, True, 0.5)
+        assert S._n_lp_bases(cfg) == len(S._lp_bases(cfg))
+    cfg = S._make_config(ELLIPSE, 3, "point", math.inf, "max", "pyramid", 8, True, 0.5)
+    assert S._lp_bases(cfg).shape == (71, 3)  # 20 + 3 * 15 + 6, documented in the docstring
+
+
+def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
+    # the synthesis kernels are compiled with YNNPACK's fusions off (3-4x faster batch-last
+    # reductions); the option must really reach XLA, and a jaxlib that refuses it falls back
+    from robustgrasp import _numerics
+
+    opts = _numerics.soa_compiler_options()
+    if jax.default_backend() != "cpu" or opts is None:
+        pytest.skip("option not supported by this jaxlib / backend")
+    cfg = S._make_config(ELLIPSE, 3, "point", math.inf, "max", "pyramid", 8, True, 0.5)
+    mu = jnp.full(3, 0.5)
+
+    def kernel(p):
+        return S._evaluate(p, ELLIPSE, mu, W_BOX, cfg)[0]
+
+    P = jnp.asarray(np.random.default_rng(0).uniform(size=(512, 3)))
+    ours = S.soa_jit(kernel).lower(P).compile().as_text()
+    default = jax.jit(kernel).lower(P).compile().as_text()
+    assert "__ynn_fusion" in default  # the default does fuse (else this test checks nothing)
+    assert "__ynn_fusion" not in ours
+    a, b = np.asarray(S.soa_jit(kernel)(P)), np.asarray(jax.jit(kernel)(P))
+    np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
+    np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-12)
+
+    monkeypatch.setattr(_numerics, "_SOA_OPTIONS", {"xla_cpu_no_such_option_exists": ""})
+    _numerics.soa_compiler_options.cache_clear()
+    try:
+        assert _numerics.soa_compiler_options() is None
+    finally:
+        _numerics.soa_compiler_options.cache_clear()

@@ -7,11 +7,16 @@ exact value it used.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["singular_tol", "feas_tol", "safe_norm", "is_traced", "default_float"]
+__all__ = [
+    "singular_tol", "feas_tol", "safe_norm", "is_traced", "default_float", "soa_jit",
+    "soa_compiler_options",
+]
 
 
 def default_float():
@@ -56,3 +61,52 @@ def safe_norm(x, axis=-1, keepdims=False):
 def is_traced(*xs) -> bool:
     """True if any argument is a JAX tracer (value checks are then skipped; shapes are not)."""
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
+
+
+# XLA:CPU (jaxlib >= 0.10) hands reductions to YNNPACK ("__ynn_fusion"). For the batch-last
+# (structure-of-arrays) kernels of synthesis, whose reductions run over small *major* axes, that
+# inserts a transpose around every reduce and ran 3-4x slower than XLA's own loop emitter
+# (benchmarks/bench_synthesis.py: 28k -> 100k+ candidates/s). The option below turns the YNNPACK
+# fusions off for those executables only; nothing else in the process is touched.
+_SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+@functools.cache
+def soa_compiler_options() -> dict | None:
+    """XLA compiler options for the batch-last kernels, or None where they do not apply.
+
+    Probed once per process by compiling a trivial function: a jaxlib that does not know the
+    option (older, or a future rename) or a non-CPU backend gets None, i.e. default compilation.
+    """
+    if jax.default_backend() != "cpu":
+        return None
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=_SOA_OPTIONS).lower(np.float32(0)).compile()
+    except Exception:  # noqa: BLE001 -- any refusal means: compile with the defaults
+        return None
+    return dict(_SOA_OPTIONS)
+
+
+def soa_jit(fun=None, **jit_kwargs):
+    """``jax.jit`` with :func:`soa_compiler_options`, built at the first call.
+
+    The probe needs a JAX backend, which must not start at import (a user may still set
+    ``jax_enable_x64`` or the device count), hence the lazy construction. The wrapper exposes
+    ``_cache_size()`` like a jitted function.
+    """
+    if fun is None:
+        return functools.partial(soa_jit, **jit_kwargs)
+    cell: list = []
+
+    def jitted():
+        if not cell:
+            cell.append(jax.jit(fun, compiler_options=soa_compiler_options(), **jit_kwargs))
+        return cell[0]
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        return jitted()(*args, **kwargs)
+
+    call._cache_size = lambda: jitted()._cache_size()
+    call.lower = lambda *a, **k: jitted().lower(*a, **k)
+    return call

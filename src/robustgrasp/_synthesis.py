@@ -8,17 +8,20 @@ shape) are the decision variables and the objective is the exact minimal robust 
                                point b at every wrench of W (Lemma 5.1 with F3),
 
 a tiny LP per placement. It is solved here by *vertex enumeration in structure-of-arrays layout*:
-the batch axis is the last (minor) axis of every array, so each of the C(L, n) basis solves is a
+the batch axis is the last (minor) axis of every array, so each of the candidate m x m solves is a
 handful of fused, vectorised elementwise operations over thousands of candidates (measured 5-10x
 faster on CPU than the same code batched on the leading axis by ``vmap``, and >100x faster than a
-LAPACK ``solve`` per basis). The optimum is read at its basis, x* = A_B^{-1} b_B, so gradients with
-respect to the geometry are implicit differentiation of the KKT conditions at the optimal vertex
-(piecewise smooth; the objective has kinks where the optimal basis changes). Batches are
-evaluated in blocks of 256 candidates (``lax.map``) so every (bases x block) intermediate stays in
-cache: 3x faster than one block of 8192. Measured (benchmarks/bench_synthesis.py, 2 shared CPU
-cores, float64, ellipse k = 3, |W| = 8): ~28k exact candidates/s for the max objective (111 bases
-of 4x4; the bound and row offsets alone run at ~100k/s, the sum objective's 20 bases of 3x3 at
-~90k/s), warm certified design ~0.5 s.
+LAPACK ``solve`` per basis). For the ``"max"`` objective the epigraph variable is eliminated
+(:func:`_lp_bases`): planar k = 3 needs 71 systems of 3 x 3 instead of the epigraph LP's 111 of
+4 x 4. The optimum is read at its basis, x* = A_B^{-1} b_B, so gradients with respect to the
+geometry are implicit differentiation of the KKT conditions at the optimal vertex (piecewise
+smooth; the objective has kinks where the optimal basis changes). Batches are evaluated in blocks
+of 256 candidates (``lax.map``) so every (bases x block) intermediate stays in cache: 3x faster
+than one block of 8192. The kernels are compiled with XLA:CPU's YNNPACK fusions off
+(:func:`robustgrasp._numerics.soa_jit`): YNNPACK transposes around every reduction over a small
+major axis and ran these kernels 3-4x slower. Measured (benchmarks/bench_synthesis.py, 2 shared
+CPU cores, float64, ellipse k = 3, |W| = 8): 1.3-1.7e5 exact candidates/s for the max objective
+(3-4e4 with XLA's default options), warm certified design ~0.5 s.
 
 Jit caches: the kernels are module-level jitted functions whose static arguments are the LP
 options and the (hashable) search space; shapes, W and mu are traced pytrees. A second synthesis
@@ -30,10 +33,11 @@ Search (:func:`synthesize`):
 
 * ``"sampling"``: the cross-entropy method over contact parameters (thousands of candidates per
   batch, each scored by the exact LP); elites are aligned by contact permutation before the fit.
-* ``"gradient"``: Adam (optax) on the exact LP value from many feasible starts at once. A random
-  start is often infeasible (the LP value is +inf with zero gradient there), so starts are drawn
-  from a screened batch of feasible placements, and a step that leaves the feasible set (or breaks
-  a constraint) is rejected: the start returns to its best point with a halved step size.
+* ``"gradient"``: Adam (``optax.scale_by_adam``) on the exact LP value from many feasible starts
+  at once. A random start is often infeasible (the LP value is +inf with zero gradient there),
+  so starts are drawn from a screened batch of feasible placements, and a step that leaves the
+  feasible set (or breaks a constraint) is rejected: the start returns to its best point with
+  its moments cleared and a halved step size.
 * ``"hybrid"``: sampling, then gradient refinement of the best elites.
 
 Every design ends with a float64 re-solve of the preload LP by scipy HiGHS (independent of the JAX
@@ -53,11 +57,12 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from ._bound import corner_patterns, support_indices
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
-from ._numerics import default_float, singular_tol
+from ._numerics import default_float, singular_tol, soa_jit
 from ._robust import PreloadResult, PreloadStatus, _cone_rows
 from ._wrenches import WrenchSet
 
@@ -305,35 +310,48 @@ def _n_cone_rows(cfg) -> int:
     return cfg.k * (per + (1 if cfg.normal_rows else 0))
 
 
-def _lp_size(cfg):
+def _null_dim(cfg) -> int:
     r = 3 if cfg.dim == 2 else 6
-    D = cfg.k * _coords_per_contact(cfg)
-    m = D - r
-    L = _n_cone_rows(cfg)
-    if cfg.objective == "max":
-        return L + cfg.k, m + 1
-    return L, m
+    return cfg.k * _coords_per_contact(cfg) - r
 
 
 def _n_lp_bases(cfg) -> int:
-    L, n = _lp_size(cfg)
-    if n <= 0 or n > L:
+    """Candidate vertices per placement (see :func:`_lp_bases`), counted without enumerating."""
+    m, Lc, k = _null_dim(cfg), _n_cone_rows(cfg), cfg.k
+    if m <= 0 or m > Lc:
         return 0
-    Lc = _n_cone_rows(cfg)
-    return math.comb(L, n) - (math.comb(Lc, n) if cfg.objective == "max" else 0)
+    n = math.comb(Lc, m)
+    if cfg.objective == "max":
+        n += sum(math.comb(k, j) * math.comb(Lc, m + 1 - j) for j in range(2, min(k, m + 1) + 1))
+    return n
 
 
 @functools.cache
-def _lp_bases_cached(L_cone, L, n, is_max):
-    B = np.array(list(itertools.combinations(range(L), n)), np.int32).reshape(-1, n)
-    if is_max:  # the epigraph variable t needs an active epigraph row, else the basis is singular
-        B = B[np.any(B >= L_cone, axis=1)]
-    return B
+def _lp_bases_cached(L_cone, m, k, is_max):
+    """Row indices (NB, m) of the m x m systems whose solutions contain the LP optimum.
+
+    Rows 0..L_cone-1 are the cone rows (C E) nu >= c. For ``"sum"`` the optimum is a vertex of
+    that polyhedron Q: every m-subset of cone rows. For ``"max"`` (min t s.t. nu in Q,
+    t >= f_i^n(nu)) a vertex of the epigraph LP in (nu, t) has j >= 1 active epigraph rows
+    f_i^n = t, i in I, and m + 1 - j active cone rows. Eliminating t leaves m equations in nu: the
+    cone rows and f_i^n - f_i0^n = 0 for i in I minus its first element i0 (rows L_cone + pair
+    index, pairs in ``combinations(range(k), 2)`` order). All j = 1 bases collapse to the
+    vertices of Q. Every such nu in Q is a feasible point with value max_i f_i^n(nu), so the
+    least value over the candidates is the optimum: C(L, m) + sum_j C(k, j) C(L, m + 1 - j)
+    systems of size m (planar k = 3: 71 of 3 x 3) instead of the epigraph LP's 111 of 4 x 4.
+    """
+    cone = [list(b) for b in itertools.combinations(range(L_cone), m)]
+    if is_max:
+        pair = {p: L_cone + i for i, p in enumerate(itertools.combinations(range(k), 2))}
+        for j in range(2, min(k, m + 1) + 1):
+            for I in itertools.combinations(range(k), j):
+                diffs = [pair[(I[0], i)] for i in I[1:]]
+                cone += [list(b) + diffs for b in itertools.combinations(range(L_cone), m + 1 - j)]
+    return np.array(cone, np.int32).reshape(len(cone), m)
 
 
 def _lp_bases(cfg):
-    L, n = _lp_size(cfg)
-    return _lp_bases_cached(_n_cone_rows(cfg), L, n, cfg.objective == "max")
+    return _lp_bases_cached(_n_cone_rows(cfg), _null_dim(cfg), cfg.k, cfg.objective == "max")
 
 
 def _contacts_batch(shape, params, mu, model):
@@ -356,7 +374,6 @@ def _evaluate_soa(params, shape, mu, wrenches: WrenchSet, cfg: _Config):
     G = jnp.moveaxis(G, 0, -1)  # (r, D, B)
     C = jnp.moveaxis(C, 0, -1)  # (L, D, B)
     r, D = G.shape[:2]
-    m = D - r
     ni = contacts.normal_index
 
     # --- supports: inverses of every G_S (basic solutions, F2; also the null basis)
@@ -409,35 +426,34 @@ def _evaluate_soa(params, shape, mu, wrenches: WrenchSet, cfg: _Config):
     E = _esum("idb,iqb->dqb", PSb, Xb) + jnp.transpose(PNb, (1, 0, 2))  # (D, m, B)
 
     CE = _esum("ldb,dqb->lqb", C, E)  # (L, m, B)
+    Fn = E[ni]  # (k, m, B): normal preloads f_i^n = Fn_i . nu
     Bsz = params.shape[0]
-    if cfg.objective == "max":
-        Lc = CE.shape[0]
-        k = cfg.k
-        A1 = jnp.concatenate([CE, jnp.zeros((Lc, 1, Bsz), dtype)], axis=1)
-        A2 = jnp.concatenate([-E[ni], jnp.ones((k, 1, Bsz), dtype)], axis=1)
-        Alp = jnp.concatenate([A1, A2])  # (L, m + 1, B)
-        blp = jnp.concatenate([c, jnp.zeros((k, Bsz), dtype)])
-        obj = jnp.zeros((m + 1, Bsz), dtype).at[m].set(1.0)
+    if cfg.objective == "max":  # rows of _lp_bases: cone rows, then f_b^n - f_a^n (a < b) = 0
+        pairs = list(itertools.combinations(range(cfg.k), 2))
+        Alp = jnp.concatenate([CE, jnp.stack([Fn[b] - Fn[a] for a, b in pairs])])
+        blp = jnp.concatenate([c, jnp.zeros((len(pairs), Bsz), dtype)])
     else:
         Alp, blp = CE, c
-        obj = jnp.sum(E[ni], axis=0)  # (m, B)
 
     bases = _lp_bases(cfg)
-    AB = jnp.transpose(Alp[bases], (1, 2, 0, 3))  # (n, n, NB, B)
-    bB = jnp.transpose(blp[bases], (1, 0, 2))  # (n, NB, B)
-    x, okb = _safe_solve(AB, bB, norm_axis=1)  # (n, NB, B)
-    res = blp[:, None] - _esum("lqb,qnb->lnb", Alp, x)  # (L, NB, B)
+    AB = jnp.transpose(Alp[bases], (1, 2, 0, 3))  # (m, m, NB, B)
+    bB = jnp.transpose(blp[bases], (1, 0, 2))  # (m, NB, B)
+    x, okb = _safe_solve(AB, bB, norm_axis=1)  # (m, NB, B)
+    res = c[:, None] - _esum("lqb,qnb->lnb", CE, x)  # (L, NB, B): only the cone rows constrain
     xnorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(x) ** 2, axis=0))  # (NB, B)
-    anorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(Alp) ** 2, axis=1))  # (L, B)
-    scale = jnp.abs(blp)[:, None] + anorm[:, None] * xnorm[None] + jnp.finfo(dtype).tiny
+    anorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(CE) ** 2, axis=1))  # (L, B)
+    scale = jnp.abs(c)[:, None] + anorm[:, None] * xnorm[None] + jnp.finfo(dtype).tiny
     tol = singular_tol(dtype)
     feas = okb & jnp.all(res <= tol * scale, axis=0)  # (NB, B)
-    vals = jnp.where(feas, jnp.sum(obj[:, None] * x, axis=0), jnp.inf)
+    fn = _esum("iqb,qnb->inb", Fn, x)  # (k, NB, B)
+    obj = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
+    vals = jnp.where(feas, obj, jnp.inf)
     ib = jnp.argmin(vals, axis=0)  # (B,)
-    xb = jnp.take_along_axis(x, ib[None, None], axis=1)[:, 0]  # (n, B)
+    xb = jnp.take_along_axis(x, ib[None, None], axis=1)[:, 0]  # (m, B)
     feasible = jnp.any(feas, axis=0) & rank_ok
-    value = jnp.sum(obj * xb, axis=0)
-    f = _esum("dqb,qb->bd", E, xb[:m])  # (B, D)
+    fnb = _esum("iqb,qb->ib", Fn, xb)
+    value = jnp.max(fnb, axis=0) if cfg.objective == "max" else jnp.sum(fnb, axis=0)
+    f = _esum("dqb,qb->bd", E, xb)  # (B, D)
     status = jnp.where(~rank_ok, PreloadStatus.RANK_DEFICIENT,
                        jnp.where(feasible, PreloadStatus.OPTIMAL, PreloadStatus.INFEASIBLE))
     return (jnp.where(feasible, value, jnp.inf), feasible,
@@ -779,7 +795,7 @@ def _align(z, anchor, space: _Space, shape):
                                axis=1)[:, 0]
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "space", "n", "n_elite", "first"))
+@soa_jit(static_argnames=("cfg", "space", "n", "n_elite", "first"))
 def _cem_step(key, mean, std, shape, mu, W, cfg, space, n, n_elite, first):
     """One CEM iteration: sample n latents, score them exactly, refit to the n_elite best."""
     k1, _ = jax.random.split(key)
@@ -812,53 +828,56 @@ def _obj_batch(z, shape, mu, W, cfg, space):
     return jnp.sum(jnp.where(ok, vals, 0.0)), (vals, ok)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "space", "n_steps"))
-def _adam_chunk(z, best_z, best_v, m, v, lrs, offset, lr0, lr1, total, shape, mu, W, cfg, space,
-                n_steps):
-    """n_steps safeguarded Adam steps for every start (batch B) at once.
+def _adam():
+    # eps well below the gradients' scale: preload gradients are O(1-100) N per unit of s
+    return optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-12)
+
+
+@soa_jit(static_argnames=("cfg", "space", "n_steps"))
+def _adam_chunk(z, best_z, best_v, opt_state, lrs, offset, lr0, lr1, total, shape, mu, W, cfg,
+                space, n_steps):
+    """n_steps safeguarded Adam steps (optax) for every start (batch B) at once.
 
     A step is kept only if the new point is feasible and meets the constraints; otherwise the
-    start returns to its best point with its step size halved (the LP value is +inf with zero
-    gradient outside the feasible set, so plain Adam would wander there).
+    start returns to its best point, its Adam moments are cleared and its step size halved (the
+    LP value is +inf with zero gradient outside the feasible set, so plain Adam would wander
+    there). The step size follows a cosine from lr0 to lr1 over ``total`` steps, times the
+    start's own factor ``lrs``.
     """
-    b1, b2, eps = 0.9, 0.999, 1e-12
     grad_fn = jax.value_and_grad(_obj_batch, has_aux=True)
+    adam = _adam()
+    bshape = (-1,) + (1,) * (z.ndim - 1)
 
     def step(carry, i):
-        z, best_z, best_v, m, v, lrs = carry
+        z, best_z, best_v, opt_state, lrs = carry
         (_, (vals, ok)), g = grad_fn(z, shape, mu, W, cfg, space)
         improved = ok & (vals < best_v)
-        bshape = (-1,) + (1,) * (z.ndim - 1)
         best_z = jnp.where(improved.reshape(bshape), z, best_z)
         best_v = jnp.where(improved, vals, best_v)
-        # rejected: back to the best point, moments reset, step halved
+        # rejected: back to the best point, moments cleared, step halved
         rej = ~ok
         z = jnp.where(rej.reshape(bshape), best_z, z)
-        m = jnp.where(rej.reshape(bshape), 0.0, m)
-        v = jnp.where(rej.reshape(bshape), 0.0, v)
+        opt_state = opt_state._replace(
+            mu=jax.tree.map(lambda x: jnp.where(rej.reshape(bshape), 0.0, x), opt_state.mu),
+            nu=jax.tree.map(lambda x: jnp.where(rej.reshape(bshape), 0.0, x), opt_state.nu))
         lrs = jnp.where(rej, lrs * 0.5, lrs)
         g = jnp.where(rej.reshape(bshape), 0.0, g)
-        # relative scale: the value's units do not matter to Adam, but keep it per start
-        t = (offset + i + 1).astype(z.dtype)
-        m = b1 * m + (1 - b1) * g
-        v = b2 * v + (1 - b2) * g * g
-        mh = m / (1 - b1**t)
-        vh = v / (1 - b2**t)
+        direction, opt_state = adam.update(g, opt_state)
         frac = (offset + i) / jnp.maximum(total - 1, 1)
         lr = lr1 + 0.5 * (lr0 - lr1) * (1 + jnp.cos(jnp.pi * frac))
-        z = z - (lr * lrs).reshape(bshape) * mh / (jnp.sqrt(vh) + eps)
-        return (z, best_z, best_v, m, v, lrs), (jnp.min(best_v), jnp.mean(ok))
+        z = z - (lr * lrs).reshape(bshape) * direction
+        return (z, best_z, best_v, opt_state, lrs), (jnp.min(best_v), jnp.mean(ok))
 
-    (z, best_z, best_v, m, v, lrs), (hist_best, hist_ok) = jax.lax.scan(
-        step, (z, best_z, best_v, m, v, lrs), jnp.arange(n_steps))
-    return z, best_z, best_v, m, v, lrs, hist_best, hist_ok
+    (z, best_z, best_v, opt_state, lrs), (hist_best, hist_ok) = jax.lax.scan(
+        step, (z, best_z, best_v, opt_state, lrs), jnp.arange(n_steps))
+    return z, best_z, best_v, opt_state, lrs, hist_best, hist_ok
 
 
 def _finish_scores(z, shape, mu, W, cfg, space):
     return _score(z, shape, mu, W, cfg, space)
 
 
-_score_jit = jax.jit(_finish_scores, static_argnames=("cfg", "space"))
+_score_jit = soa_jit(_finish_scores, static_argnames=("cfg", "space"))
 
 
 # =============================================================================== the design
@@ -1163,15 +1182,14 @@ def synthesize(
         z0 = jnp.where(fin.reshape((-1,) + (1,) * (z0.ndim - 1)), z0, z0[0][None])
         v0 = jnp.where(fin, v0, v0[0])
         z, bz, bv_arr = z0, z0, v0
-        m_ = jnp.zeros_like(z0)
-        v_ = jnp.zeros_like(z0)
+        opt_state = _adam().init(z0)
         lrs = jnp.ones(z0.shape[0], dtype)
         chunk = 25
         done = 0
         while done < steps:
             n_st = min(chunk, steps - done)
-            z, bz, bv_arr, m_, v_, lrs, hb, hok = _adam_chunk(
-                z, bz, bv_arr, m_, v_, lrs, jnp.asarray(done), jnp.asarray(lr, dtype),
+            z, bz, bv_arr, opt_state, lrs, hb, hok = _adam_chunk(
+                z, bz, bv_arr, opt_state, lrs, jnp.asarray(done), jnp.asarray(lr, dtype),
                 jnp.asarray(lr / 100, dtype), jnp.asarray(steps), shape, mu_j, wrenches, cfg,
                 space, n_st)
             done += n_st
