@@ -64,8 +64,10 @@ def main(argv=None):
     jax.config.update("jax_enable_x64", True)
 
     import robustgrasp as rg
+    from robustgrasp import _batched as Bt
     from robustgrasp import _synthesis as S
     from robustgrasp import shapes
+    from robustgrasp._numerics import soa_jit
 
     shape = shapes.Ellipse(0.05, 0.025)
     W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
@@ -90,16 +92,16 @@ def main(argv=None):
                  f"values {', '.join(f'{v:.5g}' for v in warm_vals)} N; target < 1 s"))
 
     # sampling kernel throughput (exact LP per candidate), compiled as synthesis compiles it
-    # (S.soa_jit: YNNPACK fusions off) and, for the record, with XLA's default options
+    # (soa_jit: YNNPACK fusions off) and, for the record, with XLA's default options
     cfg = S._make_config(shape, 3, "point", math.inf, "max", "pyramid", 8, True, mu)
     mu_j = jnp.full(3, mu)
-    nb, m = S._lp_bases(cfg).shape
+    nb, m = Bt._lp_bases(cfg).shape
 
     def kernel(p):
         return S._evaluate(p, shape, mu_j, W, cfg)[0]  # blocks of S._CHUNK
 
     soa_rates = []
-    for label, f in (("", S.soa_jit(kernel)), (", XLA default options", jax.jit(kernel))):
+    for label, f in (("", soa_jit(kernel)), (", XLA default options", jax.jit(kernel))):
         for B in (1024, args.batch):
             P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
             f(P).block_until_ready()

@@ -11,9 +11,11 @@ import pytest
 from scipy.optimize import linprog
 
 import robustgrasp as rg
+from robustgrasp import _batched as Bt
 from robustgrasp import _synthesis as S
 from robustgrasp import shapes
 from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
+from robustgrasp._numerics import soa_jit
 
 CI = os.environ.get("CI", "").lower() == "true"
 ELLIPSE = shapes.Ellipse(0.05, 0.025)
@@ -248,9 +250,9 @@ def test_candidate_count_formula():
                                  (ELLIPSE, 5, "max", "frictionless"),
                                  (shapes.Sphere(0.03), 3, "max", "point")):
         cfg = S._make_config(shape, k, model, math.inf, obj, "pyramid", 4, True, 0.5)
-        assert S._n_lp_bases(cfg) == len(S._lp_bases(cfg))
+        assert Bt._n_lp_bases(cfg) == len(Bt._lp_bases(cfg))
     cfg = S._make_config(ELLIPSE, 3, "point", math.inf, "max", "pyramid", 8, True, 0.5)
-    assert S._lp_bases(cfg).shape == (71, 3)  # 20 + 3 * 15 + 6, documented in the docstring
+    assert Bt._lp_bases(cfg).shape == (71, 3)  # 20 + 3 * 15 + 6, documented in the docstring
 
 
 def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
@@ -268,11 +270,11 @@ def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
         return S._evaluate(p, ELLIPSE, mu, W_BOX, cfg)[0]
 
     P = jnp.asarray(np.random.default_rng(0).uniform(size=(512, 3)))
-    ours = S.soa_jit(kernel).lower(P).compile().as_text()
+    ours = soa_jit(kernel).lower(P).compile().as_text()
     default = jax.jit(kernel).lower(P).compile().as_text()
     assert "__ynn_fusion" in default  # the default does fuse (else this test checks nothing)
     assert "__ynn_fusion" not in ours
-    a, b = np.asarray(S.soa_jit(kernel)(P)), np.asarray(jax.jit(kernel)(P))
+    a, b = np.asarray(soa_jit(kernel)(P)), np.asarray(jax.jit(kernel)(P))
     np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
     np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-12)
 

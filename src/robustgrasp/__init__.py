@@ -13,6 +13,7 @@ from . import lie as lie
 from . import plot as plot
 from . import shapes as shapes
 from . import sim as sim
+from ._batched import min_preload_batch as min_preload_batch
 from ._bound import Bound as Bound
 from ._bound import corner_patterns as corner_patterns
 from ._bound import polyhedral_bound as polyhedral_bound
@@ -81,6 +82,7 @@ __all__ = [
     "is_robust",
     "lemma51_preload",
     "min_preload",
+    "min_preload_batch",
     "robust_constraints",
     "robust_margin",
     "smooth_robust_margin",

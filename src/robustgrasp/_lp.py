@@ -117,6 +117,26 @@ def _lp_vertex(c, A, b):
 
 
 def _lp_ipm(c, A, b, max_iter=60):
+    """The IPM on the equivalent LP with unit-norm rows and |b| <= 1 (x = sb x_scaled).
+
+    (Zero rows, the trivial 0 >= -1 slots of the cutting planes, keep scale 1 and do not set sb.)
+
+    Unscaled, qpax failed to find any feasible point on real preload LPs whose rows mix forces
+    and lever arms of 0.05 m and whose optimum is ~1e3 N (planar k = 4, max objective: 2 of 64
+    grasps reported infeasible though HiGHS solves them); scaled, it solves them. The scales are
+    constants to autodiff: the polished vertex A_S^-1 b_S does not depend on them.
+    """
+    sg = jax.lax.stop_gradient
+    norm = sg(jnp.linalg.norm(A, axis=-1))
+    live = norm > 0  # empty slots (0 >= -1, the cutting-plane reserve) keep their scale
+    s = jnp.where(live, norm, 1.0)
+    sb = sg(jnp.max(jnp.where(live, jnp.abs(b) / s, 0.0))) + 1.0
+    sol = _lp_ipm_scaled(c, A / s[:, None], b / (s * sb), max_iter)
+    x = sol.x * sb
+    return LPSolution(x, jnp.where(sol.feasible, x @ c, jnp.inf), sol.feasible, sol.optimal)
+
+
+def _lp_ipm_scaled(c, A, b, max_iter):
     import qpax
 
     L, n = A.shape

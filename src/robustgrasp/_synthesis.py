@@ -7,21 +7,15 @@ shape) are the decision variables and the objective is the exact minimal robust 
     required_preload(params) = min objective(f0)  s.t.  G-bar f0 = 0,  f0 + b in FC for every bound
                                point b at every wrench of W (Lemma 5.1 with F3),
 
-a tiny LP per placement. It is solved here by *vertex enumeration in structure-of-arrays layout*:
-the batch axis is the last (minor) axis of every array, so each of the candidate m x m solves is a
-handful of fused, vectorised elementwise operations over thousands of candidates (measured 5-10x
-faster on CPU than the same code batched on the leading axis by ``vmap``, and >100x faster than a
-LAPACK ``solve`` per basis). For the ``"max"`` objective the epigraph variable is eliminated
-(:func:`_lp_bases`): planar k = 3 needs 71 systems of 3 x 3 instead of the epigraph LP's 111 of
-4 x 4. The optimum is read at its basis, x* = A_B^{-1} b_B, so gradients with respect to the
+a tiny LP per placement, scored for thousands of candidates at once by the batch-last kernel of
+:mod:`robustgrasp._batched` (the same LP as :func:`robustgrasp.min_preload`; for the ``"max"``
+objective with the epigraph variable eliminated: planar k = 3 solves 71 systems of 3 x 3 per
+candidate). The optimum is read at its basis, x* = A_B^{-1} b_B, so gradients with respect to the
 geometry are implicit differentiation of the KKT conditions at the optimal vertex (piecewise
-smooth; the objective has kinks where the optimal basis changes). Batches are evaluated in blocks
-of 256 candidates (``lax.map``) so every (bases x block) intermediate stays in cache: 3x faster
-than one block of 8192. The kernels are compiled with XLA:CPU's YNNPACK fusions off
-(:func:`robustgrasp._numerics.soa_jit`): YNNPACK transposes around every reduction over a small
-major axis and ran these kernels 3-4x slower. Measured (benchmarks/bench_synthesis.py, 2 shared
-CPU cores, float64, ellipse k = 3, |W| = 8): 1.3-1.7e5 exact candidates/s for the max objective
-(3-4e4 with XLA's default options), warm certified design ~0.5 s.
+smooth; the objective has kinks where the optimal basis changes). Measured
+(benchmarks/bench_synthesis.py, 2 shared CPU cores, float64, ellipse k = 3, |W| = 8): 1.6-1.9e5
+exact candidates/s for the max objective (4e4 with XLA's default compiler options, see
+:func:`robustgrasp._numerics.soa_jit`), warm certified design ~0.2 s.
 
 Jit caches: the kernels are module-level jitted functions whose static arguments are the LP
 options and the (hashable) search space; shapes, W and mu are traced pytrees. A second synthesis
@@ -48,7 +42,6 @@ is found ends with status ``"infeasible"`` and no preload, never a fake design.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 import math
 import time
@@ -59,11 +52,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ._bound import corner_patterns, support_indices
+from ._batched import _Config, _make_config, evaluate_blocks
 from ._contacts import Contacts
-from ._grasp import grasp_matrix
-from ._numerics import default_float, singular_tol, soa_jit
-from ._robust import PreloadResult, PreloadStatus, _cone_rows
+from ._numerics import default_float, soa_jit
+from ._robust import PreloadResult, _cone_rows
 from ._wrenches import WrenchSet
 
 __all__ = [
@@ -74,423 +66,14 @@ __all__ = [
     "synthesize",
 ]
 
-_MAX_BASES = 4000  # above this many LP bases per candidate, fall back to the engine's IPM
-
-
-# =============================================================================== small SoA algebra
-# Arrays are (n, n, *batch): structure first, batch last (see the module docstring for why).
-
-
-def _det2(a, b, c, d):
-    return a * d - b * c
-
-
-def _adjugate_lists(M):
-    """(adj as nested lists [[(...)]], det (...)) for n <= 4 in closed form (M^-1 = adj / det).
-
-    Lists, not stacked arrays, so that XLA fuses each entry's arithmetic with its consumer.
-    """
-    n = M.shape[0]
-    a = [[M[i, j] for j in range(n)] for i in range(n)]
-    if n == 1:
-        return [[jnp.ones_like(a[0][0])]], a[0][0]
-    if n == 2:
-        return [[a[1][1], -a[0][1]], [-a[1][0], a[0][0]]], _det2(a[0][0], a[0][1], a[1][0],
-                                                                  a[1][1])
-    if n == 3:
-        def cof(i, j):  # cofactor C_ij; adj = C^T
-            r = [x for x in range(3) if x != i]
-            c = [x for x in range(3) if x != j]
-            sgn = 1.0 if (i + j) % 2 == 0 else -1.0
-            return sgn * _det2(a[r[0]][c[0]], a[r[0]][c[1]], a[r[1]][c[0]], a[r[1]][c[1]])
-
-        C = [[cof(i, j) for j in range(3)] for i in range(3)]
-        det = a[0][0] * C[0][0] + a[0][1] * C[0][1] + a[0][2] * C[0][2]
-        return [[C[j][i] for j in range(3)] for i in range(3)], det
-
-    def m2(r0, r1, i, j):
-        return a[r0][i] * a[r1][j] - a[r0][j] * a[r1][i]
-
-    s0, s1, s2 = m2(0, 1, 0, 1), m2(0, 1, 0, 2), m2(0, 1, 0, 3)
-    s3, s4, s5 = m2(0, 1, 1, 2), m2(0, 1, 1, 3), m2(0, 1, 2, 3)
-    c0, c1, c2 = m2(2, 3, 0, 1), m2(2, 3, 0, 2), m2(2, 3, 0, 3)
-    c3, c4, c5 = m2(2, 3, 1, 2), m2(2, 3, 1, 3), m2(2, 3, 2, 3)
-    det = s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
-    adj = [
-        [a[1][1] * c5 - a[1][2] * c4 + a[1][3] * c3, -a[0][1] * c5 + a[0][2] * c4 - a[0][3] * c3,
-         a[3][1] * s5 - a[3][2] * s4 + a[3][3] * s3, -a[2][1] * s5 + a[2][2] * s4 - a[2][3] * s3],
-        [-a[1][0] * c5 + a[1][2] * c2 - a[1][3] * c1, a[0][0] * c5 - a[0][2] * c2 + a[0][3] * c1,
-         -a[3][0] * s5 + a[3][2] * s2 - a[3][3] * s1, a[2][0] * s5 - a[2][2] * s2 + a[2][3] * s1],
-        [a[1][0] * c4 - a[1][1] * c2 + a[1][3] * c0, -a[0][0] * c4 + a[0][1] * c2 - a[0][3] * c0,
-         a[3][0] * s4 - a[3][1] * s2 + a[3][3] * s0, -a[2][0] * s4 + a[2][1] * s2 - a[2][3] * s0],
-        [-a[1][0] * c3 + a[1][1] * c1 - a[1][2] * c0, a[0][0] * c3 - a[0][1] * c1 + a[0][2] * c0,
-         -a[3][0] * s3 + a[3][1] * s1 - a[3][2] * s0, a[2][0] * s3 - a[2][1] * s1 + a[2][2] * s0],
-    ]
-    return adj, det
-
-
-def _gauss_det(M):
-    """det of (n, n, ...) by Gaussian elimination with partial pivoting (n >= 5; no gradient)."""
-    M = jax.lax.stop_gradient(M)
-    n = M.shape[0]
-    det = jnp.ones(M.shape[2:], M.dtype)
-    rows = list(M)
-    for j in range(n):
-        piv = jnp.stack([jnp.abs(rows[i][j]) for i in range(j, n)])
-        p = jnp.argmax(piv, axis=0) + j
-        sel = [(p == i) for i in range(j, n)]
-        top = sum(jnp.where(s, rows[i], 0.0) for s, i in zip(sel, range(j, n)))
-        old = rows[j]
-        for s, i in zip(sel[1:], range(j + 1, n)):
-            rows[i] = jnp.where(s, old, rows[i])
-        rows[j] = top
-        det = det * jnp.where(p == j, 1.0, -1.0) * top[j]
-        pv = jnp.where(top[j] == 0, 1.0, top[j])
-        for i in range(j + 1, n):
-            rows[i] = rows[i] - (rows[i][j] / pv)[None] * top
-    return det
-
-
-def _gauss_solve(M, B):
-    """X = M^{-1} B for (n, n, ...) and (n, q, ...), partial pivoting, unrolled (any n)."""
-    n = M.shape[0]
-    aug = [jnp.concatenate([M[i], B[i]], axis=0) for i in range(n)]  # rows (n + q, ...)
-    for j in range(n):
-        piv = jnp.stack([jnp.abs(aug[i][j]) for i in range(j, n)])
-        p = jnp.argmax(piv, axis=0) + j
-        sel = [(p == i) for i in range(j, n)]
-        top = sum(jnp.where(s, aug[i], 0.0) for s, i in zip(sel, range(j, n)))
-        old = aug[j]
-        for s, i in zip(sel[1:], range(j + 1, n)):
-            aug[i] = jnp.where(s, old, aug[i])
-        aug[j] = top
-        for i in range(j + 1, n):
-            aug[i] = aug[i] - (aug[i][j] / top[j])[None] * top
-    X = [None] * n
-    for i in reversed(range(n)):
-        acc = aug[i][n:]
-        for j in range(i + 1, n):
-            acc = acc - aug[i][j][None] * X[j]
-        X[i] = acc / aug[i][i][None]
-    return jnp.stack(X)
-
-
-def _hadamard(M, det, axis):
-    """|det| / prod of the norms of the columns (axis=0) or rows (axis=1): in [0, 1]."""
-    norms = jnp.prod(jnp.sqrt(jnp.sum(jax.lax.stop_gradient(M) ** 2, axis=axis)), axis=0)
-    return jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(norms, jnp.finfo(M.dtype).tiny)
-
-
-def _safe_inverse(M, norm_axis=0):
-    """(inv (n, n, ...), ok (...), hadamard (...)): double-where on singular M (zero inverse)."""
-    n = M.shape[0]
-    eye = jnp.eye(n, dtype=M.dtype).reshape((n, n) + (1,) * (M.ndim - 2))
-    if n <= 4:
-        # adj(M) is finite even for singular M, so one pass with a safe divisor is NaN-free
-        adj, det = _adjugate_lists(M)
-        had = _hadamard(M, det, norm_axis)
-        ok = had > singular_tol(M.dtype)
-        dsafe = jnp.where(ok, det, 1.0)
-        inv = jnp.stack([jnp.stack([jnp.where(ok, e / dsafe, 0.0) for e in row]) for row in adj])
-        return inv, ok, had
-    det = _gauss_det(M)
-    had = _hadamard(M, det, norm_axis)
-    ok = had > singular_tol(M.dtype)
-    Ms = jnp.where(ok, M, eye)
-    inv = _gauss_solve(Ms, jnp.broadcast_to(eye, M.shape))
-    return jnp.where(ok, inv, 0.0), ok, had
-
-
-def _safe_solve(M, b, norm_axis=1):
-    """(x (n, ...), ok): x = M^{-1} b, zero where M is (numerically) singular."""
-    n = M.shape[0]
-    eye = jnp.eye(n, dtype=M.dtype).reshape((n, n) + (1,) * (M.ndim - 2))
-    if n <= 4:
-        adj, det = _adjugate_lists(M)
-        ok = _hadamard(M, det, norm_axis) > singular_tol(M.dtype)
-        dsafe = jnp.where(ok, det, 1.0)
-        x = [jnp.where(ok, sum(adj[i][j] * b[j] for j in range(n)) / dsafe, 0.0)
-             for i in range(n)]
-        return jnp.stack(x), ok
-    det = _gauss_det(M)
-    ok = _hadamard(M, det, norm_axis) > singular_tol(M.dtype)
-    x = _gauss_solve(jnp.where(ok, M, eye), b[:, None])[:, 0]
-    return jnp.where(ok, x, 0.0), ok
-
-
-def _esum(spec: str, x, y):
-    """einsum of two operands as broadcast multiply + sum.
-
-    ``jnp.einsum`` lowers a shared trailing batch index to a batched ``dot_general`` of tiny
-    matrices, which XLA on CPU runs as thousands of separate micro-kernels (measured 20-50x
-    slower here); broadcasting keeps it one fused elementwise loop over the batch.
-    """
-    ins, out = spec.split("->")
-    a, b = ins.split(",")
-    full = out + "".join(sorted(set(a + b) - set(out)))
-
-    def expand(t, lab):
-        perm = [lab.index(ch) for ch in full if ch in lab]
-        t = jnp.transpose(t, perm)
-        shape = [t.shape[[ch for ch in full if ch in lab].index(ch)] if ch in lab else 1
-                 for ch in full]
-        return t.reshape(shape)
-
-    prod = expand(x, a) * expand(y, b)
-    red = tuple(range(len(out), len(full)))
-    return jnp.sum(prod, axis=red) if red else prod
-
-
-# =============================================================================== the objective
-@dataclasses.dataclass(frozen=True)
-class _Config:
-    """Static options of the preload LP (hashable: a jit cache key)."""
-
-    k: int
-    dim: int
-    model: str
-    stiffness_ratio: float
-    objective: str
-    cone: str
-    facets: int
-    include_unloaded: bool
-    normal_rows: bool
-    method: str  # "vertex" (SoA enumeration) or "ipm" (engine fallback)
-
-
-def _make_config(shape, k, model, stiffness_ratio, objective, cone, facets, include_unloaded,
-                 mu, method="auto") -> _Config:
-    if objective not in ("sum", "max"):
-        raise ValueError(f"objective: expected 'sum' or 'max', got {objective!r}")
-    if cone not in ("exact", "pyramid"):
-        raise ValueError(f"cone: expected 'pyramid' or 'exact', got {cone!r}")
-    if not (isinstance(facets, int) and facets >= 3):
-        raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
-    try:
-        kappa = float(stiffness_ratio)
-    except (TypeError, jax.errors.ConcretizationTypeError) as e:
-        raise ValueError("stiffness_ratio: must be a concrete Python number (static)") from e
-    if not kappa >= 1.0:
-        raise ValueError(f"stiffness_ratio: must be >= 1 or math.inf, got {stiffness_ratio}")
-    dim = int(shape.dim)
-    if model not in (("point", "frictionless") if dim == 2 else ("point", "frictionless")):
-        raise ValueError(f"model: expected 'point' or 'frictionless', got {model!r}")
-    # mu > 0 makes f^n >= 0 implied by the cone rows; a traced mu may be zero: keep the rows.
-    if model == "frictionless":
-        normal_rows = False
-    else:
-        try:
-            normal_rows = bool(np.any(np.asarray(mu) <= 0))
-        except (TypeError, jax.errors.TracerArrayConversionError,
-                jax.errors.ConcretizationTypeError):
-            normal_rows = True
-    cfg = _Config(int(k), dim, model, kappa, objective, cone, facets, bool(include_unloaded),
-                  normal_rows, "vertex")
-    nb = _n_lp_bases(cfg)
-    if method == "auto":
-        method = "vertex" if nb <= _MAX_BASES else "ipm"
-    if method not in ("vertex", "ipm"):
-        raise ValueError(f"method: expected 'auto', 'vertex' or 'ipm', got {method!r}")
-    if cfg.dim == 3 and cone == "exact" and model != "frictionless":
-        raise ValueError(
-            "cone: the synthesis objective is an LP; use cone='pyramid' (an inscribed pyramid, "
-            "conservative). The final certificate checks the exact Coulomb cones."
-        )
-    return dataclasses.replace(cfg, method=method)
-
-
-def _coords_per_contact(cfg) -> int:
-    if cfg.model == "frictionless":
-        return 1
-    return 2 if cfg.dim == 2 else 3
-
-
-def _n_cone_rows(cfg) -> int:
-    per = 1 if cfg.model == "frictionless" else (2 if cfg.dim == 2 else cfg.facets)
-    return cfg.k * (per + (1 if cfg.normal_rows else 0))
-
-
-def _null_dim(cfg) -> int:
-    r = 3 if cfg.dim == 2 else 6
-    return cfg.k * _coords_per_contact(cfg) - r
-
-
-def _n_lp_bases(cfg) -> int:
-    """Candidate vertices per placement (see :func:`_lp_bases`), counted without enumerating."""
-    m, Lc, k = _null_dim(cfg), _n_cone_rows(cfg), cfg.k
-    if m <= 0 or m > Lc:
-        return 0
-    n = math.comb(Lc, m)
-    if cfg.objective == "max":
-        n += sum(math.comb(k, j) * math.comb(Lc, m + 1 - j) for j in range(2, min(k, m + 1) + 1))
-    return n
-
-
-@functools.cache
-def _lp_bases_cached(L_cone, m, k, is_max):
-    """Row indices (NB, m) of the m x m systems whose solutions contain the LP optimum.
-
-    Rows 0..L_cone-1 are the cone rows (C E) nu >= c. For ``"sum"`` the optimum is a vertex of
-    that polyhedron Q: every m-subset of cone rows. For ``"max"`` (min t s.t. nu in Q,
-    t >= f_i^n(nu)) a vertex of the epigraph LP in (nu, t) has j >= 1 active epigraph rows
-    f_i^n = t, i in I, and m + 1 - j active cone rows. Eliminating t leaves m equations in nu: the
-    cone rows and f_i^n - f_i0^n = 0 for i in I minus its first element i0 (rows L_cone + pair
-    index, pairs in ``combinations(range(k), 2)`` order). All j = 1 bases collapse to the
-    vertices of Q. Every such nu in Q is a feasible point with value max_i f_i^n(nu), so the
-    least value over the candidates is the optimum: C(L, m) + sum_j C(k, j) C(L, m + 1 - j)
-    systems of size m (planar k = 3: 71 of 3 x 3) instead of the epigraph LP's 111 of 4 x 4.
-    """
-    cone = [list(b) for b in itertools.combinations(range(L_cone), m)]
-    if is_max:
-        pair = {p: L_cone + i for i, p in enumerate(itertools.combinations(range(k), 2))}
-        for j in range(2, min(k, m + 1) + 1):
-            for I in itertools.combinations(range(k), j):
-                diffs = [pair[(I[0], i)] for i in I[1:]]
-                cone += [list(b) + diffs for b in itertools.combinations(range(L_cone), m + 1 - j)]
-    return np.array(cone, np.int32).reshape(len(cone), m)
-
-
-def _lp_bases(cfg):
-    return _lp_bases_cached(_n_cone_rows(cfg), _null_dim(cfg), cfg.k, cfg.objective == "max")
-
-
 def _contacts_batch(shape, params, mu, model):
     return jax.vmap(lambda u: shape.contacts(u, mu, model))(params)
 
 
-def _evaluate_soa(params, shape, mu, wrenches: WrenchSet, cfg: _Config):
-    """The exact preload LP for a batch of placements, batch-last internally.
-
-    Args:
-        params: (B, k) planar or (B, k, 2) spatial contact parameters.
-
-    Returns:
-        (value (B,), feasible (B,), forces (B, D), status (B,) int32).
-    """
-    dtype = params.dtype
-    contacts = _contacts_batch(shape, params, mu, cfg.model)
-    G = jax.vmap(grasp_matrix)(contacts)  # (B, r, D)
-    C, _ = jax.vmap(lambda c: _cone_rows(c, "pyramid", cfg.facets, cfg.normal_rows))(contacts)
-    G = jnp.moveaxis(G, 0, -1)  # (r, D, B)
-    C = jnp.moveaxis(C, 0, -1)  # (L, D, B)
-    r, D = G.shape[:2]
-    ni = contacts.normal_index
-
-    # --- supports: inverses of every G_S (basic solutions, F2; also the null basis)
-    S = support_indices(D, r)  # (N, r) static
-    GS = jnp.transpose(G[:, S], (0, 2, 1, 3))  # (r, r_cols, N, B): GS[i, j, n] = G[i, S[n, j]]
-    inv, ok, had = _safe_inverse(GS, norm_axis=0)  # inv (r, r, N, B)
-    rank_ok = jnp.any(ok, axis=0)
-
-    # --- robust right-hand sides c_l = max_n h_W(-A_n^T C_l) (F3, F4)
-    if math.isinf(cfg.stiffness_ratio):
-        CS = C[:, S]  # (L, N, r, B): C[l, S[n, s]]
-        # A_n = -scatter_S(inv_n)  =>  -A_n^T C_l = inv_n^T C_l[S_n]
-        dirs = _esum("sqnb,lnsb->nlqb", inv, CS)  # (N, L, r, B)
-        valid = ok
-    else:
-        Z = corner_patterns(D)
-        sigma = jnp.asarray(np.where(Z.astype(bool), cfg.stiffness_ratio, 1.0), dtype)  # (N, D)
-        SGt = sigma[:, :, None, None] * jnp.transpose(G, (1, 0, 2))[None]  # (N, D, r, B)
-        Mc = _esum("idb,ndjb->ijnb", G, SGt)  # (r, r, N, B) = G Sigma G^T
-        Minv, okc, _ = _safe_inverse(Mc, norm_axis=0)
-        A = -_esum("ndrb,rqnb->ndqb", SGt, Minv)  # (N, D, r, B)
-        dirs = -_esum("ndqb,ldb->nlqb", A, C)
-        valid = okc & rank_ok[None]
-        rank_ok = rank_ok & jnp.all(okc, axis=0)
-    if wrenches.is_polytope:
-        h = jnp.max(_esum("nlqb,jq->nljb", dirs, wrenches.vertices.astype(dtype)), axis=2)
-    else:
-        lin = _esum("nlqb,q->nlb", dirs, wrenches.center.astype(dtype))
-        u = _esum("nlqb,qp->nlpb", dirs, wrenches.shape.astype(dtype))
-        sq = jnp.sum(u * u, axis=2)
-        pos = sq > 0
-        h = lin + jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-    h = jnp.where(valid[:, None], h, -jnp.inf)
-    c = jnp.max(h, axis=0)  # (L, B)
-    if cfg.include_unloaded:
-        c = jnp.maximum(c, 0.0)
-    c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank-deficient candidates: masked by rank_ok
-
-    # --- null basis E (D, m, B) off the best-conditioned support: E[S*] = -G_S*^-1 G_N*, E[N*] = I
-    comp = np.array([[j for j in range(D) if j not in set(s)] for s in S], np.int32)  # (N, m)
-    GN = jnp.transpose(G[:, comp], (0, 2, 1, 3))  # (r, m, N, B)
-    X = -_esum("ijnb,jqnb->iqnb", inv, GN)  # (r, m, N, B)
-    best = jnp.argmax(jnp.where(ok, had, -1.0), axis=0)  # (B,)
-    onehot = (jnp.arange(S.shape[0])[:, None] == best[None]).astype(dtype)  # (N, B)
-    Xb = _esum("iqnb,nb->iqb", X, onehot)
-    PS = np.eye(D)[S]  # (N, r, D) static scatter of support rows
-    PN = np.eye(D)[comp]  # (N, m, D)
-    PSb = _esum("nid,nb->idb", jnp.asarray(PS, dtype), onehot)  # (r, D, B)
-    PNb = _esum("nqd,nb->qdb", jnp.asarray(PN, dtype), onehot)  # (m, D, B)
-    E = _esum("idb,iqb->dqb", PSb, Xb) + jnp.transpose(PNb, (1, 0, 2))  # (D, m, B)
-
-    CE = _esum("ldb,dqb->lqb", C, E)  # (L, m, B)
-    Fn = E[ni]  # (k, m, B): normal preloads f_i^n = Fn_i . nu
-    Bsz = params.shape[0]
-    if cfg.objective == "max":  # rows of _lp_bases: cone rows, then f_b^n - f_a^n (a < b) = 0
-        pairs = list(itertools.combinations(range(cfg.k), 2))
-        Alp = jnp.concatenate([CE, jnp.stack([Fn[b] - Fn[a] for a, b in pairs])])
-        blp = jnp.concatenate([c, jnp.zeros((len(pairs), Bsz), dtype)])
-    else:
-        Alp, blp = CE, c
-
-    bases = _lp_bases(cfg)
-    AB = jnp.transpose(Alp[bases], (1, 2, 0, 3))  # (m, m, NB, B)
-    bB = jnp.transpose(blp[bases], (1, 0, 2))  # (m, NB, B)
-    x, okb = _safe_solve(AB, bB, norm_axis=1)  # (m, NB, B)
-    res = c[:, None] - _esum("lqb,qnb->lnb", CE, x)  # (L, NB, B): only the cone rows constrain
-    xnorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(x) ** 2, axis=0))  # (NB, B)
-    anorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(CE) ** 2, axis=1))  # (L, B)
-    scale = jnp.abs(c)[:, None] + anorm[:, None] * xnorm[None] + jnp.finfo(dtype).tiny
-    tol = singular_tol(dtype)
-    feas = okb & jnp.all(res <= tol * scale, axis=0)  # (NB, B)
-    fn = _esum("iqb,qnb->inb", Fn, x)  # (k, NB, B)
-    obj = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
-    vals = jnp.where(feas, obj, jnp.inf)
-    ib = jnp.argmin(vals, axis=0)  # (B,)
-    xb = jnp.take_along_axis(x, ib[None, None], axis=1)[:, 0]  # (m, B)
-    feasible = jnp.any(feas, axis=0) & rank_ok
-    fnb = _esum("iqb,qb->ib", Fn, xb)
-    value = jnp.max(fnb, axis=0) if cfg.objective == "max" else jnp.sum(fnb, axis=0)
-    f = _esum("dqb,qb->bd", E, xb)  # (B, D)
-    status = jnp.where(~rank_ok, PreloadStatus.RANK_DEFICIENT,
-                       jnp.where(feasible, PreloadStatus.OPTIMAL, PreloadStatus.INFEASIBLE))
-    return (jnp.where(feasible, value, jnp.inf), feasible,
-            jnp.where(feasible[:, None], f, jnp.nan), status.astype(jnp.int32))
-
-
-def _evaluate_ipm(params, shape, mu, wrenches, cfg):
-    """Engine fallback for problems with too many LP bases (qpax interior point + polish)."""
-    from ._robust import min_preload
-
-    def one(u):
-        c = shape.contacts(u, mu, cfg.model)
-        res = min_preload(c, wrenches, cfg.stiffness_ratio, cfg.objective, cfg.include_unloaded,
-                          "pyramid", cfg.facets, method="ipm")
-        return res.value, res.feasible, res.forces, res.status
-
-    return jax.vmap(one)(params)
-
-
-_CHUNK = 256  # candidates per SoA block: intermediates stay in L2 (measured 3x over 8192)
-
-
 def _evaluate(params, shape, mu, wrenches, cfg):
-    if cfg.method == "ipm":
-        return _evaluate_ipm(params, shape, mu, wrenches, cfg)
-    B = params.shape[0]
-    if B <= _CHUNK:
-        return _evaluate_soa(params, shape, mu, wrenches, cfg)
-    # blocks of _CHUNK candidates, one after the other (lax.map): every (n_bases, block)
-    # intermediate fits in cache, where one (n_bases, B) array per step would stream from memory
-    nc = -(-B // _CHUNK)
-    pad = nc * _CHUNK - B
-    if pad:
-        params = jnp.concatenate([params, jnp.broadcast_to(params[-1:], (pad,) + params.shape[1:])])
-    blocks = params.reshape((nc, _CHUNK) + params.shape[1:])
-    out = jax.lax.map(lambda q: _evaluate_soa(q, shape, mu, wrenches, cfg), blocks)
-    return tuple(o.reshape((nc * _CHUNK,) + o.shape[2:])[:B] for o in out)
+    """(value, feasible, forces, status) for a batch of contact parameters (B, k[, 2])."""
+    return evaluate_blocks(lambda q: _contacts_batch(shape, q, mu, cfg.model), params, wrenches,
+                           cfg)
 
 
 def _check_params(params, shape, k=None):

@@ -1,0 +1,179 @@
+"""min_preload_batch: the batch-last preload LP against scipy HiGHS and the per-grasp engine."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+import robustgrasp as rg
+from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
+
+W_BOX = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+
+
+def _planar_batch(rng, B, k, mu):
+    """Contacts on an ellipse with perturbed normals (about a third cannot resist W_BOX)."""
+    ang = np.sort(rng.uniform(0, 2 * np.pi, (B, k)), axis=1)
+    p = np.stack([0.05 * np.cos(ang), 0.03 * np.sin(ang)], -1)
+    n = -p / np.linalg.norm(p, axis=-1, keepdims=True) + 0.25 * rng.normal(size=(B, k, 2))
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return p, n, jax.vmap(lambda a, b: rg.Contacts.planar(a, b, mu=mu))(jnp.asarray(p),
+                                                                        jnp.asarray(n))
+
+
+def highs_preload(p, n, mu, W, objective, kappa=math.inf):
+    """Reference: the F4 LP from numpy bound maps (cross-product G-bar), solved by HiGHS."""
+    c = rg.Contacts.planar(p, n, mu=mu)
+    G = numpy_grasp_matrix(c)
+    A, _, _ = numpy_bound_maps(G, kappa)
+    V = np.asarray(W.vertices, float)
+    k, D = len(p), G.shape[1]
+    pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, D)
+    nv = D + (objective == "max")
+    rows, rhs = [], []
+    for i in range(k):  # coordinates (t_i, n_i); mu f^n -+ f^t >= max over bound points
+        for sgn in (1.0, -1.0):
+            row = np.zeros(nv)
+            row[2 * i + 1], row[2 * i] = mu, -sgn
+            rows.append(row)
+            rhs.append(max(0.0, np.max(sgn * pts[:, 2 * i] - mu * pts[:, 2 * i + 1])))
+        if objective == "max":
+            row = np.zeros(nv)
+            row[2 * i + 1], row[D] = -1.0, 1.0
+            rows.append(row)
+            rhs.append(0.0)
+    cost = np.zeros(nv)
+    if objective == "max":
+        cost[D] = 1.0
+    else:
+        cost[1:D:2] = 1.0
+    A_eq = np.concatenate([G, np.zeros((3, nv - D))], 1)
+    res = linprog(cost, A_ub=-np.array(rows), b_ub=-np.array(rhs), A_eq=A_eq, b_eq=np.zeros(3),
+                  bounds=[(None, None)] * nv, method="highs")
+    return res.fun if res.status == 0 else math.inf
+
+
+@pytest.mark.parametrize("objective,kappa", [("sum", math.inf), ("max", math.inf), ("sum", 10.0)])
+def test_planar_matches_highs(rng, objective, kappa):
+    p, n, C = _planar_batch(rng, 300, 3, 0.8)  # 300 > one block of 256: exercises the blocks
+    res = rg.min_preload_batch(C, W_BOX, kappa, objective=objective)
+    idx = np.arange(0, 300, 7)
+    ref = np.array([highs_preload(p[i], n[i], 0.8, W_BOX, objective, kappa) for i in idx])
+    val = np.asarray(res.value)[idx]
+    fin = np.isfinite(ref)
+    assert fin.sum() >= 10 and (~fin).sum() >= 3  # both outcomes exercised
+    np.testing.assert_array_equal(np.isfinite(val), fin)
+    np.testing.assert_array_equal(np.asarray(res.feasible)[idx], fin)
+    np.testing.assert_allclose(val[fin], ref[fin], rtol=1e-8)
+    # the returned preloads are internal forces that really resist W (independent check)
+    for i in idx[fin][:10]:
+        c = rg.Contacts.planar(p[i], n[i], mu=0.8)
+        f = np.asarray(res.forces[i])
+        assert np.max(np.abs(numpy_grasp_matrix(c) @ f)) < 1e-9 * np.max(np.abs(f))
+        assert float(rg.robust_margin(c, jnp.asarray(f), W_BOX, kappa)) >= -1e-9
+
+
+def test_matches_vmapped_engine_planar_k4_and_frictionless(rng):
+    # k = 4: the engine's vmapped LP (mu traced, so explicit f^n >= 0 rows) has 792 bases for
+    # "sum" (vertex enumeration) and 8008 for "max" (interior point); the batch kernel 56 / 266
+    p, n, C = _planar_batch(rng, 64, 4, 0.4)
+    for obj in ("sum", "max"):
+        mine = rg.min_preload_batch(C, W_BOX, objective=obj)
+        ref = jax.vmap(lambda c, obj=obj: rg.min_preload(c, W_BOX, objective=obj))(C)
+        fin = np.asarray(ref.feasible)
+        assert fin.sum() >= 10
+        np.testing.assert_array_equal(np.asarray(mine.feasible), fin)
+        np.testing.assert_array_equal(np.asarray(mine.status)[fin], np.asarray(ref.status)[fin])
+        np.testing.assert_allclose(np.asarray(mine.value)[fin], np.asarray(ref.value)[fin],
+                                   rtol=1e-8)
+    # and against HiGHS (before its LP was scaled, the engine's interior point reported two of
+    # these 64 feasible grasps infeasible)
+    ref = np.array([highs_preload(p[i], n[i], 0.4, W_BOX, "max") for i in range(64)])
+    v = np.asarray(mine.value)
+    np.testing.assert_array_equal(np.isfinite(v), np.isfinite(ref))
+    np.testing.assert_allclose(v[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-8)
+    # frictionless k = 5: m = 2, the cone rows are f^n >= offsets
+    _, _, C5 = _planar_batch(rng, 32, 5, 0.0)
+    C5 = C5.replace(model="frictionless")
+    Wf = rg.WrenchSet.box([-0.1, -0.1, -0.001], [0.1, 0.1, 0.001])
+    mine = rg.min_preload_batch(C5, Wf)
+    ref = jax.vmap(lambda c: rg.min_preload(c, Wf))(C5)
+    np.testing.assert_array_equal(np.asarray(mine.feasible), np.asarray(ref.feasible))
+    fin = np.asarray(ref.feasible)
+    assert fin.sum() >= 5
+    np.testing.assert_allclose(np.asarray(mine.value)[fin], np.asarray(ref.value)[fin], rtol=1e-8)
+
+
+def test_spatial_pyramid_matches_engine(rng):
+    B = 12
+    u = rng.normal(size=(B, 4, 3))
+    p = 0.04 * u / np.linalg.norm(u, axis=-1, keepdims=True)
+    n = -p / np.linalg.norm(p, axis=-1, keepdims=True)
+    C = jax.vmap(lambda a, b: rg.Contacts.spatial(a, b, mu=0.8))(jnp.asarray(p), jnp.asarray(n))
+    W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
+    mine = rg.min_preload_batch(C, W, facets=4)
+    ref = jax.vmap(lambda c: rg.min_preload(c, W, cone="pyramid", facets=4))(C)
+    np.testing.assert_array_equal(np.asarray(mine.feasible), np.asarray(ref.feasible))
+    fin = np.asarray(ref.feasible)
+    assert fin.sum() >= 3
+    np.testing.assert_allclose(np.asarray(mine.value)[fin], np.asarray(ref.value)[fin], rtol=1e-7)
+
+
+def test_singular_and_unresistible_grasps_have_their_status():
+    # a good three-finger grasp; three contacts at one point (every force passes through it: no
+    # torque, G-bar has rank 2); three fingers pushing from one side (no force along -x)
+    p = np.array([[[0.05, 0.0], [-0.025, 0.043], [-0.025, -0.043]],
+                  [[0.05, 0.0], [0.05, 0.0], [0.05, 0.0]],
+                  [[-0.05, 0.02], [-0.05, 0.0], [-0.05, -0.02]]])
+    n = np.array([[[-1.0, 0.0], [0.5, -0.866], [0.5, 0.866]],
+                  [[-1.0, 0.0], [-0.8, 0.6], [-0.8, -0.6]],
+                  [[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]]])
+    C = jax.vmap(lambda a, b: rg.Contacts.planar(a, b, mu=0.5, check_rank=False))(
+        jnp.asarray(p), jnp.asarray(n))
+    res = rg.min_preload_batch(C, W_BOX)
+    ref = [rg.min_preload(rg.Contacts.planar(p[i], n[i], mu=0.5, check_rank=False), W_BOX)
+           for i in range(3)]
+    S = rg.PreloadStatus
+    assert [int(s) for s in res.status] == [S.OPTIMAL, S.RANK_DEFICIENT, S.INFEASIBLE]
+    assert [int(s) for s in res.status] == [int(r.status) for r in ref]
+    assert np.asarray(res.feasible).tolist() == [True, False, False]
+    assert np.all(np.isinf(np.asarray(res.value)[1:]))
+    assert np.all(np.isnan(np.asarray(res.forces)[1:]))
+
+
+def test_float32_agrees_with_float64(rng, float32):
+    p, n, _ = _planar_batch(rng, 200, 3, 0.8)
+    C32 = jax.vmap(lambda a, b: rg.Contacts.planar(a, b, mu=0.8))(
+        jnp.asarray(p, jnp.float32), jnp.asarray(n, jnp.float32))
+    r32 = rg.min_preload_batch(C32, W_BOX, objective="max")
+    assert r32.value.dtype == jnp.float32
+    ref = np.array([highs_preload(p[i], n[i], 0.8, W_BOX, "max") for i in range(0, 200, 10)])
+    v = np.asarray(r32.value)[::10]
+    fin = np.isfinite(ref) & np.isfinite(v)
+    assert fin.sum() >= 8 and np.mean(np.isfinite(v) == np.isfinite(ref)) >= 0.9
+    np.testing.assert_allclose(v[fin], ref[fin], rtol=1e-3)
+
+
+def test_bad_input():
+    p = jnp.array([[0.05, 0.0], [-0.025, 0.043], [-0.025, -0.043]])
+    n = -p / jnp.linalg.norm(p, axis=-1, keepdims=True)
+    one = rg.Contacts.planar(p, n, mu=0.5)
+    batch = jax.vmap(lambda a, b: rg.Contacts.planar(a, b, mu=0.5))(p[None], n[None])
+    with pytest.raises(ValueError, match="contacts: expected one leading batch axis"):
+        rg.min_preload_batch(one, W_BOX)
+    with pytest.raises(ValueError, match="contacts"):
+        rg.min_preload_batch(p, W_BOX)
+    with pytest.raises(ValueError, match="wrenches"):
+        rg.min_preload_batch(batch, rg.WrenchSet.box(-np.ones(6), np.ones(6)))
+    with pytest.raises(ValueError, match="objective"):
+        rg.min_preload_batch(batch, W_BOX, objective="mean")
+    with pytest.raises(ValueError, match="stiffness_ratio"):
+        rg.min_preload_batch(batch, W_BOX, 0.5)
+    sp = jnp.array([[0.04, 0, 0], [-0.04, 0, 0], [0, 0.04, 0], [0, 0, 0.04]])
+    soft = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5, model="soft",
+                                                  torsion=0.01))(sp[None])
+    with pytest.raises(ValueError, match="soft"):
+        rg.min_preload_batch(soft, rg.WrenchSet.box(-np.ones(6), np.ones(6)))
