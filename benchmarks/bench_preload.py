@@ -4,6 +4,7 @@ One run, same LPs: planar k = 3 grasps, |W| = 8 (a box of forces and torques), f
 
 * ``vertex``: robustgrasp's exact vertex enumeration (the default for small LPs), jit + vmap;
 * ``ipm``: qpax interior point + polished vertex, jit + vmap;
+* ``min_preload_batch``: the same vertex LP with the batch axis last (the synthesis kernel);
 * ``jaxopt``: jaxopt BoxOSQP on the same null-space LP (the design card's candidate), vmap;
 * ``highs``: scipy HiGHS, one ``linprog`` per grasp (the reference).
 
@@ -141,6 +142,20 @@ def main(quick: bool = False):
 
         vals, t_c, t_run = _timed(fn, Pj, Nj)
         report(f"robustgrasp `{method}` (jit+vmap)", vals, t_c, t_run, B)
+
+    # the batch-last kernel (min_preload_batch, also the synthesis kernel): one call, jitted
+    # inside; compile = first call minus a warm call
+    C = jax.vmap(lambda p, n: rg.Contacts.planar(p, n, mu=mu))(Pj, Nj)
+    t0 = time.perf_counter()
+    jax.block_until_ready(rg.min_preload_batch(C, W))
+    t_first = time.perf_counter() - t0
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = rg.min_preload_batch(C, W)
+        jax.block_until_ready(res)
+        best = min(best, time.perf_counter() - t0)
+    report("robustgrasp `min_preload_batch` (batch last)", res.value, t_first - best, best, B)
 
     nj = 200 if quick else 1000
     jo = jaxopt_batch(P, N, mu, W)

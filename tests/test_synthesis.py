@@ -284,3 +284,19 @@ def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
         assert _numerics.soa_compiler_options() is None
     finally:
         _numerics.soa_compiler_options.cache_clear()
+
+
+@pytest.mark.slow
+def test_float32_synthesis_is_certified_in_float64(float32):
+    # the search runs in float32 (JAX's default dtype); the design's preload is re-solved by
+    # HiGHS and certified in float64, and it is as good as the float64 design to ~1e-2
+    # (shape and W built in float32, as a float32 user builds them)
+    e32 = shapes.Ellipse(0.05, 0.025)
+    w32 = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+    d32 = rg.synthesize(e32, 3, w32, mu=0.5, seed=0, n_iters=6 if CI else 10)
+    assert jnp.asarray(d32.params).dtype == jnp.float32
+    assert d32.certified, d32.message
+    jax.config.update("jax_enable_x64", True)
+    d64 = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, n_iters=6 if CI else 10)
+    assert d64.certified
+    assert float(d32.value) == pytest.approx(float(d64.value), rel=2e-2)
