@@ -58,7 +58,7 @@ def _scipy_candidate(shape, u, W_vertices, mu):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--budget", type=float, default=20.0, help="scipy baseline time budget [s]")
+    ap.add_argument("--budget", type=float, default=40.0, help="scipy baseline time budget [s]")
     ap.add_argument("--batch", type=int, default=4096)
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)

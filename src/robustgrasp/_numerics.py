@@ -66,7 +66,7 @@ def is_traced(*xs) -> bool:
 # XLA:CPU (jaxlib >= 0.10) hands reductions to YNNPACK ("__ynn_fusion"). For the batch-last
 # (structure-of-arrays) kernels of synthesis, whose reductions run over small *major* axes, that
 # inserts a transpose around every reduce and ran 3-4x slower than XLA's own loop emitter
-# (benchmarks/bench_synthesis.py: 28k -> 100k+ candidates/s). The option below turns the YNNPACK
+# (benchmarks/bench_synthesis.py: 4e4 -> 1.6e5 candidates/s). The option below turns the YNNPACK
 # fusions off for those executables only; nothing else in the process is touched.
 _SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
