@@ -13,6 +13,7 @@ from . import lie as lie
 from . import plot as plot
 from . import shapes as shapes
 from . import sim as sim
+from . import sweep as sweep
 from ._batched import min_preload_batch as min_preload_batch
 from ._bound import Bound as Bound
 from ._bound import corner_patterns as corner_patterns
@@ -62,6 +63,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "sim",
+    "sweep",
     "plot",
     "Constraints",
     "GraspDesign",

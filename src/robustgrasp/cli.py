@@ -32,16 +32,10 @@ def _setup_jax():
     """float64 and JAX's persistent compilation cache (a second run skips the compiles)."""
     import jax
 
+    from ._cache import enable_persistent_cache
+
     jax.config.update("jax_enable_x64", True)
-    cache = os.environ.get("ROBUSTGRASP_JAX_CACHE",
-                           os.path.join(os.path.expanduser("~"), ".cache", "robustgrasp", "jax"))
-    try:
-        os.makedirs(cache, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    except (OSError, AttributeError):  # pragma: no cover - read-only home or old jax
-        pass
+    enable_persistent_cache()
 
 
 # ----------------------------------------------------------------------------- shapes and W
