@@ -1,4 +1,4 @@
-"""robustgrasp.sweep: grids of preloads and of syntheses, against per-cell calls and physics sense."""
+"""robustgrasp.sweep: grids of preloads and of syntheses, against per-cell calls and mechanics."""
 
 import math
 import os
@@ -13,7 +13,8 @@ from robustgrasp import shapes, sweep
 
 CI = os.environ.get("CI", "").lower() == "true"
 W1 = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
-W2 = rg.WrenchSet.from_vertices(np.array([[0.0, -2.0, 0.0], [0.5, -2.0, 0.01], [-0.5, -2.0, -0.01]]))
+W2 = rg.WrenchSet.from_vertices(
+    np.array([[0.0, -2.0, 0.0], [0.5, -2.0, 0.01], [-0.5, -2.0, -0.01]]))
 
 
 def _grasps(rng, B):
