@@ -355,6 +355,13 @@ def min_preload(
     Returns:
         :class:`PreloadResult`. Infeasible instances have ``feasible=False``, ``value=inf``,
         NaN ``forces`` and a status saying why, never a number.
+
+    Many grasps: :func:`robustgrasp.min_preload_batch` solves the same LP for a whole batch with
+    the batch axis last (planar k = 3: ~2.5e5 grasps/s, 2-3x ``jax.vmap`` of this function).
+    Under ``jax.vmap`` over a batched :class:`Contacts`, mu is traced, so the LP keeps explicit
+    f^n >= 0 rows in case some mu is 0: many more bases (planar k = 4, max objective: 8008, the
+    interior point instead of vertex enumeration). Build the contacts inside the vmapped
+    function with a numeric mu, or use ``min_preload_batch``, which reads mu concretely.
     """
     _check_wrenches(contacts, wrenches)
     if objective not in ("sum", "max"):
