@@ -593,7 +593,19 @@ def robust_margin(
     gamma f^n - |tau| for soft fingers; pyramid: the facet rows), and f^n itself. For an ellipsoid
     W with exact spatial cones, a 64-facet inscribed pyramid is used (conservative).
     """
-    s, scale = _slacks(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone, facets)
+    _check_wrenches(contacts, wrenches)
+    try:
+        kappa = float(stiffness_ratio)
+    except (TypeError, jax.errors.ConcretizationTypeError) as e:
+        raise ValueError("stiffness_ratio: must be a concrete Python number (static)") from e
+    # one compiled function (an eager call would otherwise compile ~60 small ops, ~3 s cold)
+    return _margin_jit(contacts, preload, wrenches, kappa, bool(include_unloaded), cone,
+                       int(facets))
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
+def _margin_jit(contacts, preload, wrenches, kappa, include_unloaded, cone, facets):
+    s, scale = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone, facets)
     return jnp.min(s) / scale
 
 

@@ -42,6 +42,7 @@ is found ends with status ``"infeasible"`` and no preload, never a fake design.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import time
@@ -378,16 +379,18 @@ def _align(z, anchor, space: _Space, shape):
                                axis=1)[:, 0]
 
 
-@soa_jit(static_argnames=("cfg", "space", "n", "n_elite", "first"))
+@soa_jit(static_argnames=("cfg", "space", "n", "n_elite"))
 def _cem_step(key, mean, std, shape, mu, W, cfg, space, n, n_elite, first):
-    """One CEM iteration: sample n latents, score them exactly, refit to the n_elite best."""
+    """One CEM iteration: sample n latents, score them exactly, refit to the n_elite best.
+
+    ``first`` (traced, so the first and later iterations share one compile): sample the
+    admissible set uniformly instead of the Gaussian.
+    """
     k1, _ = jax.random.split(key)
     dt = mean.dtype
-    if first:
-        z = _initial_latent(k1, n, space, shape, dt)
-    else:
-        eps = jax.random.normal(k1, (n,) + mean.shape, dt)
-        z = mean[None] + std[None] * eps
+    z0 = _initial_latent(k1, n, space, shape, dt)
+    eps = jax.random.normal(k1, (n,) + mean.shape, dt)
+    z = jnp.where(first, z0, mean[None] + std[None] * eps)
     vals, ok = _score(z, shape, mu, W, cfg, space)
     order = jnp.argsort(vals)
     elite = z[order[:n_elite]]
@@ -461,6 +464,13 @@ def _finish_scores(z, shape, mu, W, cfg, space):
 
 
 _score_jit = soa_jit(_finish_scores, static_argnames=("cfg", "space"))
+
+
+@functools.partial(jax.jit, static_argnames=("space", "model"))
+def _final_jit(z, shape, mu, space, model):
+    """The best latent's parameters and contacts (one compile; eagerly it is ~40 small ones)."""
+    params = _latent_to_params(z[None], space, shape)[0]
+    return params, shape.contacts(params, mu, model)
 
 
 # =============================================================================== the design
@@ -728,7 +738,7 @@ def synthesize(
         first = it == 0
         n = n_first if first else n_samples
         mean, std, el, ev, n_ok = _cem_step(sub, mean, std, shape, mu_j, wrenches, cfg,
-                                            space, n, n_elite, first)
+                                            space, n, n_elite, jnp.asarray(first))
         evals += n
         # a floor keeps the search from collapsing onto one point before the refinement
         std = jnp.maximum(std, 1e-4)
@@ -797,9 +807,8 @@ def synthesize(
         pbar.close()
 
     # ---------------- exact float64 preload and certificate
-    params = _latent_to_params(best_z[None], space, shape)[0]
+    params, contacts = _final_jit(best_z, shape, jnp.asarray(mu_arr, dtype), space, model)
     params = np.asarray(params, np.float64)
-    contacts = shape.contacts(jnp.asarray(params, dtype), jnp.asarray(mu_arr, dtype), model)
     f0, value = _highs_preload(contacts, wrenches, cfg)
     if f0 is None:
         return infeasible(
