@@ -103,12 +103,11 @@ def _adjugate_lists(M):
     return adj, det
 
 
-def _gauss_det(M):
-    """det of (n, n, ...) by Gaussian elimination with partial pivoting (n >= 5; no gradient)."""
-    M = jax.lax.stop_gradient(M)
-    n = M.shape[0]
-    det = jnp.ones(M.shape[2:], M.dtype)
-    rows = list(M)
+def _eliminate(rows, n):
+    """Forward elimination with partial pivoting, unrolled, on ``rows`` (n arrays (w, ...) whose
+    first n entries are the matrix; w > n carries right-hand sides). Returns (rows, det)."""
+    rows = list(rows)
+    det = jnp.ones(rows[0].shape[1:], rows[0].dtype)
     for j in range(n):
         piv = jnp.stack([jnp.abs(rows[i][j]) for i in range(j, n)])
         p = jnp.argmax(piv, axis=0) + j
@@ -119,27 +118,21 @@ def _gauss_det(M):
             rows[i] = jnp.where(s, old, rows[i])
         rows[j] = top
         det = det * jnp.where(p == j, 1.0, -1.0) * top[j]
-        pv = jnp.where(top[j] == 0, 1.0, top[j])
+        pv = jnp.where(top[j] == 0, 1.0, top[j])  # a zero pivot: singular, det already 0
         for i in range(j + 1, n):
             rows[i] = rows[i] - (rows[i][j] / pv)[None] * top
-    return det
+    return rows, det
+
+
+def _gauss_det(M):
+    """det of (n, n, ...) by Gaussian elimination with partial pivoting (n >= 5; no gradient)."""
+    return _eliminate(jax.lax.stop_gradient(M), M.shape[0])[1]
 
 
 def _gauss_solve(M, B):
-    """X = M^{-1} B for (n, n, ...) and (n, q, ...), partial pivoting, unrolled (any n)."""
+    """X = M^{-1} B for nonsingular (n, n, ...) M and (n, q, ...) B, partial pivoting (any n)."""
     n = M.shape[0]
-    aug = [jnp.concatenate([M[i], B[i]], axis=0) for i in range(n)]  # rows (n + q, ...)
-    for j in range(n):
-        piv = jnp.stack([jnp.abs(aug[i][j]) for i in range(j, n)])
-        p = jnp.argmax(piv, axis=0) + j
-        sel = [(p == i) for i in range(j, n)]
-        top = sum(jnp.where(s, aug[i], 0.0) for s, i in zip(sel, range(j, n)))
-        old = aug[j]
-        for s, i in zip(sel[1:], range(j + 1, n)):
-            aug[i] = jnp.where(s, old, aug[i])
-        aug[j] = top
-        for i in range(j + 1, n):
-            aug[i] = aug[i] - (aug[i][j] / top[j])[None] * top
+    aug, _ = _eliminate([jnp.concatenate([M[i], B[i]], axis=0) for i in range(n)], n)
     X = [None] * n
     for i in reversed(range(n)):
         acc = aug[i][n:]
