@@ -94,3 +94,20 @@ def test_bad_input(rng):
     with pytest.raises(ValueError, match="processes"):
         sweep.synthesize_grid([shapes.Ellipse(0.05, 0.02)], 3, W1, [0.5], processes=0)
     assert math.isnan(sweep.preload_grid(C, W1).mus[0])  # default: the contacts' own mu
+
+
+def test_enable_persistent_cache_stores_compiled_kernels(tmp_path):
+    # in a fresh (spawned) interpreter: the cache is a process-wide JAX setting
+    import subprocess
+    import sys
+
+    code = (
+        "import jax, robustgrasp as rg, sys\n"
+        "d = rg.enable_persistent_cache(sys.argv[1])\n"
+        "jax.jit(lambda x: x * 2 + 1)(jax.numpy.arange(3.0)).block_until_ready()\n"
+        "print(d)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "c")], capture_output=True,
+                         text=True, timeout=300, check=True)
+    assert out.stdout.strip() == str(tmp_path / "c")
+    assert any((tmp_path / "c").iterdir())

@@ -21,6 +21,7 @@ from ._bound import polyhedral_bound as polyhedral_bound
 from ._bound import stiffness_solution as stiffness_solution
 from ._bound import support_indices as support_indices
 from ._bound import vertex_maps as vertex_maps
+from ._cache import enable_persistent_cache as enable_persistent_cache
 from ._certify import Certificate as Certificate
 from ._certify import certify as certify
 from ._closure import ClosureResult as ClosureResult
@@ -85,6 +86,7 @@ __all__ = [
     "lemma51_preload",
     "min_preload",
     "min_preload_batch",
+    "enable_persistent_cache",
     "robust_constraints",
     "robust_margin",
     "smooth_robust_margin",

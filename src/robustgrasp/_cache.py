@@ -2,8 +2,9 @@
 
 A new process compiles every kernel again (a cold synthesis spends ~6 s in XLA); with the cache
 on, a second run loads them from disk. It is a process-wide JAX setting, so the library turns it
-on only in processes it owns (the ``robustgrasp`` command, :func:`robustgrasp.sweep` workers);
-call :func:`enable_persistent_cache` yourself to use it in a script or notebook.
+on only in processes it owns (the ``robustgrasp`` command, :mod:`robustgrasp.sweep` workers);
+call ``robustgrasp.enable_persistent_cache()`` yourself in a script or notebook (a cold
+synthesis then drops from ~9 s to the time of loading its kernels).
 """
 
 from __future__ import annotations
