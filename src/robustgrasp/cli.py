@@ -1,4 +1,4 @@
-"""The ``robustgrasp`` command line: demo, synthesize, bound, verify.
+"""The ``robustgrasp`` command line: demo, synthesize, sweep, bound, verify.
 
 Units and conventions (all sub-commands):
   * lengths in m, forces in N, torques in N m;
@@ -293,6 +293,35 @@ def cmd_bound(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    import robustgrasp as rg
+
+    spec = shape_spec(args.shape, args.dims, args.rounding)
+    shape = make_shape(spec)
+    W = _wrench_set(args, shape.dim)
+    if not args.scale or any(not (x > 0 and math.isfinite(x)) for x in args.scale):
+        raise ValueError(f"--scale: expected positive finite load scales, got {args.scale}")
+    table = rg.sweep.synthesize_grid(
+        [shape], args.contacts, [W.scale(x) for x in args.scale], args.mu,
+        processes=args.processes, progress=not args.no_progress,
+        stiffness_ratio=_kappa(args.kappa), method=args.method, objective=args.objective,
+        seed=args.seed, n_samples=args.samples, n_iters=args.iters, steps=args.steps,
+        n_starts=args.starts, model=args.model)
+    value = table.grid("value")[0]  # (mu, scale)
+    status = table.column("status").reshape(value.shape)
+    print(f"required preload [N] ({args.objective} of normal preloads), {args.contacts} contacts "
+          f"on {spec['type']}; rows mu, columns load scale")
+    print("mu / scale " + "".join(f"{x:>12g}" for x in args.scale))
+    for j, mu in enumerate(args.mu):
+        cells = [f"{value[j, i]:12.5g}" if status[j, i] == "certified" else f"{status[j, i]:>12}"
+                 for i in range(len(args.scale))]
+        print(f"{mu:<11g}" + "".join(cells))
+    if args.json:
+        _write_json(dict(shape=spec, mu=list(args.mu), scale=list(args.scale), rows=table.rows),
+                    args.json)
+    return 1 if any(s == "uncertified" for s in status.ravel()) else 0
+
+
 def cmd_verify(args) -> int:
     try:
         from .sim._cli import verify_main
@@ -303,6 +332,37 @@ def cmd_verify(args) -> int:
 
 
 # ----------------------------------------------------------------------------- parser
+def _add_problem_arguments(p, sweep: bool):
+    """Shape, contacts, friction, W and search options (shared by synthesize and sweep)."""
+    p.add_argument("--shape", default="ellipse", help=f"one of {sorted(_SHAPE_ARGS)}")
+    p.add_argument("--dims", type=float, nargs="+", default=[0.05, 0.025],
+                   help="shape sizes [m]: ellipse a b; disc r; superellipse a b exponent; "
+                   "polygon x1 y1 x2 y2 ...; sphere r; ellipsoid a b c; box hx hy hz")
+    p.add_argument("--rounding", type=float, default=0.0, help="polygon / box corner radius [m]")
+    p.add_argument("-k", "--contacts", type=int, default=3, help="number of contacts")
+    if sweep:
+        p.add_argument("--mu", type=float, nargs="+", default=[0.3, 0.5, 1.0],
+                       help="friction coefficients to sweep")
+        p.add_argument("--scale", type=float, nargs="+", default=[1.0],
+                       help="load scales to sweep: W multiplied by each")
+    else:
+        p.add_argument("--mu", type=float, default=0.5, help="friction coefficient")
+    p.add_argument("--kappa", default="inf", help="stiffness ratio (inf: arbitrary)")
+    p.add_argument("--model", default="point", choices=["point", "frictionless"])
+    p.add_argument("--force", type=float, default=1.0, help="force half-width of the box [N]")
+    p.add_argument("--torque", type=float, default=0.02, help="torque half-width [N m]")
+    p.add_argument("--box", type=float, nargs="+", default=None, help="lower... upper...")
+    p.add_argument("--vertices", default=None, help="file of wrench vertices (m, r)")
+    p.add_argument("--method", default="hybrid", choices=["hybrid", "sampling", "gradient"])
+    p.add_argument("--objective", default="max", choices=["max", "sum"])
+    p.add_argument("--samples", type=int, default=1024, help="CEM candidates per batch")
+    p.add_argument("--iters", type=int, default=10, help="CEM iterations")
+    p.add_argument("--steps", type=int, default=150, help="Adam steps")
+    p.add_argument("--starts", type=int, default=None,
+                   help="gradient starts (default 64 gradient, 16 hybrid)")
+    p.add_argument("--seed", type=int, default=0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="robustgrasp",
@@ -325,32 +385,24 @@ def build_parser() -> argparse.ArgumentParser:
         description="W defaults to the box |f_i| <= --force N, |tau_i| <= --torque N m (torque "
         "about the object origin); --box gives lower then upper corners; --vertices an (m, r) "
         "JSON or text file of wrench vertices.")
-    s.add_argument("--shape", default="ellipse", help=f"one of {sorted(_SHAPE_ARGS)}")
-    s.add_argument("--dims", type=float, nargs="+", default=[0.05, 0.025],
-                   help="shape sizes [m]: ellipse a b; disc r; superellipse a b exponent; "
-                   "polygon x1 y1 x2 y2 ...; sphere r; ellipsoid a b c; box hx hy hz")
-    s.add_argument("--rounding", type=float, default=0.0, help="polygon / box corner radius [m]")
-    s.add_argument("-k", "--contacts", type=int, default=3, help="number of contacts")
-    s.add_argument("--mu", type=float, default=0.5, help="friction coefficient")
-    s.add_argument("--kappa", default="inf", help="stiffness ratio (inf: arbitrary)")
-    s.add_argument("--model", default="point", choices=["point", "frictionless"])
-    s.add_argument("--force", type=float, default=1.0, help="force half-width of the box [N]")
-    s.add_argument("--torque", type=float, default=0.02, help="torque half-width [N m]")
-    s.add_argument("--box", type=float, nargs="+", default=None, help="lower... upper...")
-    s.add_argument("--vertices", default=None, help="file of wrench vertices (m, r)")
-    s.add_argument("--method", default="hybrid", choices=["hybrid", "sampling", "gradient"])
-    s.add_argument("--objective", default="max", choices=["max", "sum"])
+    _add_problem_arguments(s, sweep=False)
     s.add_argument("--min-spacing", type=float, default=0.0, help="contact spacing [m]")
-    s.add_argument("--samples", type=int, default=1024, help="CEM candidates per batch")
-    s.add_argument("--iters", type=int, default=10, help="CEM iterations")
-    s.add_argument("--steps", type=int, default=150, help="Adam steps")
-    s.add_argument("--starts", type=int, default=None,
-                   help="gradient starts (default 64 gradient, 16 hybrid)")
-    s.add_argument("--seed", type=int, default=0)
     s.add_argument("--json", default=None, help="write the design JSON here")
     s.add_argument("--plot", default=None, help="write a PNG of the grasp here")
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=cmd_synthesize)
+
+    w = sub.add_parser(
+        "sweep", help="synthesise a certified grasp for every friction value x load scale",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="One synthesis per (mu, scale) cell for one shape; W as for synthesize, "
+        "multiplied by each --scale. Prints the required preload [N] of each cell.")
+    _add_problem_arguments(w, sweep=True)
+    w.add_argument("--processes", type=int, default=1,
+                   help="worker processes (spawned; they share the compile cache)")
+    w.add_argument("--json", default=None, help="write every cell's design here")
+    w.add_argument("--no-progress", action="store_true")
+    w.set_defaults(func=cmd_sweep)
 
     b = sub.add_parser("bound", help="the polyhedral bound, Lemma 5.1 m_i / M_i and the minimal "
                        "preload of a grasp JSON (points, normals, mu, wrench_vertices)")
