@@ -173,6 +173,9 @@ def test_bad_input():
     with pytest.raises(ValueError, match="stiffness_ratio"):
         rg.min_preload_batch(batch, W_BOX, 0.5)
     sp = jnp.array([[0.04, 0, 0], [-0.04, 0, 0], [0, 0.04, 0], [0, 0, 0.04]])
+    pt = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5))(sp[None])
+    with pytest.raises(ValueError, match="cone: .*polyhedral"):
+        rg.min_preload_batch(pt, rg.WrenchSet.box(-np.ones(6), np.ones(6)), cone="exact")
     soft = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5, model="soft",
                                                   torsion=0.01))(sp[None])
     with pytest.raises(ValueError, match="soft"):

@@ -260,8 +260,9 @@ def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, includ
         raise ValueError(f"method: expected 'auto', 'vertex' or 'ipm', got {method!r}")
     if cfg.dim == 3 and cone == "exact" and model != "frictionless":
         raise ValueError(
-            "cone: the synthesis objective is an LP; use cone='pyramid' (an inscribed pyramid, "
-            "conservative). The final certificate checks the exact Coulomb cones."
+            "cone: the batched preload LP (synthesis, min_preload_batch) needs polyhedral cones; "
+            "use cone='pyramid' (an inscribed pyramid, conservative: synthesis certifies its "
+            "design with the exact Coulomb cones), or jax.vmap(min_preload) for exact cones"
         )
     return dataclasses.replace(cfg, method=method)
 
