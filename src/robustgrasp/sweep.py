@@ -144,8 +144,9 @@ def preload_grid(
 class SweepTable:
     """One row per cell of a :func:`synthesize_grid`, in (shape, mu, wrench set) order.
 
-    Each row is a dict: ``shape`` (index), ``mu``, ``wrenches`` (index), ``status``, ``value``
-    [N], ``margin``, ``params``, ``preload``, ``time`` [s], ``evaluations``, ``message``.
+    Each row is a dict: ``shape``, ``mu_index``, ``wrenches`` (indices into the sweep's lists),
+    ``mu``, ``status``, ``value`` [N] (inf when infeasible), ``margin``, ``params``, ``preload``,
+    ``time`` [s], ``evaluations``, ``message``.
     """
 
     rows: list
