@@ -524,10 +524,7 @@ def min_preload_batch(
     if contacts.model not in ("point", "frictionless"):
         raise ValueError(f"contacts: model {contacts.model!r} is not supported by the batched "
                          "LP; use jax.vmap(robustgrasp.min_preload)")
-    if not isinstance(wrenches, WrenchSet):
-        raise ValueError(f"wrenches: expected a robustgrasp.WrenchSet, got "
-                         f"{type(wrenches).__name__}")
-    _check_wrenches(jax.tree.map(lambda x: x[0], contacts), wrenches)
+    _check_wrenches(jax.tree.map(lambda x: x[0], contacts), wrenches)  # type and dimension
     cfg = _make_config(contacts, contacts.points.shape[1], contacts.model, stiffness_ratio,
                        objective, cone, facets, include_unloaded, contacts.mu, method)
     return _min_preload_batch_jit(contacts, wrenches, cfg)
