@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+DOCS_STAMP := $(VENV)/.docs-installed
 
-.PHONY: demo test test-slow test-all bench lint clean venv
+.PHONY: demo test test-slow test-all bench lint docs clean venv
 
 venv: $(STAMP)
 
@@ -33,5 +34,16 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# The documentation site (Sphinx + MyST-NB) in docs/_build/html. Strict: any warning fails
+# (broken links and cross-references, docstrings that do not parse). Notebooks are rendered from
+# their stored outputs, not executed.
+$(DOCS_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/sphinx-build -b html -E -W --keep-going -n -q docs docs/_build/html
+	@echo "docs built: docs/_build/html/index.html"
+
 clean:
-	rm -rf $(VENV) .pytest_cache build dist
+	rm -rf $(VENV) .pytest_cache build dist docs/_build

@@ -1,4 +1,9 @@
-"""The notebooks are narrative documentation: execute every one of them (slow; CI runs it once)."""
+"""The notebooks are narrative documentation: execute every one of them (slow; CI runs it once).
+
+Each runs in a fresh kernel in a temporary directory. The kernel inherits the environment, so under
+``CI=true`` a notebook may take its cheap path (fewer random samples; see its ``FAST`` flag). The
+stored outputs, which the documentation renders, are checked by ``tests/test_docs.py``.
+"""
 
 from pathlib import Path
 
