@@ -129,6 +129,8 @@ def test_notebook_stored_executed_with_figures(path):
 @pytest.mark.parametrize("path", sorted((ROOT / "notebooks").glob("*.ipynb")), ids=lambda p: p.name)
 def test_notebook_runs_in_colab_and_shows_figures_inline(path):
     nb = json.loads(path.read_text())
+    if nb.get("nbformat_minor", 0) >= 5:  # nbformat 4.5 requires cell ids (a warning, i.e. error)
+        assert all("id" in c for c in nb["cells"]), "cells without an id"
     code = ["".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code"]
     assert 'find_spec("robustgrasp")' in code[0] and "pip" in code[0], "first cell: install"
     for src in code:
