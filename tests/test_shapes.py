@@ -385,30 +385,40 @@ def test_polygon_vertex_normal_is_next_edge():
 
 
 def test_polygon_differentiable_in_vertices():
-    # d p / d vertices by autodiff vs finite differences (the polygon is closed form)
-    def point(V, s):
-        return shapes.Polygon.boundary(dataclass_replace(planar("triangle_round"), vertices=V), s)[
-            0
-        ]
-
-    V = jnp.asarray(planar("triangle_round").vertices)
-    g = np.asarray(jax.jit(jax.jacfwd(point))(V, 0.37))
+    # d p / d vertices by autodiff through the shape's leaves vs finite differences of freshly
+    # constructed polygons (the polygon is closed form in its vertices)
+    base = planar("triangle_round")
+    V = np.asarray(base.vertices)
+    r = float(base.rounding)
+    g = np.asarray(jax.jit(jax.jacfwd(lambda sh: sh.boundary(0.37)[0]))(base).vertices)
     h = 1e-6
     fd = np.zeros_like(g)
     for i in range(3):
         for j in range(2):
             dV = np.zeros((3, 2))
             dV[i, j] = h
-            fd[:, i, j] = (np.asarray(point(V + dV, 0.37)) - np.asarray(point(V - dV, 0.37))) / (
-                2 * h
-            )
+            plus = shapes.Polygon(V + dV, r).boundary(0.37)[0]
+            minus = shapes.Polygon(V - dV, r).boundary(0.37)[0]
+            fd[:, i, j] = (np.asarray(plus) - np.asarray(minus)) / (2 * h)
     np.testing.assert_allclose(g, fd, atol=1e-7)
 
 
-def dataclass_replace(obj, **kw):
-    import dataclasses
-
-    return dataclasses.replace(obj, **kw)
+def test_constructor_always_validates():
+    # derived fields cannot be passed in to skip the checks; rebuilding from leaves does not
+    # re-run them (the leaves may be tracers)
+    with pytest.raises(TypeError):
+        shapes.Ellipse(-1.0, 1.0, is_convex=True)
+    with pytest.raises(ValueError, match="a: must be > 0"):
+        shapes.Ellipse(-1.0, 1.0)
+    with pytest.raises(ValueError, match="vertices"):
+        shapes.Polygon(np.zeros((3, 2)))
+    box = shapes.Box([1.0, 2.0, 3.0])
+    with pytest.raises(AttributeError):
+        box.rounding = 1.0
+    leaves, tree = jax.tree_util.tree_flatten(box)
+    doubled = jax.tree_util.tree_unflatten(tree, [2 * x for x in leaves])
+    np.testing.assert_allclose(np.asarray(doubled.half_extents), [2.0, 4.0, 6.0])
+    np.testing.assert_allclose(np.asarray(box.half_extents), [1.0, 2.0, 3.0])
 
 
 def test_from_points_reproduces_ellipse():
