@@ -11,7 +11,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,sim,sweep,notebooks]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,sim,sweep,notebooks,mesh,meshdata]"
 	touch $(STAMP)
 
 demo: $(STAMP)

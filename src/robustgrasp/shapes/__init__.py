@@ -59,6 +59,8 @@ Modules (private; everything public is re-exported here)
     ``_common`` (the shape-class pattern and input checks).
 """
 
+from ._mesh import Mesh as Mesh
+from ._mesh import MeshGeometry as MeshGeometry
 from ._planar import ARC_LENGTH_TOL as ARC_LENGTH_TOL
 from ._planar import Ellipse as Ellipse
 from ._planar import FourierStar as FourierStar
@@ -83,4 +85,6 @@ __all__ = [
     "Ellipsoid",
     "Box",
     "Superquadric",
+    "Mesh",
+    "MeshGeometry",
 ]

@@ -31,7 +31,8 @@ def shape_class(cls):
     returns the value of *every* field. ``cls(*user_args)`` calls it and then the dataclass'
     own (generated) ``__init__`` with those values; nothing is assigned after that. Pytree
     reconstruction calls the generated ``__init__`` directly (no validation: the leaves come
-    from a valid shape, possibly as tracers). Equality is identity (the fields hold arrays).
+    from a valid shape, possibly as tracers); ``cls._raw(**fields)`` is that path for code that
+    has computed valid fields itself. Equality is identity (the fields hold arrays).
     """
     fields_fn = cls.__dict__["_fields"]
     fields_fn = fields_fn.__func__ if isinstance(fields_fn, staticmethod) else fields_fn
@@ -59,10 +60,15 @@ def shape_class(cls):
     def flatten(x):
         return [getattr(x, n) for n in data], tuple(getattr(x, n) for n in meta)
 
-    def unflatten(aux, children):
+    def raw(**fields):
         obj = object.__new__(dc)
-        raw_init(obj, **dict(zip(data, children)), **dict(zip(meta, aux)))
+        raw_init(obj, **fields)
         return obj
+
+    def unflatten(aux, children):
+        return raw(**dict(zip(data, children)), **dict(zip(meta, aux)))
+
+    dc._raw = staticmethod(raw)
 
     jax.tree_util.register_pytree_with_keys(dc, flatten_with_keys, unflatten, flatten)
     return dc
