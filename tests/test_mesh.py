@@ -581,29 +581,33 @@ def test_cli_synthesize_mesh(part_stl, design, tmp_path, capsys):
 
 
 def test_synthesize_regions_fixed_and_spacing():
+    # per-contact regions on the L-bracket (origin at its centre of mass, 2 mm edge margin):
+    # contact 0 fixed under the COM, 1 on the top of the base, 2 on the inner face of the
+    # upright (k = 3 keeps the test cheap)
     part = shapes.Mesh(*l_bracket(), origin="com", margin=0.002)
+    off = part.geometry.origin_offset  # the COM in the file frame
+    big = np.full(3, 1.0)
     under = part.region(normal=(0, 0, 1), name="underside")
-    back = part.region(normal=(1, 0, 0), name="back of the upright")
-    shape, (b_under, b_back) = part.with_regions(under, back)
-    fixed_pt = under.params_at(under.center_of_mass[None] * [1, 1, 0]
-                               + [0, 0, part.vertices[:, 2].min()])
-    fixed_xyz = np.asarray(under.boundary(jnp.asarray(fixed_pt[0]))[0])
+    top = part.region(normal=(0, 0, -1), box=(-big, [1, 1, 0.02] - off), name="top of base")
+    inner = part.region(normal=(-1, 0, 0), box=([-1, -1, 0.015] - off, big), name="upright")
+    shape, (b_under, b_top, b_inner) = part.with_regions(under, top, inner)
+    fixed_xyz = np.array([0.0, 0.0, -off[2]])  # below the COM on the underside
     u0 = shape.params_at(fixed_xyz[None])[0]
     cons = rg.Constraints(min_spacing=0.02, fixed={0: tuple(u0)},
-                          contact_regions={1: b_under, 2: b_back, 3: b_back})
+                          contact_regions={1: b_top, 2: b_inner})
     W = rg.WrenchSet.from_vertices(W8 * [1, 1, 1, 0.5, 0.5, 0.5])
-    d = rg.synthesize(shape, 4, W, constraints=cons, **dict(SYN, n_samples=256, n_iters=3))
+    d = rg.synthesize(shape, 3, W, constraints=cons, **dict(SYN, n_samples=256, n_iters=3))
     assert d.certified, d.message
-    P = np.asarray(d.contacts.points)
+    P = np.asarray(d.contacts.points) + off  # in the file frame
     N = np.asarray(d.contacts.normals)
-    np.testing.assert_allclose(P[0], fixed_xyz, atol=1e-12)
-    np.testing.assert_allclose(N[[0, 1]], [[0, 0, 1.0]] * 2, atol=1e-12)
-    np.testing.assert_allclose(N[[2, 3]], [[1.0, 0, 0]] * 2, atol=1e-12)
-    z0, x0 = part.vertices[:, 2].min(), part.vertices[:, 0].min()
-    np.testing.assert_allclose(P[[0, 1], 2], z0, atol=1e-12)
-    np.testing.assert_allclose(P[[2, 3], 0], x0, atol=1e-12)
-    iu = np.triu_indices(4, 1)
+    np.testing.assert_allclose(P[0], fixed_xyz + off, atol=1e-12)
+    np.testing.assert_allclose(N, [[0, 0, 1.0], [0, 0, -1.0], [-1.0, 0, 0]], atol=1e-12)
+    np.testing.assert_allclose(P[[0, 1], 2], [0.0, 0.01], atol=1e-12)
+    np.testing.assert_allclose(P[2, 0], 0.01, atol=1e-12)
+    assert P[1, 0] > 0.01 and P[2, 2] > 0.01
+    iu = np.triu_indices(3, 1)
     assert np.linalg.norm(P[:, None] - P[None], axis=-1)[iu].min() >= 0.02 * (1 - 1e-9)
     # the margin: >= 2 mm from every sharp edge
-    tm = trimesh.Trimesh(part.vertices, part.faces, process=False)
+    V, F = l_bracket()
+    tm = trimesh.Trimesh(V, F, process=False)
     assert _dist_to_segments(P, _sharp_edges(tm)).min() >= 0.002 * (1 - 1e-9)

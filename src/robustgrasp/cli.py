@@ -207,11 +207,35 @@ def _write_json(d, path):
     print(f"wrote {path}")
 
 
+def _mesh_shape(args):
+    """(shape, spec) of ``--mesh FILE --units U --origin O --margin M`` (shapes.Mesh)."""
+    from .shapes import Mesh
+
+    units = args.units
+    try:
+        units = float(units)
+    except ValueError:
+        pass
+    origin = args.origin
+    if origin not in ("file", "centroid", "com"):
+        try:
+            origin = [float(x) for x in origin.split(",")]
+        except ValueError as err:
+            raise ValueError(f"--origin: expected file, centroid, com or x,y,z, got "
+                             f"{args.origin!r}") from err
+    shape = Mesh.from_file(args.mesh, units=units, origin=origin, margin=args.margin)
+    print(shape.summary())
+    return shape, shape.to_dict()
+
+
 def cmd_synthesize(args) -> int:
     import robustgrasp as rg
 
-    spec = shape_spec(args.shape, args.dims, args.rounding)
-    shape = make_shape(spec)
+    if args.mesh:
+        shape, spec = _mesh_shape(args)
+    else:
+        spec = shape_spec(args.shape, args.dims, args.rounding)
+        shape = make_shape(spec)
     W = _wrench_set(args, shape.dim)
     cons = rg.Constraints(min_spacing=args.min_spacing)
     design = rg.synthesize(shape, args.contacts, W, mu=args.mu, stiffness_ratio=_kappa(args.kappa),
@@ -386,6 +410,16 @@ def build_parser() -> argparse.ArgumentParser:
         "about the object origin); --box gives lower then upper corners; --vertices an (m, r) "
         "JSON or text file of wrench vertices.")
     _add_problem_arguments(s, sweep=False)
+    s.add_argument("--mesh", default=None, metavar="FILE",
+                   help="a closed triangle mesh (STL, OBJ, PLY, OFF; needs trimesh) instead of "
+                   "--shape; torques in W are about the origin chosen by --origin")
+    s.add_argument("--units", default="m",
+                   help="length unit of the --mesh file: m, mm, cm, in or a factor to metres")
+    s.add_argument("--origin", default="file",
+                   help="torque origin of the --mesh: file (its own origin), centroid, com, or "
+                   "x,y,z in file units")
+    s.add_argument("--margin", type=float, default=0.0,
+                   help="keep --mesh contacts this far from sharp edges [m]")
     s.add_argument("--min-spacing", type=float, default=0.0, help="contact spacing [m]")
     s.add_argument("--json", default=None, help="write the design JSON here")
     s.add_argument("--plot", default=None, help="write a PNG of the grasp here")

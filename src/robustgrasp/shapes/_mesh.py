@@ -849,6 +849,13 @@ class Mesh(_Spatial):
         """Number of contact triangles (faces after margin / region clipping)."""
         return int(self._a.shape[0])
 
+    def contact_triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """(triangles (T, 3, 3) [m], face index (T,)): the contact surface, object frame."""
+        A = np.asarray(self._a, np.float64)
+        tri = np.stack([A, A + np.asarray(self._e1, np.float64),
+                        A + np.asarray(self._e2, np.float64)], axis=1)
+        return tri, np.asarray(self._face).astype(np.int64)
+
     def facet_table(self) -> dict:
         """Per facet: ``normal`` (n, 3) inward, ``area`` (n,) [m^2], ``centroid`` (n, 3) [m],
         ``faces`` (list of face-index arrays) -- to choose regions by facet."""
@@ -882,8 +889,8 @@ class Mesh(_Spatial):
             f"Mesh: {len(g.faces)} faces, {len(g.vertices)} vertices, {g.n_facets} facets, "
             f"{int(g.sharp.sum())} sharp edges" + (f", from {g.source}" if g.source else ""),
             f"  units: {g.units} (x {g.scale:g} to metres); all lengths below in m",
-            f"  torque origin: {g.origin!r}, at {_fmt_point(g.origin_offset)} in the file frame "
-            "(x scale)",
+            f"  torque origin: {g.origin!r}, at {_fmt_point(g.origin_offset)} in the file's "
+            "frame (its coordinates in metres)",
             f"  bounds (object frame): {_fmt_point(lo)} .. {_fmt_point(hi)}",
             f"  area {g.area:.6g} m^2, volume {g.volume:.6g} m^3, centre of mass "
             f"{_fmt_point(g.center_of_mass)}, convex: {g.is_convex}",
@@ -1028,10 +1035,7 @@ class Mesh(_Spatial):
             surface; ValueError if nothing is left.
         """
         g = self.geometry
-        tri = np.stack([np.asarray(self._a, np.float64)] * 3, axis=1)
-        tri[:, 1] += np.asarray(self._e1, np.float64)
-        tri[:, 2] += np.asarray(self._e2, np.float64)
-        parent = np.asarray(self._face).astype(np.int64)
+        tri, parent = self.contact_triangles()
         keep = np.ones(len(tri), bool)
         desc = []
         if faces is not None:
@@ -1111,10 +1115,7 @@ class Mesh(_Spatial):
                 raise ValueError(f"regions: region {i} is not a region of this mesh")
             if int(r._block_lo.shape[0]) != 1:
                 raise ValueError(f"regions: region {i} already holds several regions")
-            tri = np.stack([np.asarray(r._a, np.float64)] * 3, axis=1)
-            tri[:, 1] += np.asarray(r._e1, np.float64)
-            tri[:, 2] += np.asarray(r._e2, np.float64)
-            blocks.append(_block_atlas(tri, np.asarray(r._face).astype(np.int64)))
+            blocks.append(_block_atlas(*r.contact_triangles()))
         out = Mesh._from_triangles(self.geometry, blocks, max(r.margin for r in regions),
                                    " | ".join(r.region_name for r in regions))
         lo = np.asarray(out._block_lo, np.float64)

@@ -1,0 +1,193 @@
+"""Fixture design, end to end: a machined L-bracket held by locators and a clamp during milling.
+
+    python examples/fixture.py [--out out/fixture] [--quick]
+
+1. The part: an aluminium L-bracket (base 100 x 40 x 10 mm, upright 10 x 40 x 60 mm), generated
+   here and written as an STL in millimetres, then read back as ``shapes.Mesh`` with the torque
+   origin at its centre of mass and a 3 mm margin from every sharp edge (a locator pad must not
+   sit on an edge, where the contact normal is not defined).
+2. The load: an end mill cuts along the top of the base. At each of a few points of the tool
+   path the cutting force on the part can be any of a few directions (feed +-x, side +-y, the
+   tool pressing down -z); every such force f applied at its point p gives the wrench
+   (f, (p - c) x f) about the part origin c, and gravity (m g at the centre of mass, zero torque)
+   is always present. W is the convex hull of those wrenches.
+3. The fixture: k = 4 elements with regions where each may touch -- two locators under the base,
+   one locator against the back of the upright, one clamp pressing on the top of the base.
+4. ``rg.synthesize`` chooses where each element touches (inside its region) and the preloads,
+   and certifies in float64 that the preload holds the part for every wrench of W (the
+   Rimon-Burdick-Omata bound at kappa = inf: arbitrary contact stiffnesses).
+5. A picture (``<out>.png``), the loads (``<out>_loads.json``) and the design (``<out>.json``).
+
+The same problem without regions is one CLI call (printed at the end). The MuJoCo check of the
+fixture (``robustgrasp.sim``) is not part of this script yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+# the example runs from a source checkout without installation too
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
+
+
+def l_bracket_mm():
+    """Vertices (mm) and outward faces of the L-bracket: the L profile in (x, z), extruded
+    along y; the caps are fanned from the inner (reflex) corner, which sees every vertex."""
+    profile = np.array([(0, 0), (100, 0), (100, 10), (10, 10), (10, 60), (0, 60)], float)
+    depth, fan, n = 40.0, 3, 6
+    V = np.concatenate([np.c_[profile[:, 0], np.zeros(n), profile[:, 1]],
+                        np.c_[profile[:, 0], np.full(n, depth), profile[:, 1]]])
+    F = []
+    for i in range(n):
+        j = (i + 1) % n
+        F += [[i, n + j, j], [i, n + i, n + j]]
+        if fan not in (i, j):
+            F += [[fan, i, j], [n + fan, n + j, n + i]]
+    return V, np.array(F)
+
+
+def write_stl(path, V, F):
+    """ASCII STL (no dependency needed to write one)."""
+    with open(path, "w") as fh:
+        fh.write("solid bracket\n")
+        for a, b, c in V[F]:
+            n = np.cross(b - a, c - a)
+            n = n / np.linalg.norm(n)
+            fh.write(f"facet normal {n[0]:.9g} {n[1]:.9g} {n[2]:.9g}\n outer loop\n")
+            for p in (a, b, c):
+                fh.write(f"  vertex {p[0]:.9g} {p[1]:.9g} {p[2]:.9g}\n")
+            fh.write(" endloop\nendfacet\n")
+        fh.write("endsolid bracket\n")
+
+
+def machining_wrenches(part, density=2700.0):
+    """(m, 6) wrench vertices [N, N m] about the part origin: cutting forces along a tool path
+    on the top of the base, each plus the part's weight."""
+    off = part.geometry.origin_offset  # the part origin (its COM) in the file frame [m]
+    path = np.array([[x, 0.020, 0.010] for x in (0.030, 0.055, 0.080)]) - off
+    forces = np.array([[fx, fy, -40.0] for fx in (-60.0, 60.0) for fy in (-20.0, 20.0)])
+    W = [np.concatenate([f, np.cross(p, f)]) for p in path for f in forces]
+    weight = part.volume * density * 9.81
+    gravity = np.array([0, 0, -weight, 0, 0, 0])  # at the COM: no torque about it
+    return np.array(W) + gravity, weight
+
+
+def draw(design, part, regions, out_png, tool_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(8, 6.5))
+    ax = fig.add_subplot(111, projection="3d")
+    tri = part.vertices[part.faces] * 1000
+    ax.add_collection3d(Poly3DCollection(tri, facecolor=(0.75, 0.78, 0.85, 0.35),
+                                         edgecolor=(0.3, 0.3, 0.35, 0.4), lw=0.4))
+    colors = ["tab:green", "tab:orange", "tab:purple"]
+    for (name, r), col in zip(regions.items(), colors):
+        t, _ = r.contact_triangles()
+        ax.add_collection3d(Poly3DCollection(t * 1000, facecolor=col, alpha=0.35, lw=0))
+        ax.plot([], [], color=col, lw=6, alpha=0.5, label=f"region: {name}")
+    P = np.asarray(design.contacts.points) * 1000
+    N = np.asarray(design.contacts.normals)
+    f0 = np.asarray(design.preload).reshape(-1, 3)
+    fmax = np.abs(f0[:, 2]).max()
+    for i, (p, n, f) in enumerate(zip(P, N, f0)):
+        L = 25 * f[2] / fmax
+        s = p - L * n
+        ax.quiver(s[0], s[1], s[2], L * n[0], L * n[1], L * n[2], color="tab:blue", lw=2)
+        ax.text(*(s - 4 * n), f"{i}: {f[2]:.0f} N", fontsize=8)
+    ax.scatter(*P.T, color="k", s=25, label="fixture contacts")
+    tp = tool_path * 1000
+    ax.plot(tp[:, 0], tp[:, 1], tp[:, 2] + 1, "r-", lw=2, label="tool path")
+    ax.set_xlim(-20, 110)
+    ax.set_ylim(-45, 85)
+    ax.set_zlim(-30, 80)
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_title(f"L-bracket fixture: {design.status}, max preload {float(design.value):.0f} N",
+                 fontsize=10)
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default=os.path.join("out", "fixture"))
+    ap.add_argument("--quick", action="store_true", help="small search (a smoke test)")
+    args = ap.parse_args(argv)
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import robustgrasp as rg
+    from robustgrasp import shapes
+
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    stl = args.out + "_bracket.stl"
+    write_stl(stl, *l_bracket_mm())
+
+    # 1. the part, in metres, torque origin at its centre of mass, 3 mm off the edges
+    part = shapes.Mesh.from_file(stl, units="mm", origin="com", margin=0.003)
+    print(part.summary())
+    off = part.geometry.origin_offset
+
+    # 2. the machining load set
+    V, weight = machining_wrenches(part)
+    W = rg.WrenchSet.from_vertices(V)
+    loads = args.out + "_loads.json"
+    with open(loads, "w") as fh:
+        json.dump(V.tolist(), fh)
+    print(f"W: {len(V)} wrench vertices (cutting forces at 3 tool-path points x 4 directions, "
+          f"plus the weight {weight:.3f} N), torques about the part's centre of mass")
+
+    # 3. where each fixture element may touch (boxes are in the object frame: subtract off)
+    big = np.ones(3)
+    regions = {
+        "locators under the base": part.region(normal=(0, 0, 1), name="underside"),
+        "locator on the back": part.region(normal=(1, 0, 0), name="back of the upright"),
+        "clamp on the base": part.region(normal=(0, 0, -1), box=(-big, [1, 1, 0.02] - off),
+                                         name="top of the base"),
+    }
+    under, back, top = regions.values()
+    shape, (b_under, b_back, b_top) = part.with_regions(under, back, top)
+    cons = rg.Constraints(min_spacing=0.02, contact_regions={0: b_under, 1: b_under, 2: b_back,
+                                                             3: b_top})
+
+    # 4. synthesis and certificate (steel pads on aluminium: mu = 0.3)
+    opts = dict(n_samples=256, n_iters=3, steps=10) if args.quick else dict(
+        n_samples=1024, n_iters=8, steps=60)
+    design = rg.synthesize(shape, 4, W, mu=0.3, constraints=cons, seed=0, **opts)
+    print(design.message)
+    if design.contacts is not None:
+        names = ["locator (under)", "locator (under)", "locator (back)", "clamp (top)"]
+        P = (np.asarray(design.contacts.points) + off) * 1000
+        f0 = np.asarray(design.preload).reshape(-1, 3)
+        print("  element          point in the file frame [mm]      preload f^n [N]")
+        for name, p, f in zip(names, P, f0):
+            print(f"  {name:<16} ({p[0]:6.1f}, {p[1]:6.1f}, {p[2]:6.1f})        {f[2]:8.2f}")
+        tool = np.array([[x, 0.020, 0.010] for x in (0.030, 0.055, 0.080)]) - off
+        draw(design, part, regions, args.out + ".png", tool)
+        print(f"wrote {args.out}.png")
+        from robustgrasp.cli import design_json
+
+        with open(args.out + ".json", "w") as fh:
+            json.dump(design_json(design, shape.to_dict()), fh, indent=1, default=float)
+        print(f"wrote {args.out}.json")
+    print("the same load without regions, from the command line:\n"
+          f"  robustgrasp synthesize --mesh {stl} --units mm --origin com --margin 0.003 "
+          f"--vertices {loads} -k 4 --mu 0.3")
+    return 0 if design.certified else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
