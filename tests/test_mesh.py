@@ -611,3 +611,19 @@ def test_synthesize_regions_fixed_and_spacing():
     V, F = l_bracket()
     tm = trimesh.Trimesh(V, F, process=False)
     assert _dist_to_segments(P, _sharp_edges(tm)).min() >= 0.002 * (1 - 1e-9)
+
+
+@pytest.mark.slow
+def test_fixture_example(tmp_path):
+    # the end-to-end fixture workflow (examples/fixture.py) in its quick form (also under CI)
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "examples", "fixture.py")
+    spec = importlib.util.spec_from_file_location("fixture_example", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = str(tmp_path / "fixture")
+    assert mod.main(["--quick", "--out", out]) == 0
+    d = json.loads(open(out + ".json").read())
+    assert d["status"] == "certified" and d["shape"]["type"] == "Mesh"
+    assert os.path.getsize(out + ".png") > 10_000
