@@ -94,17 +94,17 @@ def synth_rows(quick):
             cfg = S._make_config(shape, k, "point", math.inf, "max", "pyramid", 8, True, mu)
             mu_j = jnp.full(k, mu)
 
-            def kernel(u, shape=shape, cfg=cfg, mu_j=mu_j):
-                return S._evaluate(u, shape, mu_j, W, cfg)[0]
+            def kernel(u, sh, w, cfg=cfg, mu_j=mu_j):  # shape and W traced, as in synthesis
+                return S._evaluate(u, sh, mu_j, w, cfg)[0]
 
             f = soa_jit(kernel)
             B = 1024 if k == 3 else 256
             u = shape.random_params(jax.random.PRNGKey(0), B * k).reshape(B, k, 2)
             t = time.perf_counter()
-            f(u).block_until_ready()
+            f(u, shape, W).block_until_ready()
             t_compile = time.perf_counter() - t
             reps = 3
-            rate = B / _best(lambda f=f, u=u: f(u).block_until_ready(), reps)
+            rate = B / _best(lambda f=f, u=u, sh=shape: f(u, sh, W).block_until_ready(), reps)
             t = time.perf_counter()
             rg.synthesize(shape, k, W, mu=mu, seed=0, **opts)  # compiles the search
             t_cold = time.perf_counter() - t
