@@ -624,6 +624,7 @@ def test_fixture_example(tmp_path):
     spec.loader.exec_module(mod)
     out = str(tmp_path / "fixture")
     assert mod.main(["--quick", "--out", out]) == 0
-    d = json.loads(open(out + ".json").read())
+    with open(out + ".json") as fh:
+        d = json.load(fh)
     assert d["status"] == "certified" and d["shape"]["type"] == "Mesh"
     assert os.path.getsize(out + ".png") > 10_000
