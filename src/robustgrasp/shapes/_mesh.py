@@ -99,15 +99,22 @@ class MeshGeometry:
     object share compiled code.
 
     Attributes:
-        vertices: (V, 3) [m]. faces: (F, 3) int64, counter-clockwise seen from outside.
-        face_normals: (F, 3) outward unit normals. face_areas: (F,) [m^2].
+        vertices: (V, 3) vertex positions [m].
+        faces: (F, 3) int64 vertex indices, counter-clockwise seen from outside.
+        face_normals: (F, 3) outward unit normals.
+        face_areas: (F,) face areas [m^2].
         facets: (F,) facet label of each face (coplanar connected faces share a label).
-        area [m^2], volume [m^3], centroid (surface, area-weighted) and center_of_mass (solid,
-        uniform density) [m] in the object frame. is_convex: convex at every edge (to 1e-6 of
-        the size) with sphere topology.
-        units: the file units; origin: how the frame origin was chosen; origin_offset (3,) [m]:
-        the object-frame origin in the file's frame (file coordinates x scale). source: the file
-        path or None. coplanar_tol [rad].
+        area: total surface area [m^2].
+        volume: enclosed volume [m^3].
+        centroid: (3,) area-weighted surface centroid [m], object frame.
+        center_of_mass: (3,) centre of mass of the solid at uniform density [m], object frame.
+        is_convex: convex at every edge (to 1e-6 of the size) with sphere topology.
+        units: the file units.
+        origin: how the frame origin was chosen.
+        origin_offset: (3,) the object-frame origin in the file's frame [m] (file coordinates
+            times the unit scale).
+        source: the file path, or None.
+        coplanar_tol: angle below which adjacent faces count as coplanar [rad].
     """
 
     def __init__(self, **kw):
