@@ -293,33 +293,99 @@ def cmd_bound(args) -> int:
     return 0
 
 
+def _sweep_config_from_flags(args) -> dict:
+    """The config of ``robustgrasp sweep`` without a file: one shape, mu x load scale."""
+    spec = shape_spec(args.shape, args.dims, args.rounding)
+    W = _wrench_set(args, make_shape(spec).dim)
+    if not args.scale or any(not (x > 0 and math.isfinite(x)) for x in args.scale):
+        raise ValueError(f"--scale: expected positive finite load scales, got {args.scale}")
+    task = dict(kind="synthesize", method=args.method, n_samples=args.samples,
+                n_iters=args.iters, steps=args.steps, model=args.model)
+    if args.starts is not None:
+        task["n_starts"] = args.starts
+    return dict(
+        space=dict(shape=spec, wrenches={"vertices": np.asarray(W.vertices, float).tolist()},
+                   mu=list(args.mu), load_scale=list(args.scale), n_contacts=args.contacts,
+                   stiffness_ratio=_kappa(args.kappa), objective=args.objective,
+                   seed=args.seed),
+        task=task)
+
+
+def _sweep_summary(ds, out=None):
+    """Counts by status, and the required preload over the first two axes (best over the
+    rest)."""
+    import robustgrasp as rg
+
+    out = sys.stdout if out is None else out
+    status = ds["status"].values
+    counts = {s: int((status == s).sum()) for s in np.unique(status)}
+    dims = [d for d in ds["required_preload"].dims]
+    print(f"sweep {ds.attrs['task']}: {ds.attrs['cells_done']} of {ds.attrs['cells']} cells "
+          f"done over {' x '.join(f'{d} ({ds.sizes[d]})' for d in dims)}; "
+          + ", ".join(f"{k or 'not done'} {v}" for k, v in sorted(counts.items())), file=out)
+    axes = [d for d in dims if d != "grasp"][:2]
+    if not axes:
+        return
+    over = [d for d in dims if d not in axes]
+    b = rg.sweep.best(ds, over) if over else ds
+    ok = b["found"] if over else (ds["certified"] if "certified" in ds else ds["feasible"])
+    val, st = b["required_preload"], b["status"]
+    rows, cols = axes[0], (axes[1] if len(axes) > 1 else None)
+    print(f"required preload [N]{', best over ' + ', '.join(over) if over else ''}; rows "
+          f"{rows}" + (f", columns {cols}" if cols else ""), file=out)
+    cv = ds[cols].values if cols else [None]
+    print(f"{rows + (' / ' + cols if cols else ''):<16}" + "".join(
+        f"{c:>12g}" if isinstance(c, (int, float, np.number)) else f"{'':>12}" for c in cv),
+        file=out)
+    for i, r in enumerate(ds[rows].values):
+        cells = []
+        for j in range(len(cv)):
+            sel = {rows: i} if cols is None else {rows: i, cols: j}
+            if bool(ok.isel(sel)):
+                cells.append(f"{float(val.isel(sel)):12.5g}")
+            else:
+                cells.append(f"{str(st.isel(sel).values) or 'not done':>12}")
+        print(f"{r:<16g}" if isinstance(r, (int, float, np.number)) else f"{str(r):<16}",
+              end="", file=out)
+        print("".join(cells), file=out)
+
+
 def cmd_sweep(args) -> int:
     import robustgrasp as rg
 
-    spec = shape_spec(args.shape, args.dims, args.rounding)
-    shape = make_shape(spec)
-    W = _wrench_set(args, shape.dim)
-    if not args.scale or any(not (x > 0 and math.isfinite(x)) for x in args.scale):
-        raise ValueError(f"--scale: expected positive finite load scales, got {args.scale}")
-    table = rg.sweep.synthesize_grid(
-        [shape], args.contacts, [W.scale(x) for x in args.scale], args.mu,
-        processes=args.processes, progress=not args.no_progress,
-        stiffness_ratio=_kappa(args.kappa), method=args.method, objective=args.objective,
-        seed=args.seed, n_samples=args.samples, n_iters=args.iters, steps=args.steps,
-        n_starts=args.starts, model=args.model)
-    value = table.grid("value")[0]  # (mu, scale)
-    status = table.column("status").reshape(value.shape)
-    print(f"required preload [N] ({args.objective} of normal preloads), {args.contacts} contacts "
-          f"on {spec['type']}; rows mu, columns load scale")
-    print("mu / scale " + "".join(f"{x:>12g}" for x in args.scale))
-    for j, mu in enumerate(args.mu):
-        cells = [f"{value[j, i]:12.5g}" if status[j, i] == "certified" else f"{status[j, i]:>12}"
-                 for i in range(len(args.scale))]
-        print(f"{mu:<11g}" + "".join(cells))
+    flags = build_parser().parse_args(["sweep"])  # the defaults of every flag
+    if args.config:
+        given = [k for k in ("shape", "dims", "rounding", "contacts", "mu", "scale", "kappa",
+                             "model", "force", "torque", "box", "vertices", "method",
+                             "objective", "samples", "iters", "steps", "starts", "seed")
+                 if getattr(args, k) != getattr(flags, k)]
+        if given:
+            raise ValueError(f"--{given[0]}: the problem comes from {args.config}; drop the flag "
+                             "or edit the config")
+        cfg = rg.sweep.read_config(args.config)
+        base = os.path.dirname(os.path.abspath(args.config))
+    else:
+        cfg, base = _sweep_config_from_flags(args), os.getcwd()
+    overrides = dict(path=args.store, kind=args.executor, workers=args.workers,
+                     address=args.scheduler)
+    if args.processes != 1:
+        overrides.update(kind="processes", workers=args.processes)
+    if args.resume and not (args.store or (cfg.get("store") or {}).get("path")):
+        raise ValueError("--resume: needs a store (--store PATH or [store] path in the config)")
+    run = rg.sweep.from_config(cfg, base, overrides)
+    if run["store"]:
+        print(f"store: {run['store']}" + (" (resuming)" if args.resume else ""))
+    ds = rg.sweep.run(run["space"], run["task"], store=run["store"], executor=run["executor"],
+                      resume=args.resume, chunk=run["chunk"], progress=not args.no_progress)
+    _sweep_summary(ds)
     if args.json:
-        _write_json(dict(shape=spec, mu=list(args.mu), scale=list(args.scale), rows=table.rows),
-                    args.json)
-    return 1 if any(s == "uncertified" for s in status.ravel()) else 0
+        scalars = [v for v in ds.data_vars if ds[v].dims == ds["done"].dims]
+        from .sweep._space import canonical
+
+        rows = canonical(ds[scalars].to_dataframe().reset_index().to_dict(orient="records"))
+        _write_json(dict(attrs=canonical(dict(ds.attrs)), rows=rows), args.json)
+    bad = np.isin(ds["status"].values, ["uncertified", "error"]).any()
+    return 1 if bad or ds.attrs["cells_done"] < ds.attrs["cells"] else 0
 
 
 def cmd_verify(args) -> int:
@@ -393,14 +459,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_synthesize)
 
     w = sub.add_parser(
-        "sweep", help="synthesise a certified grasp for every friction value x load scale",
+        "sweep", help="a design-space sweep: a TOML config (space, task, store, executor), or "
+        "one design per friction value x load scale from the flags",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-        description="One synthesis per (mu, scale) cell for one shape; W as for synthesize, "
-        "multiplied by each --scale. Prints the required preload [N] of each cell.")
+        description="With CONFIG (a TOML file; see robustgrasp.sweep.from_config): the space, "
+        "the task (synthesize or preload), the store and the executor. Without: one synthesis "
+        "per (mu, scale) cell for one shape, W as for synthesize multiplied by each --scale. "
+        "Results stream into --store (a directory of Parquet parts; --resume continues it); "
+        "prints the required preload [N] over the first two axes.")
+    w.add_argument("config", nargs="?", default=None, help="a TOML sweep config")
+    w.add_argument("--resume", action="store_true",
+                   help="continue the sweep in the store, skipping its committed chunks")
+    w.add_argument("--store", default=None, help="results directory (overrides the config's)")
+    w.add_argument("--executor", default=None, choices=["inprocess", "processes", "dask"],
+                   help="where the cells run (overrides the config's)")
+    w.add_argument("--workers", type=int, default=None, help="processes / Dask workers")
+    w.add_argument("--scheduler", default=None,
+                   help="a Dask scheduler address, e.g. tcp://scheduler:8786")
     _add_problem_arguments(w, sweep=True)
     w.add_argument("--processes", type=int, default=1,
                    help="worker processes (spawned; they share the compile cache)")
-    w.add_argument("--json", default=None, help="write every cell's design here")
+    w.add_argument("--json", default=None, help="write every cell's scalar results here")
     w.add_argument("--no-progress", action="store_true")
     w.set_defaults(func=cmd_sweep)
 
