@@ -1,4 +1,5 @@
-"""The command line, run in-process: demo, synthesize, bound, verify wiring, help text."""
+"""The command line, run in-process: demo, synthesize, bound, verify wiring, help text (the
+sweep command: test_sweep_cli.py)."""
 
 import json
 
@@ -121,20 +122,3 @@ def test_plots_planar_and_spatial(tmp_path):
 
     leaves = jax.tree_util.tree_leaves(d)  # GraspDesign is a pytree
     assert any(np.asarray(x).shape == (3,) for x in leaves)
-
-
-def test_sweep_table_and_json(tmp_path, capsys):
-    js = tmp_path / "sweep.json"
-    code = main(["sweep", "--mu", "0", "0.5", "--scale", "1", "2", "--iters", "4", "--steps", "30",
-                 "--json", str(js), "--no-progress"])
-    assert code == 0
-    out = capsys.readouterr().out
-    assert "infeasible" in out and "mu / scale" in out
-    d = json.loads(js.read_text())
-    assert [(r["mu"], r["wrenches"]) for r in d["rows"]] == [(0.0, 0), (0.0, 1), (0.5, 0), (0.5, 1)]
-    assert [r["status"] for r in d["rows"]] == ["infeasible"] * 2 + ["certified"] * 2
-    # the search is scale-invariant (same samples, same ordering, Adam normalises the step), and
-    # the required preload is linear in W (F4): twice the load needs exactly twice the preload
-    v1, v2 = d["rows"][2]["value"], d["rows"][3]["value"]
-    assert v2 == pytest.approx(2 * v1, rel=1e-6)
-    assert main(["sweep", "--scale", "-1"]) == 2  # a clean error, not a traceback

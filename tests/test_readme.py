@@ -28,5 +28,5 @@ def test_readme_example_runs():
     assert ns["B"].points.shape == (20, 6) and int(ns["B"].dropped.sum()) == 4
     assert ns["cert"].robust
     assert ns["design"].certificate.robust
-    assert ns["grid"].value.shape == (500, 3, 2) and ns["grid"].feasible.any()
+    assert ns["ds"].required_preload.shape == (500, 3, 2) and bool(ns["ds"].feasible.any())
     assert bool(ns["report"].held.all())

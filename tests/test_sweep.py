@@ -52,6 +52,17 @@ def test_space_axes_cells_and_chunks_tile_the_grid():
     assert len({c.key for c in chunks}) == len(chunks)
     keys = [k for c in chunks for k in c.cell_keys]
     assert len(set(keys)) == sp.size  # distinct cells, distinct keys
+    # a list of shapes is an axis "shape"; a vector field is swept by a list of vectors only
+    tri = {"type": "Polygon", "vertices": [[-0.03, -0.02], [0.03, -0.02], [0.0, 0.03]]}
+    sp = sweep.Space(shape=[ELLIPSE, tri], wrenches=W1)
+    assert sp.dims == ("shape",) and sp.cell((1,))["shape"] == tri
+    assert sweep.Space(shape=tri, wrenches=W1).dims == ()
+    box6 = rg.WrenchSet.box(-np.ones(6), np.ones(6))
+    sp = sweep.Space(shape={"type": "Ellipsoid", "radii": [[0.03, 0.02, 0.01], [0.04, 0.02,
+                                                                               0.01]]},
+                     wrenches=box6)
+    assert sp.dims == ("radii",) and sp.coords()["radii"].tolist() == [0, 1]
+    assert sp.cell((1,))["shape"]["radii"] == [0.04, 0.02, 0.01] and sp.dim == 3
 
 
 def test_task_keys_are_deterministic_across_processes_and_hash_seeds():
@@ -110,14 +121,6 @@ def test_preload_sweep_matches_the_per_grasp_engine_and_mechanics(rng, tmp_path)
     # W is in the dataset as data, the problem in the attrs
     np.testing.assert_array_equal(ds.wrench_vertices[1, :3].values, np.asarray(W2.vertices))
     assert json.loads(ds.attrs["fixed"])["objective"] == "sum"
-
-
-def test_preload_grid_is_the_same_grid_in_memory(rng):
-    _, _, C = _grasps(rng, 40)
-    g = sweep.preload_grid(C, [W1, W2], [0.3, 1.0])
-    ds = sweep.run(sweep.Space(mu=[0.3, 1.0], wrenches=[W1, W2]), sweep.Preload(C))
-    np.testing.assert_array_equal(g.value, ds.required_preload.values)
-    np.testing.assert_array_equal(g.forces, ds.preload.values)
 
 
 # ----------------------------------------------------------------------------- synthesize task

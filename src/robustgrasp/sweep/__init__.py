@@ -33,8 +33,6 @@ from ._executors import Dask as Dask
 from ._executors import Executor as Executor
 from ._executors import InProcess as InProcess
 from ._executors import Processes as Processes
-from ._grid import PreloadGrid as PreloadGrid
-from ._grid import preload_grid as preload_grid
 from ._run import best as best
 from ._run import plan as plan
 from ._run import run as run
@@ -46,5 +44,4 @@ from ._tasks import Synthesize as Synthesize
 from ._tasks import Task as Task
 
 __all__ = ["Space", "Synthesize", "Preload", "Task", "run", "load", "best", "plan", "task_key",
-           "InProcess", "Processes", "Dask", "Executor", "from_config", "read_config",
-           "preload_grid", "PreloadGrid"]
+           "InProcess", "Processes", "Dask", "Executor", "from_config", "read_config"]

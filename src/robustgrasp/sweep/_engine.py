@@ -23,7 +23,9 @@ __all__ = ["setup_process", "shape_dim", "make_shape", "make_wrenches", "synthes
 
 THREAD_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 _SETUP = None
-_SHAPES: dict = {}  # spec JSON -> shape object (a shape's tables are built once per process)
+# per process: a shape's tables are built once, and the same object keeps jit caches warm
+_SHAPES: dict = {}  # (spec JSON, x64) -> shape
+_WRENCHES: dict = {}  # (spec JSON, scale, x64) -> WrenchSet
 
 
 def thread_env(threads: int | None) -> dict:
@@ -85,9 +87,11 @@ def shape_dim(type_name: str) -> int:
 def make_shape(spec: dict):
     """A :mod:`robustgrasp.shapes` object from its spec, cached per process (the same object for
     the same spec, so jit caches and shape tables are reused)."""
+    import jax
+
     from .. import shapes
 
-    key = json.dumps(spec, sort_keys=True)
+    key = (json.dumps(spec, sort_keys=True), bool(jax.config.jax_enable_x64))
     obj = _SHAPES.get(key)
     if obj is None:
         s = dict(spec)
@@ -101,14 +105,24 @@ def make_shape(spec: dict):
 
 
 def make_wrenches(spec: dict, scale: float = 1.0):
+    """The :class:`robustgrasp.WrenchSet` of a spec times ``scale`` (cached per process)."""
+    import jax
+
     from .._wrenches import WrenchSet
 
-    if "vertices" in spec:
-        W = WrenchSet.from_vertices(np.asarray(spec["vertices"], np.float64))
-    else:
-        W = WrenchSet.ellipsoid(np.asarray(spec["center"], np.float64),
-                                np.asarray(spec["shape"], np.float64))
-    return W if scale == 1.0 else W.scale(scale)
+    key = (json.dumps(spec, sort_keys=True), scale, bool(jax.config.jax_enable_x64))
+    W = _WRENCHES.get(key)
+    if W is None:
+        if "vertices" in spec:
+            W = WrenchSet.from_vertices(np.asarray(spec["vertices"], np.float64))
+        else:
+            W = WrenchSet.ellipsoid(np.asarray(spec["center"], np.float64),
+                                    np.asarray(spec["shape"], np.float64))
+        W = W if scale == 1.0 else W.scale(scale)
+        if len(_WRENCHES) > 256:
+            _WRENCHES.clear()
+        _WRENCHES[key] = W
+    return W
 
 
 def coords_per_contact(dim: int, model: str) -> int:

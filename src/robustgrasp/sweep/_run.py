@@ -191,13 +191,13 @@ def best(ds, over, var="required_preload"):
     sizes = [ds.sizes[d] for d in over]
     out = {}
     for name, x in ds.data_vars.items():
-        if not all(d in x.dims for d in over):
+        if not any(d in x.dims for d in over):
             out[name] = x
             continue
+        x = x.broadcast_like(v)  # e.g. the grasps' points (grasp, ...) at the best grasp per mu
         rest = [d for d in x.dims if d not in keep and d not in over]
         a = x.transpose(*keep, *over, *rest).values
         a = a.reshape(a.shape[:len(keep)] + (-1,) + a.shape[len(keep) + len(over):])
-        a = a[..., 0:0] if a.size == 0 else a
         ix = arg.reshape(arg.shape + (1,) * (a.ndim - len(keep)))
         out[name] = (keep + rest, np.take_along_axis(a, ix, len(keep)).squeeze(len(keep)))
     res = xr.Dataset(out, coords={d: ds[d] for d in keep if d in ds.coords}, attrs=ds.attrs)

@@ -339,9 +339,15 @@ class Space:
             out["shape"] = shape
         return out
 
+    def indexed(self, name) -> bool:
+        """Whether an axis is labelled by position (its values are shapes, W or vectors)."""
+        return self.labels.get(name) == "index" or any(isinstance(x, (list, dict))
+                                                       for x in self.axes[name])
+
     def coords(self) -> dict:
-        """Coordinate values of each axis (indices for the ``shape`` and ``wrenches`` axes)."""
-        return {n: (np.arange(len(v)) if self.labels.get(n) == "index" else np.asarray(v))
+        """Coordinate values of each axis (positions for the ``shape``, ``wrenches`` and
+        vector-valued axes)."""
+        return {n: (np.arange(len(v)) if self.indexed(n) else np.asarray(v))
                 for n, v in self.axes.items()}
 
     def to_dict(self) -> dict:

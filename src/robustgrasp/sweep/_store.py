@@ -74,9 +74,10 @@ def _vars(defn) -> dict:
 
 
 # ----------------------------------------------------------------------------- assembling
-def assemble(defn: dict, fill_blocks, static: dict | None = None):
+def assemble(defn: dict, fill_blocks, static: dict | None = None, widths=None):
     """The xarray Dataset of a sweep: ``fill_blocks(arrays, done)`` writes every committed
-    result into the full-grid numpy arrays (pre-filled with each variable's fill value)."""
+    result into the full-grid numpy arrays (pre-filled with each variable's fill value);
+    ``widths`` gives the longest string of each string variable."""
     import xarray as xr
 
     dims, shape = tuple(defn["dims"]), tuple(defn["shape"])
@@ -85,7 +86,8 @@ def assemble(defn: dict, fill_blocks, static: dict | None = None):
     arrays = {}
     for name, v in variables.items():
         extra = tuple(s for _, s in v.extra)
-        dt = {"f8": np.float64, "i8": np.int64, "bool": bool, "str": object}[v.kind]
+        dt = {"f8": np.float64, "i8": np.int64, "bool": bool,
+              "str": f"<U{max(1, (widths or {}).get(name, 1))}"}[v.kind]
         arrays[name] = np.full(shape + extra, v.fill, dtype=dt)
     done = np.zeros(shape, bool)
     fill_blocks(arrays, done)
@@ -94,8 +96,6 @@ def assemble(defn: dict, fill_blocks, static: dict | None = None):
     data = {}
     for name, v in variables.items():
         a = arrays[name]
-        if v.kind == "str":
-            a = a.astype(str)
         attrs = {k: x for k, x in (("units", v.units), ("description", v.doc)) if x}
         data[name] = (dims + tuple(e for e, _ in v.extra), a, attrs)
     data["done"] = (dims, done, {"description": "the cell's chunk is committed"})
@@ -116,8 +116,9 @@ def assemble(defn: dict, fill_blocks, static: dict | None = None):
         ds["wrench_vertices"].attrs.update(
             units="N, N m", description="vertices of W before load_scale: planar (f_x, f_y, "
             "tau), spatial (f, tau); torques about the object origin")
-    if "shape" in space.axes:
-        ds.coords["shape_spec"] = ("shape", [json.dumps(s) for s in space.axes["shape"]])
+    for name in space.axes:
+        if space.indexed(name) and name != "wrenches":  # shapes, vector fields: JSON values
+            ds.coords[f"{name}_value"] = (name, [json.dumps(x) for x in space.axes[name]])
     for name, label in space.labels.items():
         if label.startswith("shape."):
             ds[name].attrs.update(units="m" if name not in ("exponent",) else "",
@@ -162,7 +163,12 @@ class MemoryStore:
                     arrays[name][sl] = a
                 done[sl] = True
 
-        return assemble(self.defn, fill, self.static)
+        widths = {}
+        for _, res in self.blocks:
+            for name, a in res.items():
+                if np.asarray(a).dtype.kind == "U":
+                    widths[name] = max(widths.get(name, 1), np.asarray(a).dtype.itemsize // 4)
+        return assemble(self.defn, fill, self.static, widths)
 
 
 class ParquetStore:
@@ -257,8 +263,14 @@ class ParquetStore:
         dims = self.defn["dims"]
         variables = _vars(self.defn)
 
+        import pyarrow.compute as pc
+
+        t = self.table()
+        widths = {} if t is None else {
+            n: int(pc.max(pc.utf8_length(t.column(n))).as_py() or 1)
+            for n, v in variables.items() if v.kind == "str" and len(t)}
+
         def fill(arrays, done):
-            t = self.table()
             if t is None:
                 return
             idx = tuple(t.column(f"_i_{d}").to_numpy() for d in dims)
@@ -272,7 +284,7 @@ class ParquetStore:
                     vals = col.to_numpy(zero_copy_only=False)
                 arrays[name][idx] = vals
 
-        return assemble(self.defn, fill, self.static)
+        return assemble(self.defn, fill, self.static, widths)
 
 
 def open_store(path, defn, static, resume: bool):
