@@ -22,7 +22,7 @@ BENCHES = [
     ("Formula (18) vs the exact minimum (issue 3)", "bench_formula18.py", [], ["--quick"]),
     ("Synthesis (issue 4)", "bench_synthesis.py", [], ["--budget", "3", "--batch", "1024"]),
     ("Physics: MJX vs C MuJoCo (issue 5)", "bench_sim.py", [], ["16"]),
-    ("Design-space sweeps: executors and store (issue 13)", "bench_sweep.py", [], ["--quick"]),
+    ("Design-space sweeps: executors and store", "bench_sweep.py", [], ["--quick"]),
 ]
 
 

@@ -63,6 +63,14 @@ def test_space_axes_cells_and_chunks_tile_the_grid():
                      wrenches=box6)
     assert sp.dims == ("radii",) and sp.coords()["radii"].tolist() == [0, 1]
     assert sp.cell((1,))["shape"]["radii"] == [0.04, 0.02, 0.01] and sp.dim == 3
+    # an ellipsoidal W survives its spec: the same support function
+    from robustgrasp.sweep import _engine
+
+    M = np.array([[1.0, 0.2, 0.0], [0.2, 0.5, 0.01], [0.0, 0.01, 0.02]])
+    We = rg.WrenchSet.ellipsoid([0.1, -0.2, 0.0], M)
+    back = _engine.make_wrenches(sweep.Space(wrenches=We).fixed["wrenches"], 2.0)
+    dirs = np.random.default_rng(1).normal(size=(20, 3))
+    np.testing.assert_allclose(back.support(dirs), We.scale(2.0).support(dirs), rtol=1e-12)
 
 
 def test_task_keys_are_deterministic_across_processes_and_hash_seeds():

@@ -117,7 +117,7 @@ def make_wrenches(spec: dict, scale: float = 1.0):
             W = WrenchSet.from_vertices(np.asarray(spec["vertices"], np.float64))
         else:
             W = WrenchSet.ellipsoid(np.asarray(spec["center"], np.float64),
-                                    np.asarray(spec["shape"], np.float64))
+                                    np.asarray(spec["matrix"], np.float64))
         W = W if scale == 1.0 else W.scale(scale)
         if len(_WRENCHES) > 256:
             _WRENCHES.clear()

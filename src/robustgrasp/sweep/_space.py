@@ -110,8 +110,9 @@ def shape_spec(shape) -> dict:
 
 def wrench_spec(W) -> dict:
     """A canonical spec of a :class:`robustgrasp.WrenchSet`: ``{"vertices": ...}`` for a polytope,
-    ``{"center": ..., "shape": ...}`` for an ellipsoid; dicts with ``box`` (lower then upper) or
-    ``vertices`` are accepted as they are (the form of a TOML file)."""
+    ``{"center": c, "matrix": M}`` for the ellipsoid (w - c)^T M^-1 (w - c) <= 1; dicts with
+    ``box`` (lower then upper), ``vertices`` or ``center`` and ``matrix`` are accepted (the forms
+    of a TOML file)."""
     if isinstance(W, Mapping):
         spec = canonical(W)
         if "box" in spec:
@@ -131,16 +132,17 @@ def wrench_spec(W) -> dict:
                 raise ValueError(f"wrenches: vertices must be a finite (m, 3) or (m, 6) array, "
                                  f"got shape {V.shape}")
             return {"vertices": canonical(V)}
-        if "center" in spec and "shape" in spec:
-            return {"center": spec["center"], "shape": spec["shape"]}
-        raise ValueError(f"wrenches: expected a WrenchSet or a dict with 'box' or 'vertices', "
-                         f"got keys {sorted(spec)}")
+        if "center" in spec and "matrix" in spec:
+            return {"center": spec["center"], "matrix": spec["matrix"]}
+        raise ValueError(f"wrenches: expected a WrenchSet or a dict with 'box', 'vertices' or "
+                         f"'center' and 'matrix' (an ellipsoid), got keys {sorted(spec)}")
     kind = getattr(W, "kind", None)
     if kind == "polytope":
         return {"vertices": canonical(np.asarray(W.vertices, np.float64))}
-    if kind == "ellipsoid":
+    if kind == "ellipsoid":  # {w : (w - c)^T M^-1 (w - c) <= 1}, M = L L^T
+        L = np.asarray(W.shape, np.float64)
         return {"center": canonical(np.asarray(W.center, np.float64)),
-                "shape": canonical(np.asarray(W.shape, np.float64))}
+                "matrix": canonical(L @ L.T)}
     raise ValueError(f"wrenches: expected a robustgrasp.WrenchSet, got {type(W).__name__}")
 
 
