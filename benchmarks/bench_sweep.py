@@ -112,7 +112,7 @@ def bench_executors(cache):
     import cloudpickle
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    n = 8 if QUICK else 48
+    n = 8 if QUICK else 96
     m = 40 if QUICK else 400
     sweep.run(_space(n), sweep.Synthesize(**SYNTH))  # compile here (and fill the disk cache)
     sweep.run(_space(4), sweep.Synthesize(**SYNTH), executor=sweep.Processes(1, cache_dir=cache))

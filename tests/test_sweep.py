@@ -211,6 +211,7 @@ def test_resume_skips_committed_chunks_and_redoes_only_missing_ones(rng, tmp_pat
     _Counting.calls = []
     resumed = sweep.run(sp, _Counting(C), store=path, resume=True)
     assert _Counting.calls == [parts[4].name[:-len(".parquet")]]
+    assert not (path / "parts" / ".tmp-deadbeef.parquet").exists()  # cleaned up on resume
     xr.testing.assert_identical(resumed, full)
     # no resume on an existing store; resuming another sweep is refused
     with pytest.raises(ValueError, match="store: .*resume"):

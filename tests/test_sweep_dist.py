@@ -71,12 +71,19 @@ class KillOnce(Checked):
         return super().compute(chunk)
 
 
+def _parts(path):
+    """The committed parts (a killed driver may leave a hidden, half-written .tmp- file)."""
+    d = path / "parts"
+    return sorted(f for f in d.glob("*.parquet") if not f.name.startswith(".")) \
+        if d.exists() else []
+
+
 def _parts_rows(path):
     """(cell key, grasp index) of every row of every committed part, read with pyarrow."""
     import pyarrow.parquet as pq
 
     rows = []
-    for f in sorted((path / "parts").glob("*.parquet")):
+    for f in _parts(path):
         t = pq.read_table(f, columns=["_key", "_i_grasp"])
         rows += list(zip(t.column("_key").to_pylist(), t.column("_i_grasp").to_pylist()))
     return rows
@@ -99,15 +106,14 @@ def test_driver_killed_mid_sweep_resumes_with_nothing_lost_or_twice(tmp_path):
     t0 = time.time()
     try:
         while time.time() - t0 < 300 and proc.poll() is None:
-            parts = list((store / "parts").glob("*.parquet")) if (store / "parts").exists() else []
-            if len(parts) >= 3:
+            if len(_parts(store)) >= 3:
                 break
             time.sleep(0.05)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
-    n_killed = len(list((store / "parts").glob("*.parquet")))
+    n_killed = len(_parts(store))
     assert 3 <= n_killed < n_chunks  # killed mid-sweep
     before = sweep.load(store)
     assert int(before.done.sum()) == n_killed * chunk

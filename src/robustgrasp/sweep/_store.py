@@ -9,8 +9,9 @@ Layout of a store ``PATH/``::
 A chunk is committed by writing ``parts/.tmp-<random>.parquet``, flushing it to disk and renaming
 it to its final name (``os.replace``, atomic on POSIX): a reader, or a resumed run, sees a whole
 part or none, never half of one. A killed driver leaves at most a ``.tmp-`` file, which is
-ignored. Only the driver writes (workers return their arrays), so a store needs no locking and no
-file system shared with the workers.
+ignored (and removed when the sweep is resumed). Only the driver writes (workers return their
+arrays), so a store needs no locking and no file system shared with the workers; run one driver
+per store at a time.
 
 Why Parquet rather than Zarr: measured on this machine (benchmarks/bench_sweep.py), writing the
 synthesis variables of one chunk cost ~1 ms as one Parquet file and ~20 ms as region writes into
@@ -306,6 +307,10 @@ def open_store(path, defn, static, resume: bool):
         raise ValueError(f"store: {path!r} holds a different sweep (it differs in "
                          f"{', '.join(diff) or 'its format'}); resume it with the same space, "
                          f"task and chunk, or choose another path")
+    parts = os.path.join(path, PARTS)
+    for f in os.listdir(parts):  # half-written parts of a killed run (one driver per store)
+        if f.startswith(".tmp-"):
+            os.unlink(os.path.join(parts, f))
     return st
 
 
