@@ -24,6 +24,7 @@ BENCHES = [
     ("Physics: MJX vs C MuJoCo (issue 5)", "bench_sim.py", [], ["16"]),
     ("Triangle meshes: loading, and synthesis on a mesh vs Sphere", "bench_mesh.py", [],
      ["--quick"]),
+    ("Design-space sweeps: executors and store", "bench_sweep.py", [], ["--quick"]),
 ]
 
 
