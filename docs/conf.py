@@ -78,6 +78,7 @@ nitpick_ignore = [
     # napoleon as types
     ("py:class", "decided numerically"),
     ("py:class", "True"),
+    ("py:class", "robustgrasp.sweep._tasks.Chunk"),  # the private unit of work a Task computes
 ]
 
 # --- HTML ------------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ __all__ = ["run", "best", "plan"]
 
 def plan(space: Space, task="synthesize", chunk=None, store=None):
     """(task, layout, definition, chunks) of a sweep, without running it. ``chunks`` lists every
-    :class:`Chunk` (cells, keys) in block order; nothing is computed."""
+    ``Chunk`` (cells, keys) in block order; nothing is computed."""
     task = resolve_task(task)
     if not isinstance(space, Space):
         raise ValueError(f"space: expected a robustgrasp.sweep.Space, got {type(space).__name__}")

@@ -125,17 +125,18 @@ class Synthesize(Task):
     """One :func:`robustgrasp.synthesize` per cell, certified in float64.
 
     Args:
-        method, n_samples, n_iters, steps, n_starts, elite_fraction, lr, model,
-        include_unloaded, facets, cone: as :func:`robustgrasp.synthesize` (the same for every
-            cell; only the engine's defaults are used for those not given).
+        **options: ``method``, ``n_samples``, ``n_iters``, ``steps``, ``n_starts``,
+            ``elite_fraction``, ``lr``, ``model``, ``include_unloaded``, ``facets``, ``cone``, as
+            :func:`robustgrasp.synthesize` (the same for every cell; the engine's defaults for
+            those not given).
         min_spacing: least distance between contacts [m] (``robustgrasp.Constraints``).
 
-    Variables (dims: the space's axes, then the extra dims named here):
-        ``required_preload`` [N] (inf: infeasible), ``margin``, ``certified``, ``status``
-        (``certified`` / ``uncertified`` / ``infeasible`` / ``error``; ``""``: not done),
-        ``message``, ``error``, ``evaluations``, ``time`` [s], ``params`` (contact, param),
-        ``points`` and ``normals`` (contact, xyz) [m], ``preload`` (coord) [N] — padded with NaN
-        beyond a cell's k when ``n_contacts`` is swept.
+    The result's variables (dims: the space's axes, then the extra dims named here) are
+    ``required_preload`` [N] (inf: infeasible), ``margin``, ``certified``, ``status``
+    (``certified`` / ``uncertified`` / ``infeasible`` / ``error``; ``""``: not done),
+    ``message``, ``error``, ``evaluations``, ``time`` [s], ``params`` (contact, param),
+    ``points`` and ``normals`` (contact, xyz) [m], ``preload`` (coord) [N], padded with NaN
+    beyond a cell's k when ``n_contacts`` is swept.
     """
 
     kind = "synthesize"
