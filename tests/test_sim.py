@@ -8,6 +8,8 @@ their cheapest sizes.
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 import os
 import subprocess
@@ -15,6 +17,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.optimize import linprog
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -252,8 +255,8 @@ def test_mujoco_and_mjx_agree():
     ws = np.array([[-1.0, 0.0, 0.0], [0.3, -0.2, 0.005], [0.0, 1.0, 0.0]])
     settings = sim.SimSettings(object_geom="mesh", mesh_points=48)
     kw = dict(
-        wrenches=ws, n_stiffness=1, stiffness_ratio=KAPPA, settings=settings, check_bound=False,
-        seed=3,
+        wrenches=ws, n_stiffness=1, n_worst=0, stiffness_ratio=KAPPA, settings=settings,
+        check_bound=False, seed=3,
     )
     scene = (c, f0, shapes.Ellipse(A, B))
     rc = sim.verify(scene, None, backend="mujoco", **kw)
@@ -288,3 +291,354 @@ def test_cli_verify_main(tmp_path, capsys):
     assert code == 0, text
     assert "| wrench |" in text and "2/2 cases held" in text
     assert __import__("json").loads(out_json.read_text())["labels"] == [["held", "held"]]
+
+
+# ========================================================================= spatial grasps
+# Independent reference for the spatial checks: the grasp matrix from the contact frames, the
+# bound as stiffness solutions at every corner of the stiffness box (finite kappa) or as basic
+# solutions over all supports (kappa = inf), minimal preloads and hull distances by scipy HiGHS.
+# Nothing here calls the library's bound or preload code.
+SPATIAL_W_HALF = np.array([1.0, 1.0, 1.0, 0.02, 0.02, 0.02])  # |f_i| <= 1 N, |tau_i| <= 0.02 N m
+SPATIAL_MU = 0.8
+SPATIAL_DESIGNS = {
+    # shape, boundary parameters u (k, 2) (hand-picked: generic, on faces for the box)
+    "sphere": (lambda: shapes.Sphere(0.04), [[0.0, 0.5], [1 / 3, 0.55], [2 / 3, 0.45]]),
+    "ellipsoid": (
+        lambda: shapes.Ellipsoid(np.array([0.05, 0.04, 0.03])),
+        [[0.038, 0.568], [0.675, 0.694], [0.222, 0.34]],
+    ),
+    "box": (
+        lambda: shapes.Box(np.array([0.04, 0.03, 0.02])),
+        [[0.454, 0.302], [0.866, 0.54], [0.761, 0.345], [0.198, 0.518]],
+    ),
+    "superquadric": (
+        lambda: shapes.Superquadric(np.array([0.04, 0.035, 0.03]), np.array([4.0, 4.0])),
+        [[0.356, 0.286], [0.022, 0.568], [0.71, 0.802]],
+    ),
+}
+
+
+def ref_gbar(contacts):
+    """G-bar from the frames: column (d, p x d) per force direction d, (0, n) per torsion."""
+    P, F = np.asarray(contacts.points), np.asarray(contacts.frames)
+    cols = []
+    for i in range(contacts.k):
+        for name in contacts.coords:
+            if name == "tau":
+                cols.append(np.r_[np.zeros(3), F[i][:, 2]])
+            else:
+                d = F[i][:, {"t1": 0, "t2": 1, "n": 2}[name]]
+                cols.append(np.r_[d, np.cross(P[i], d)])
+    return np.array(cols).T
+
+
+def ref_maps(G, kappa, scale=None):
+    """(N, D, r) linear maps w -> Delta f spanning the bound (Theorem 1).
+
+    kappa finite: -Sigma G^T (G Sigma G^T)^{-1} at every corner Sigma of the box
+    [1, kappa]^D (times ``scale`` per coordinate); kappa = inf: the basic solutions
+    -G_S^{-1} w on every invertible support S of r coordinates.
+    """
+    r, D = G.shape
+    maps = []
+    if math.isinf(kappa):
+        for S in itertools.combinations(range(D), r):
+            GS = G[:, S]
+            if abs(np.linalg.det(GS)) < 1e-12 * np.prod(np.linalg.norm(GS, axis=0)):
+                continue
+            A = np.zeros((D, r))
+            A[list(S)] = -np.linalg.inv(GS)
+            maps.append(A)
+        return np.array(maps)
+    sc = np.ones(D) if scale is None else np.asarray(scale, float)
+    bits = np.array(list(itertools.product((1.0, kappa), repeat=D)))[:-1]  # drop all-kappa
+    sig = bits * sc
+    SGt = sig[:, :, None] * G.T[None]
+    return -SGt @ np.linalg.inv(np.einsum("rd,ndq->nrq", G, SGt))
+
+
+def ref_cone_rows(contacts, facets=64):
+    """Rows L (., D) of an inscribed 64-facet pyramid (and torsion, f^n >= 0): L f >= 0."""
+    D, nc = contacts.n_coords, len(contacts.coords)
+    mu, gam = np.asarray(contacts.mu), np.asarray(contacts.torsion)
+    rows = []
+    for i in range(contacts.k):
+        b, jn = i * nc, i * nc + contacts.coords.index("n")
+        for a in 2 * np.pi * np.arange(facets) / facets:
+            row = np.zeros(D)
+            row[jn] = mu[i] * math.cos(math.pi / facets)
+            row[b], row[b + 1] = -math.cos(a), -math.sin(a)
+            rows.append(row)
+        if "tau" in contacts.coords:
+            for sgn in (1.0, -1.0):
+                row = np.zeros(D)
+                row[jn], row[b + 3] = gam[i], -sgn
+                rows.append(row)
+    return np.array(rows)
+
+
+def ref_min_preload(contacts, V, maps):
+    """HiGHS: min max_i f0_i^n s.t. G f0 = 0 and L (f0 + b) >= 0 for every bound point b and
+    the unloaded grasp (F4's exact LP, with the inscribed pyramid: a robust, near-minimal f0)."""
+    G = ref_gbar(contacts)
+    r, D = G.shape
+    pts = np.concatenate([np.einsum("ndr,jr->jnd", maps, V).reshape(-1, D), np.zeros((1, D))])
+    L = ref_cone_rows(contacts)
+    need = np.max(-(pts @ L.T), axis=0)
+    ni = contacts.normal_index
+    A2 = np.zeros((len(ni), D + 1))
+    A2[np.arange(len(ni)), ni], A2[:, -1] = 1.0, -1.0
+    res = linprog(
+        np.r_[np.zeros(D), 1.0], A_ub=np.r_[np.c_[-L, np.zeros(len(L))], A2],
+        b_ub=np.r_[-need, np.zeros(len(ni))], A_eq=np.c_[G, np.zeros(r)], b_eq=np.zeros(r),
+        bounds=[(None, None)] * (D + 1), method="highs",
+    )
+    assert res.status == 0, res.message
+    return res.x[:D], float(res.fun)
+
+
+def ref_hull_distance(P, x):
+    """min over conv(P) of ||y - x||_inf (HiGHS)."""
+    N, D = P.shape
+    A_ub = np.block([[P.T, -np.ones((D, 1))], [-P.T, -np.ones((D, 1))]])
+    res = linprog(
+        np.r_[np.zeros(N), 1.0], A_ub=A_ub, b_ub=np.r_[x, -x],
+        A_eq=np.r_[np.ones(N), 0.0][None], b_eq=[1.0], bounds=[(0, None)] * (N + 1),
+        method="highs",
+    )
+    assert res.status == 0, res.message
+    return float(res.fun)
+
+
+def ref_slack(contacts, F):
+    """Cone slack (..., k): min(mu f^n - |f^t|, f^n[, gamma f^n - |tau|])."""
+    F = np.asarray(F).reshape(np.shape(F)[:-1] + (contacts.k, len(contacts.coords)))
+    mu, gam = np.asarray(contacts.mu), np.asarray(contacts.torsion)
+    s = np.minimum(mu * F[..., 2] - np.hypot(F[..., 0], F[..., 1]), F[..., 2])
+    if contacts.model == "soft":
+        s = np.minimum(s, gam * F[..., 2] - np.abs(F[..., 3]))
+    return s
+
+
+def spatial_design(name, kappa, model="point", torsion=0.0, scale=None):
+    """(shape, contacts, W, f_min (D,), f_min value, bound maps) at stiffness ratio kappa."""
+    make, u = SPATIAL_DESIGNS[name]
+    shape = make()
+    c = shape.contacts(np.asarray(u), SPATIAL_MU, model=model, torsion=torsion)
+    W = rg.WrenchSet.box(-SPATIAL_W_HALF, SPATIAL_W_HALF)
+    maps = ref_maps(ref_gbar(c), kappa, scale)
+    f, val = ref_min_preload(c, np.asarray(W.vertices), maps)
+    return shape, c, W, f, val, maps
+
+
+def theorem1_distances(rep, maps, held_only=True):
+    """Per simulated case, the inf-norm distance from the force change to the reference bound
+    hull at its wrench, and the bound's size max |b|. With CI=true every 4th wrench only (each
+    distance is one HiGHS LP over up to 4095 points)."""
+    d, size = [], []
+    for j, w in enumerate(rep.wrenches):
+        if CI and j % 4:
+            continue
+        P = maps @ w
+        sz = float(np.max(np.abs(P)))
+        for s in range(rep.sigmas.shape[0]):
+            if held_only and not rep.held[s, j]:
+                continue
+            d.append(ref_hull_distance(P, rep.force_change[s, j]))
+            size.append(sz)
+    return np.array(d), np.array(size)
+
+
+SPATIAL_CASES = (
+    [("sphere", 10.0), ("sphere", math.inf)]
+    if CI
+    else [(s, kap) for s in SPATIAL_DESIGNS for kap in (10.0, math.inf)]
+)
+#: short horizons in CI (the sphere's slowest finger mode is ~30 ms at kappa 10)
+SPATIAL_SETTINGS = (
+    sim.SimSettings(settle_time=0.03, ramp_time=0.15, hold_time=0.1) if CI else sim.SimSettings()
+)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,kappa", SPATIAL_CASES)
+def test_spatial_lemma51_holds_and_theorem1(name, kappa):
+    """Spatial grasps in physics (free-floating object, fingers on slides along t1, t2, n):
+    a preload 1.1x the minimal robust one (reference LP at the stiffness ratio kappa) holds for
+    every stiffness draw -- random ones and the box's worst corners -- and every vertex of W
+    (Lemma 5.1), and every steady force change lies in the bound's hull (Theorem 1, at the
+    draws' ratio for kappa = 10, the basic solutions for kappa = inf).
+
+    kappa = inf is simulated with draws of ratio 10 (CI) / 100: the kappa = inf bound contains
+    every stiffness's forces. Quasi-rigid regime: f0 / (sigma_min |p|) = 1e-3 (verify's
+    default). Tolerance of Theorem 1: 2 % of the bound's size + 1e-4 N (measured: <= 0.3 %
+    at kappa = 10, <= 1.5 % at ratio 1000: the bound is first order in the displacements).
+    """
+    shape, c, W, f, _, maps = spatial_design(name, kappa)
+    assert rg.certify(c, 1.1 * f, W, stiffness_ratio=kappa).robust
+    ratio = kappa if math.isfinite(kappa) else (10.0 if CI else 100.0)
+    rep = sim.verify(
+        (c, 1.1 * f, shape), W, n_stiffness=1 if CI else 2, n_worst=2 if CI else 4,
+        n_interior=0, stiffness_ratio=ratio, settings=SPATIAL_SETTINGS, check_bound=CI,
+        seed=1,
+    )
+    assert np.all(rep.quasi_rigid_ratio <= 1.001e-3)
+    assert np.sum(rep.sigma_kind == "worst") >= 2
+    assert rep.all_held, rep.summary()
+    d, size = theorem1_distances(rep, maps)
+    assert np.all(d <= 0.02 * size + 1e-4), (d / size).max()
+    if CI:  # the report's own check agrees
+        assert np.all(rep.in_bound)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["sphere"] if CI else list(SPATIAL_DESIGNS))
+def test_spatial_converse_witness_slips_or_breaks(name):
+    """At 0.8x the minimal preload (kappa = 10), ``rg.certify``'s witness (w, sigma) replayed in
+    simulation slips or breaks, and verify's worst-case stiffness corners find failures too
+    (random log-uniform draws mostly miss them: their quasi-rigid forces stay in the cones),
+    with physics and the quasi-rigid model agreeing case by case."""
+    kappa = 10.0
+    shape, c, W, f, _, _ = spatial_design(name, kappa)
+    f08 = 0.8 * f
+    cert = rg.certify(c, f08, W, stiffness_ratio=kappa)
+    assert not cert.robust
+    sig = np.asarray(cert.witness_sigma, float)
+    base = np.max(np.abs(f08)) / (1e-3 * 0.04)  # quasi-rigid: f0 / (sigma L) = 1e-3
+    rep = sim.verify(
+        (c, f08, shape), None, sigmas=[sig / sig.min() * base], wrenches=[cert.witness_w],
+        stiffness_ratio=kappa, check_bound=False, settings=SPATIAL_SETTINGS,
+    )
+    assert rep.sigma_kind.tolist() == ["given"]
+    assert rep.predicted_slack[0, 0] < 0  # the model's verdict, independently:
+    G = ref_gbar(c)
+    S = sig[:, None] * G.T
+    df = -S @ np.linalg.solve(G @ S, cert.witness_w)
+    assert ref_slack(c, f08 + df).min() < 0
+    assert rep.slipped[0, 0] or rep.broke[0, 0], rep.summary()
+    if not CI:
+        rep = sim.verify(
+            (c, f08, shape), W, n_stiffness=2, n_worst=2, n_interior=0, stiffness_ratio=kappa,
+            check_bound=False, seed=2,
+        )
+        # the worst corners fail; physics and the quasi-rigid model agree case by case
+        assert not rep.held[rep.sigma_kind == "worst"].all()
+        assert rep.agreement()["fail/held"] == 0 and rep.agreement()["hold/failed"] == 0
+
+
+SOFT_GAMMA = 0.005  # soft-finger torsion coefficient [m]: |tau^n| <= gamma f^n
+SOFT_TORSION_SCALE = 0.04**2  # torsional stiffness box [s, kappa s] x L^2 N m/rad (L = 4 cm)
+
+
+@pytest.mark.slow
+def test_soft_fingers_hold_slip_and_theorem1():
+    """Soft fingers (MuJoCo condim 4: Coulomb plus torsional friction gamma, a torsional spring
+    on a hinge about n): the same three checks as for point contacts, against a reference bound
+    whose torsional stiffnesses are drawn from [1, 10] x L^2 N m/rad (a physical torsional
+    stiffness; the library's finite-kappa box in SI numbers gives ~1e6 N m/rad springs, which
+    MuJoCo's velocity-level spin friction does not transmit to better than 10-30 %).
+
+    MuJoCo's condim-4 cone is the ellipsoid (|f^t| / mu)^2 + (tau / gamma)^2 <= (f^n)^2, inside
+    the bound's soft cone {|f^t| <= mu f^n, |tau| <= gamma f^n} and inside-out of it by at most
+    sqrt 2: the hold check runs with mu, gamma scaled by sqrt 2 (MuJoCo's cone then contains
+    the bound's), the converse with the given ones (contained in it).
+    """
+    kappa = 10.0
+    scale = np.ones(12)
+    scale[3::4] = SOFT_TORSION_SCALE
+    shape, c, W, f, _, maps = spatial_design(
+        "sphere", kappa, model="soft", torsion=SOFT_GAMMA, scale=scale
+    )
+    assert c.coords == ("t1", "t2", "n", "tau")
+    outer = dataclasses.replace(SPATIAL_SETTINGS, soft_friction_scale=math.sqrt(2.0))
+    kw = dict(n_interior=0, stiffness_ratio=kappa, torsion_scale=SOFT_TORSION_SCALE,
+              check_bound=False, seed=4)
+    rep = sim.verify((c, 1.1 * f, shape), W, n_stiffness=1, n_worst=2 if CI else 4,
+                     settings=outer, **kw)
+    assert rep.all_held, rep.summary()
+    d, size = theorem1_distances(rep, maps)
+    assert np.all(d <= 0.02 * size + 1e-4), (d / size).max()
+    # torsion follows the model too (the coordinate the cone check needs)
+    tau = c.torsion_index[:, 0]
+    err = np.abs(rep.force_change[..., tau] - rep.predicted[..., tau])
+    assert err.max() <= 0.1 * np.abs(rep.predicted[..., tau]).max() + 1e-5  # measured 1-6 %
+    # converse at 0.8x: the reference's own worst case (corner stiffness, W vertex) fails
+    f08 = 0.8 * f
+    V = np.asarray(W.vertices)
+    slack = ref_slack(c, f08 + np.einsum("ndr,jr->njd", maps, V)).min(-1)  # (N, m)
+    n_, j = np.unravel_index(np.argmin(slack), slack.shape)
+    assert slack[n_, j] < 0
+    bits = np.array(list(itertools.product((1.0, kappa), repeat=12)))[n_]
+    base = np.max(np.abs(f08)) / (1e-3 * 0.04)
+    rep = sim.verify((c, f08, shape), None, sigmas=[bits * scale * base], wrenches=[V[j]],
+                     settings=SPATIAL_SETTINGS, **kw)
+    assert rep.predicted_slack[0, 0] < 0
+    assert rep.slipped[0, 0] or rep.broke[0, 0], rep.summary()
+
+
+@pytest.mark.slow
+def test_soft_fingers_kappa_inf_bound():
+    """A soft-finger design at 1.1x its kappa = inf minimal preload holds for random and
+    worst-case stiffnesses, and its force changes lie among the C(12, 6) basic solutions'
+    hull (the paper's bound contains every stiffness, whatever the torsional units)."""
+    shape, c, W, f, _, maps = spatial_design("sphere", math.inf, model="soft",
+                                             torsion=SOFT_GAMMA)
+    rep = sim.verify((c, 1.1 * f, shape), W, n_stiffness=1, n_worst=2, n_interior=0,
+                     stiffness_ratio=10.0, torsion_scale=SOFT_TORSION_SCALE, check_bound=False,
+                     settings=SPATIAL_SETTINGS, seed=5)
+    assert rep.all_held, rep.summary()
+    d, size = theorem1_distances(rep, maps)
+    assert np.all(d <= 0.02 * size + 1e-4), (d / size).max()
+
+
+@pytest.mark.slow
+def test_stiffness_frames_are_the_fingers_axes():
+    """The per-coordinate stiffness lives in each contact's frame (t1, t2, n), so two tangent
+    choices (``Contacts.spatial(..., tangents=...)``) are two different fingers: their bounds
+    differ, and a simulated finger built along either frame produces force changes that lie in
+    its own frame's bound and (for the separating case) outside the other's."""
+    kappa = 10.0
+    shape, cA, W, fA, vA, mapsA = spatial_design("sphere", kappa)
+    P, N, FA = (np.asarray(x) for x in (cA.points, cA.normals, cA.frames))
+    tB = (FA[:, :, 0] + FA[:, :, 1]) / math.sqrt(2.0)  # t1 turned 45 deg about n
+    cB = rg.Contacts.spatial(P, N, mu=SPATIAL_MU, tangents=tB)
+    FB = np.asarray(cB.frames)
+    np.testing.assert_allclose(FB[:, :, 0], tB, atol=1e-12)
+    mapsB = ref_maps(ref_gbar(cB), kappa)
+    fB, vB = ref_min_preload(cB, np.asarray(W.vertices), mapsB)
+    assert abs(vB - vA) > 0.05 * vA  # the minimal preloads differ (2.31 vs 2.48 N)
+    # coordinates of frame X -> frame Y, block-diagonal per contact
+    def change(FX, FY):
+        T = np.zeros((9, 9))
+        for i in range(3):
+            T[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = FY[i].T @ FX[i]
+        return T
+
+    V = np.asarray(W.vertices)
+    corners = np.array(list(itertools.product((1.0, kappa), repeat=9)))[:-1]
+    for c, f, maps, other, T in (
+        (cA, fA, mapsA, mapsB, change(FA, FB)),
+        (cB, fB, mapsB, mapsA, change(FB, FA)),
+    ):
+        # the case (corner, vertex) whose model force change lies farthest outside the other
+        # frame's bound (a search over the model, no simulation)
+        best = (-1.0, None, None)
+        for j in range(0, 64, 7):
+            other_pts = other @ V[j]
+            for n_ in range(0, len(corners), 16):
+                df = maps[n_] @ V[j]
+                dd = ref_hull_distance(other_pts, T @ df)
+                if dd > best[0]:
+                    best = (dd, n_, j)
+        dist_model, n_, j = best
+        assert dist_model > 0.01  # [N]; the bound's size is ~1.5 N
+        base = 1.1 * np.max(np.abs(f)) / (1e-3 * 0.04)
+        rep = sim.verify((c, 1.1 * f, shape), None, sigmas=[corners[n_] * base],
+                         wrenches=[V[j]], stiffness_ratio=kappa, check_bound=False,
+                         settings=SPATIAL_SETTINGS)
+        assert rep.all_held
+        df = rep.force_change[0, 0]
+        # the finger's axes are the contact frame's: the simulated change is in its own bound,
+        # and as far outside the other frame's bound as the model says
+        assert ref_hull_distance(maps @ V[j], df) <= 1e-3 * dist_model + 1e-5
+        assert ref_hull_distance(other @ V[j], T @ df) >= 0.9 * dist_model

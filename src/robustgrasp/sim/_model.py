@@ -111,6 +111,12 @@ class SimSettings:
     mesh_points: int = 96
     contact_facet: float = 1.5e-3
     object_geom: str = "auto"
+    slip_force_rtol: float = 1e-2
+    spin_rtol: float = 0.2
+    ccd_tolerance: float = 1e-10
+    ccd_iterations: int = 200
+    native_ccd: bool = False
+    soft_friction_scale: float = 1.0
 
     @property
     def n_settle(self) -> int:
@@ -361,6 +367,8 @@ class _Layout:
     normal_coord: np.ndarray  # (k,) coordinate index of each contact's normal
     tangent_coord: np.ndarray  # (k, n_t)
     finger_mass: float
+    finger_inertia: float  # rotational inertia of a finger (its torsion hinge, soft contacts)
+    torsion_coord: np.ndarray  # (k, 0 or 1) coordinate index of each soft contact's torsion
     object_mass: float
     object_inertia: float
     scale: float  # characteristic radius [m]
@@ -402,9 +410,9 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     """
     c = scene.contacts
     dim, k = c.dim, c.k
-    if c.model not in ("point", "frictionless"):
+    if c.model not in ("point", "frictionless", "soft"):
         raise ValueError(
-            f"contacts: model {c.model!r} is not simulated (point and frictionless contacts only)"
+            f"contacts: model {c.model!r} is not simulated (point, soft and frictionless only)"
         )
     D = c.n_coords
     f0 = np.asarray(scene.preload, float)
@@ -427,13 +435,15 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
 
     asset, geom, scale = _object_geom_xml(scene.shape, dim, s, c)
     m_f, m_o = _model_constants(scene, sigma_max, s)
+    soft = c.model == "soft"
     inertia = m_o * scale**2 / 2.0
-    # axes of each coordinate in world (= object initial) frame, padded to 3-D
+    # axes of each coordinate in world (= object initial) frame, padded to 3-D; a torsion
+    # coordinate's axis is the normal (its joint is a hinge about n)
     axes = np.zeros((D, 3))
     coord_contact = np.repeat(np.arange(k), ncpc)
     for i in range(k):
         for j, name in enumerate(c.coords):
-            col = {"t": 0, "t1": 0, "t2": 1, "n": dim - 1}[name]
+            col = {"t": 0, "t1": 0, "t2": 1, "n": dim - 1, "tau": dim - 1}[name]
             axes[i * ncpc + j, :dim] = frames[i][:, col]
     d_ratio = (1 - s.solimp[0]) / s.solimp[0]
     k_imp = 1.0 / (s.solimp[0] ** 2 * s.solref[0] ** 2 * s.solref[1] ** 2)
@@ -448,7 +458,9 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         f'  <option timestep="{s.timestep:.17g}" gravity="0 0 0" cone="elliptic" '
         f'impratio="{s.impratio:.17g}" noslip_iterations="{s.noslip_iterations}" solver="Newton" '
         f'iterations="{s.iterations}" tolerance="{s.tolerance:.17g}" '
-        f'integrator="{s.integrator}"/>',
+        f'integrator="{s.integrator}" ccd_tolerance="{s.ccd_tolerance:.17g}" '
+        f'ccd_iterations="{s.ccd_iterations}">'
+        f'<flag nativeccd="{"enable" if s.native_ccd else "disable"}"/></option>',
         "  <asset>" + asset + "</asset>" if asset else "",
         "  <worldbody>",
         '    <body name="object" pos="0 0 0">',
@@ -468,17 +480,22 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     lines += ["      " + geom, "    </body>"]
     pos3 = np.zeros((k, 3))
     pos3[:, :dim] = centers
+    # a soft finger also spins about n (a hinge): its rotational inertia [kg m^2] resolves the
+    # torsional spring's mode as the mass resolves the slides' (sigma_max dt^2, in SI numbers)
+    i_f = m_f if soft else m_f * 1e-4
     for i in range(k):
         lines.append(f'    <body name="finger{i}" pos="{_fmt(pos3[i])}">')
         lines.append(
             f'      <inertial pos="0 0 0" mass="{m_f:.17g}" '
-            f'diaginertia="{_fmt([m_f * 1e-4] * 3)}"/>'
+            f'diaginertia="{_fmt([i_f] * 3)}"/>'
         )
         for j in range(ncpc):
             q = i * ncpc + j
-            damp = 2.0 * math.sqrt(sigma[q] * m_f)
+            torsion = c.coords[j] == "tau"
+            damp = 2.0 * math.sqrt(sigma[q] * (i_f if torsion else m_f))
+            kind = "hinge" if torsion else "slide"
             lines.append(
-                f'      <joint name="f{i}_{c.coords[j]}" type="slide" axis="{_fmt(axes[q])}" '
+                f'      <joint name="f{i}_{c.coords[j]}" type="{kind}" axis="{_fmt(axes[q])}" '
                 f'stiffness="{sigma[q]:.17g}" springref="{f0[q] / sigma[q]:.17g}" '
                 f'damping="{damp:.17g}"/>'
             )
@@ -489,11 +506,14 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         lines.append("    </body>")
     lines.append("  </worldbody>")
     lines.append("  <contact>")
+    gamma = np.asarray(c.torsion, float)
     for i in range(k):
-        condim = 1 if c.model == "frictionless" else 3
+        condim = {"frictionless": 1, "point": 3, "soft": 4}[c.model]
+        fr = s.soft_friction_scale if soft else 1.0
+        friction = [fr * mu[i], fr * mu[i], fr * gamma[i] if soft else 0.0, 0.0, 0.0]
         lines.append(
             f'    <pair geom1="finger{i}" geom2="object" condim="{condim}" '
-            f'friction="{_fmt([mu[i], mu[i], 0.0, 0.0, 0.0])}" solref="{_fmt(s.solref)}" '
+            f'friction="{_fmt(friction)}" solref="{_fmt(s.solref)}" '
             f'solimp="{_fmt(s.solimp)}" margin="0"/>'
         )
     lines.append("  </contact>")
@@ -521,6 +541,7 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         tangent_coord=tangent_idx,
         finger_center=centers,
         finger_mass=m_f,
+        finger_inertia=i_f,
         object_mass=m_o,
         object_inertia=inertia,
         scale=scale,
@@ -598,7 +619,9 @@ def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = Sim
         finger_center=centers,
         normal_coord=np.asarray(lay["normal_coord"]),
         tangent_coord=np.asarray(lay["tangent_coord"]),
+        torsion_coord=np.asarray(c.torsion_index).reshape(k, -1),
         finger_mass=lay["finger_mass"],
+        finger_inertia=lay["finger_inertia"],
         object_mass=lay["object_mass"],
         object_inertia=lay["object_inertia"],
         scale=lay["scale"],
@@ -612,7 +635,9 @@ def set_stiffness(model, layout: _Layout, preload, sigma, settings: SimSettings 
     f0 = np.asarray(preload, float)
     model.jnt_stiffness[layout.finger_joint] = sigma
     model.qpos_spring[layout.finger_qpos] = f0 / sigma
-    model.dof_damping[layout.finger_dof] = 2.0 * np.sqrt(sigma * layout.finger_mass)
+    inert = np.full(len(sigma), layout.finger_mass)
+    inert[np.ravel(layout.torsion_coord)] = layout.finger_inertia
+    model.dof_damping[layout.finger_dof] = 2.0 * np.sqrt(sigma * inert)
     c_lin, c_rot = _object_damping(
         sigma, layout.object_mass, layout.object_inertia, layout.scale, settings
     )

@@ -42,6 +42,8 @@ from ._model import Scene, SimSettings, build_model, set_stiffness
 __all__ = [
     "VerifyReport",
     "verify",
+    "cone_slack",
+    "worst_stiffness",
     "sample_stiffness",
     "hull_distance",
     "HELD",
@@ -105,11 +107,19 @@ class VerifyReport:
         is_vertex: (M,) True for vertices of W, False for random interior points.
         sigmas: (S, D) the stiffness draws [N/m].
         slip: (S, M, k) tangential slip of material points at each contact [m].
+        spin: (S, M, k) spin slip about the normal (soft fingers; else 0) [rad], from the
+            poses to first order (its error is ~1e-8 rad here).
+        released_force: (S, M, k) the spring force a slip released: slip x the contact's
+            stiffest tangential spring, and for soft fingers spin x torsional stiffness / gamma
+            (the torque released, as a force) [N].
         min_normal: (S, M, k) smallest normal spring force after settling [N].
         forces: (S, M, D) steady contact forces at the end, current contact frames [N].
         preload_forces: (S, M, D) the settled forces before loading [N] (~ the preload).
         force_change: (S, M, D) forces - preload_forces.
         predicted: (S, M, D) the quasi-rigid model's -Sigma G^T (G Sigma G^T)^{-1} w.
+        predicted_slack: (S, M) smallest cone slack of f0 + predicted over the contacts [N]
+            (:func:`cone_slack`); < 0: the quasi-rigid model says the case slips or breaks.
+        sigma_kind: (S,) "random", "worst" (a worst-case corner) or "given" per draw.
         bound_distance: (S, M) inf-norm distance from force_change to the bound's hull [N].
         bound_tol: (S, M) the tolerance used for in_bound [N].
         in_bound: (S, M) bound_distance <= bound_tol.
@@ -127,11 +137,15 @@ class VerifyReport:
     is_vertex: np.ndarray
     sigmas: np.ndarray
     slip: np.ndarray
+    spin: np.ndarray
+    released_force: np.ndarray
     min_normal: np.ndarray
     forces: np.ndarray
     preload_forces: np.ndarray
     force_change: np.ndarray
     predicted: np.ndarray
+    predicted_slack: np.ndarray
+    sigma_kind: np.ndarray
     bound_distance: np.ndarray
     bound_tol: np.ndarray
     in_bound: np.ndarray
@@ -154,6 +168,22 @@ class VerifyReport:
     @property
     def all_held(self) -> bool:
         return bool(np.all(self.held))
+
+    @property
+    def predicted_hold(self) -> np.ndarray:
+        """(S, M) the quasi-rigid model's verdict: f0 + predicted inside every cone."""
+        return self.predicted_slack >= 0
+
+    def agreement(self) -> dict:
+        """Physics vs the quasi-rigid model, case by case: counts of (predicted, simulated)
+        pairs ``hold/held``, ``hold/failed``, ``fail/held``, ``fail/failed``."""
+        p, h = self.predicted_hold, self.held
+        return {
+            "hold/held": int(np.sum(p & h)),
+            "hold/failed": int(np.sum(p & ~h)),
+            "fail/held": int(np.sum(~p & h)),
+            "fail/failed": int(np.sum(~p & ~h)),
+        }
 
     def labels(self) -> np.ndarray:
         """(S, M) strings "held" / "slipped" / "broke"."""
@@ -195,7 +225,9 @@ class VerifyReport:
             f"\n{int(self.held.sum())}/{n} cases held, {int(self.slipped.sum())} slipped, "
             f"{int(self.broke.sum())} broke; force changes of held cases in the bound: "
             f"{int(self.in_bound[self.held].sum())}/{int(self.held.sum())} "
-            f"(kappa = {self.bound_ratio:g}); backend {self.backend}, "
+            f"(kappa = {self.bound_ratio:g}); quasi-rigid model vs physics {self.agreement()}; "
+            f"{int(np.sum(self.sigma_kind == 'worst'))} worst-case stiffness corners; "
+            f"backend {self.backend}, "
             f"{t.get('cases_per_s', float('nan')):.1f} cases/s"
         )
         return "\n".join(lines)
@@ -231,30 +263,178 @@ def _rotation(q_obj, dim):
     )
 
 
+def _torsion_mask(layout) -> np.ndarray:
+    """(D,) True for soft-finger torsion coordinates (hinges about n), False for slides."""
+    m = np.zeros(layout.D, bool)
+    m[np.ravel(layout.torsion_coord)] = True
+    return m
+
+
 def _forces(q, sigma, spring, layout, contacts):
-    """Contact forces (D,) from the finger springs, in the object's current contact frames."""
+    """Contact forces (D,) from the finger springs, in the object's current contact frames.
+
+    A slide's spring force acts along its (world-fixed) axis; the force vector of each finger is
+    projected onto the contact frame rotated with the object. A soft finger's hinge spring is a
+    torque about its axis n, projected onto the rotated normal.
+    """
     dim = layout.dim
-    fq = sigma * (spring - q[layout.finger_qpos])  # spring force along each finger axis
+    fq = sigma * (spring - q[layout.finger_qpos])  # spring force (torque) along each joint axis
     R = _rotation(q[: layout.obj_nq], dim)
+    tors = _torsion_mask(layout)
     F = np.zeros((layout.k, dim))
-    np.add.at(F, layout.coord_contact, fq[:, None] * layout.axes)
+    T = np.zeros((layout.k, dim))
+    np.add.at(F, layout.coord_contact[~tors], fq[~tors, None] * layout.axes[~tors])
+    np.add.at(T, layout.coord_contact[tors], fq[tors, None] * layout.axes[tors])
     axes_now = layout.axes @ R.T  # coordinate directions rotated with the object
-    return np.sum(axes_now * F[layout.coord_contact], axis=1)
+    vec = np.where(tors[:, None], T[layout.coord_contact], F[layout.coord_contact])
+    return np.sum(axes_now * vec, axis=1)
+
+
+def _rotvec(R):
+    """Rotation vector of a rotation matrix (small angles exact to second order)."""
+    if R.shape == (2, 2):
+        return np.array([math.atan2(R[1, 0], R[0, 0])])
+    w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = np.linalg.norm(w)
+    c = 0.5 * (np.trace(R) - 1.0)
+    return w if s < 1e-12 else w * (math.atan2(s, c) / s)
 
 
 def _slip(q, q0, layout, points, normals):
-    """(k,) tangential slip of the finger's material point relative to the object's [m]."""
+    """Slip of each finger relative to the object, from the poses (qpos).
+
+    Returns:
+        (k,) tangential slip of the finger's material point relative to the object's [m], and
+        (k,) spin slip about the normal [rad] (soft fingers: hinge angle minus the object's
+        rotation about n; zeros otherwise).
+    """
     dim = layout.dim
+    tors = _torsion_mask(layout)
     dq = q[layout.finger_qpos] - q0[layout.finger_qpos]
     dx_f = np.zeros((layout.k, dim))
-    np.add.at(dx_f, layout.coord_contact, dq[:, None] * layout.axes)
+    np.add.at(dx_f, layout.coord_contact[~tors], dq[~tors, None] * layout.axes[~tors])
     R, R0 = _rotation(q[: layout.obj_nq], dim), _rotation(q0[: layout.obj_nq], dim)
     x, x0 = q[:dim], q0[:dim]
     dx_o = (x + points @ R.T) - (x0 + points @ R0.T)
     rel = dx_f - dx_o
     n_now = normals @ R.T
     rel_t = rel - np.sum(rel * n_now, axis=1, keepdims=True) * n_now
-    return np.linalg.norm(rel_t, axis=1)
+    spin = np.zeros(layout.k)
+    if tors.any():
+        rot = _rotvec(R @ R0.T)  # the object's rotation since q0 (world frame)
+        for j in np.flatnonzero(tors):
+            i = layout.coord_contact[j]
+            spin[i] = abs(dq[j] - float(rot @ layout.axes[j]))
+    return np.linalg.norm(rel_t, axis=1), spin
+
+
+def cone_slack(contacts, forces) -> np.ndarray:
+    """Friction-cone slack (..., k) of contact forces (..., D) [N]: the bound's cone model.
+
+    min(mu f^n - ||f^t||, f^n) per contact (f^n alone if frictionless), and for soft fingers also
+    gamma f^n - |tau^n|. Negative: the force is outside the cone (the contact slips or breaks).
+    """
+    f = np.asarray(forces, float)
+    ni, ti, si = contacts.normal_index, contacts.tangent_index, contacts.torsion_index
+    fn = f[..., ni]
+    if ti.shape[1] == 0:
+        return fn
+    mu = np.asarray(contacts.mu, float)
+    s = np.minimum(mu * fn - np.linalg.norm(f[..., ti], axis=-1), fn)
+    if si.shape[1]:
+        s = np.minimum(s, np.asarray(contacts.torsion, float) * fn - np.abs(f[..., si[:, 0]]))
+    return s
+
+
+def _stiffness_maps(G, sig):
+    """(n, D, r) maps w -> -Sigma G^T (G Sigma G^T)^{-1} w for stiffness rows sig (n, D) (F1)."""
+    SGt = sig[:, :, None] * G.T[None]
+    return -np.einsum("ndr,nrq->ndq", SGt, np.linalg.inv(np.einsum("rd,ndq->nrq", G, SGt)))
+
+
+def worst_stiffness(
+    contacts, preload, wrenches, stiffness_ratio, n=4, seed=0, coordinate_scale=None
+) -> np.ndarray:
+    """Corner stiffnesses sigma in {1, kappa}^D whose stiffness solutions leave the cones most.
+
+    The quasi-rigid force change at a stiffness sigma is Delta f = -Sigma G^T (G Sigma G^T)^{-1} w
+    (Theorem 1's stiffness form); along one sigma_j it moves on a segment by a monotone law, so
+    the smallest cone slack over the box [1, kappa]^D (a concave function of the force) is
+    attained at a corner. These corners are the grasp's worst cases: random draws inside the box
+    almost never come near them (in D = 9 dimensions, none of 4 log-uniform draws did), and a
+    check without them does not discriminate a robust preload from one 20 % too small.
+
+    Args:
+        contacts: the grasp.
+        preload: (D,) f0 [N].
+        wrenches: (M, r) wrenches tried (the vertices of W suffice: the slack is concave in w).
+        stiffness_ratio: kappa (finite).
+        n: number of distinct corners returned: first the worst corner of each contact (by
+            its smallest slack over the wrenches), then the overall worst ones.
+        seed: for D > 16, where the 2^D - 1 corners are not enumerated: the seed of the
+            coordinate-descent starts (a local search over corners, not exhaustive).
+        coordinate_scale: optional (D,) factor of each coordinate's box, [c_j, kappa c_j]
+            (``verify``'s ``torsion_scale``); default ones.
+
+    Returns:
+        (n', D) corners (entries c_j and kappa c_j), n' <= n, sorted by their smallest slack.
+    """
+    import robustgrasp as rg
+
+    G = np.asarray(rg.grasp_matrix(contacts), float)
+    r, D = G.shape
+    kappa = float(stiffness_ratio)
+    f0 = np.asarray(preload, float)
+    ws = np.asarray(wrenches, float).reshape(-1, r)
+    n = int(n)
+    if n <= 0:
+        return np.zeros((0, D))
+    cs = np.ones(D) if coordinate_scale is None else np.asarray(coordinate_scale, float)
+
+    def per_contact(sig):  # (c, D) -> (c, k) smallest slack over the wrenches
+        A = _stiffness_maps(G, sig * cs)
+        F = f0 + np.einsum("ndr,mr->nmd", A, ws)
+        return cone_slack(contacts, F).min(axis=1)
+
+    if D <= 16:
+        cand, score = [], []
+        bits = np.arange(D)
+        for a in range(1, 2**D, 4096):  # code 0 (all 1) and 2^D - 1 (all kappa) are the same
+            codes = np.arange(a, min(a + 4096, 2**D))
+            codes = codes[codes != 2**D - 1]
+            sig = np.where((codes[:, None] >> bits) & 1, kappa, 1.0)
+            cand.append(sig)
+            score.append(per_contact(sig))
+        cand, score = np.concatenate(cand), np.concatenate(score)
+    else:
+        rng = np.random.default_rng(seed)
+        cand, score = [], []
+        for start in rng.integers(0, 2, size=(8, D)):
+            sig = np.where(start, kappa, 1.0)
+            best = per_contact(sig[None])[0].min()
+            improved = True
+            while improved:
+                flips = np.repeat(sig[None], D, 0)
+                flips[np.arange(D), np.arange(D)] = kappa + 1.0 - sig
+                sc = per_contact(flips)
+                j = int(np.argmin(sc.min(axis=1)))
+                improved = sc[j].min() < best - 1e-12
+                if improved:
+                    sig, best = flips[j], sc[j].min()
+                cand.append(flips)
+                score.append(sc)
+        cand, score = np.concatenate(cand), np.concatenate(score)
+    total = score.min(axis=1)
+    per = sorted(set(np.argmin(score, axis=0).tolist()), key=lambda j: total[j])
+    order = per + list(np.argsort(total, kind="stable")[: n + len(per)])
+    out, seen = [], set()
+    for j in order:
+        key = tuple(cand[j] > 1.0)
+        if key not in seen:
+            seen.add(key)
+            out.append(j)
+    out = sorted(out[:n], key=lambda j: total[j])
+    return cand[out] * cs
 
 
 # ---------------------------------------------------------------------------------- backends
@@ -368,6 +548,8 @@ def verify(
     preload_scale: float = 1.0,
     n_interior: int = 4,
     *,
+    n_worst: int | None = None,
+    torsion_scale: float = 1.0,
     stiffness: float | None = None,
     sigmas=None,
     wrenches=None,
@@ -385,13 +567,31 @@ def verify(
         design: a :class:`Scene`, a (contacts, preload, shape) tuple, or an object with
             ``.contacts``, ``.preload`` (D,) and ``.shape`` (a synthesis ``GraspDesign``).
         W: the wrench set: ``rg.WrenchSet`` (its vertices are used) or vertices (m, r).
-        n_stiffness: number of stiffness draws S.
-        stiffness_ratio: kappa; draws are log-uniform in [s, kappa s]^D (finite).
+        n_stiffness: number of random stiffness draws.
+        stiffness_ratio: kappa; draws are log-uniform in [s, kappa s]^D (finite). The box holds
+            every coordinate in SI units: N/m for forces, N m/rad for a soft finger's torsion.
+            Each coordinate's stiffness acts along its axis of the contact frame
+            ``contacts.frames`` (t1, t2, n): the simulated finger slides along exactly these
+            axes, so the frame is a physical property of the finger (the axes of its
+            compliance) and a different ``tangents=`` choice is a different finger.
         backend: "mujoco" (C MuJoCo, ``mujoco.rollout`` on ``nthread`` threads), "mjx"
             (``jax.vmap``, float64, chunks of ``chunk_size``) or "auto" (MJX on GPU / TPU, else C).
         seed: seeds the stiffness draws and the interior wrenches.
         preload_scale: the preload simulated is ``preload_scale * design.preload``.
         n_interior: random interior wrenches (Dirichlet mixtures of the vertices) added to them.
+        n_worst: worst-case stiffness corners added to the draws (:func:`worst_stiffness`: the
+            corners of [s, kappa s]^D whose quasi-rigid forces leave the cones most, over the
+            wrenches tried; the first is the witness ``rg.certify`` reports). Random draws
+            almost never come near them, so without them a too-small preload passes. Default:
+            4, or 0 when ``sigmas`` is given.
+        torsion_scale: [m^2] soft fingers: the torsional stiffnesses are drawn from
+            [s, kappa s] x torsion_scale N m/rad instead of the bound's [s, kappa s]. With the
+            default 1 the torsional springs (~1e6 N m/rad at the default stiffness) are far
+            beyond what MuJoCo's velocity-level spin friction transmits faithfully (measured:
+            10-30 % torsion errors, growing with time); ~L^2 (L the object's size) is a
+            physical torsional stiffness and reproduces the model to ~1 %. A scale != 1 leaves
+            the bound's stiffness box, so the force check then uses the kappa = inf bound (it
+            holds for any stiffnesses).
         stiffness: base stiffness s [N/m]; default: quasi-rigid, max|f0| / (s L) = 1e-3 with L
             the object's size (and at least the wrench's force scale over 1e-3 L).
         sigmas: explicit (S, D) stiffness draws (overrides n_stiffness / stiffness); each row's
@@ -448,21 +648,43 @@ def verify(
     # stiffness draws
     pts = np.asarray(c.points, float)
     kappa = float(stiffness_ratio)
+    if not (kappa >= 1.0) or math.isinf(kappa):
+        raise ValueError(
+            f"stiffness_ratio: the physics needs a finite ratio >= 1, got {stiffness_ratio} "
+            "(for a design certified at kappa = inf, simulate e.g. 10 or 1000: the stiffness "
+            "bound at any finite ratio lies inside the kappa = inf one)"
+        )
+    if n_worst is None:
+        n_worst = 0 if sigmas is not None else 4
+    ts = float(torsion_scale)
+    if not (ts > 0 and math.isfinite(ts)):
+        raise ValueError(f"torsion_scale: expected a positive finite number, got {torsion_scale}")
+    cscale = np.ones(D)
+    cscale[np.ravel(c.torsion_index)] = ts
     if sigmas is not None:
         sig = np.asarray(sigmas, float).reshape(-1, D)
         if np.any(sig <= 0):
             raise ValueError("sigmas: stiffnesses must be > 0")
-        ratios = sig.max(1) / sig.min(1)
+        ratios = (sig / cscale).max(1) / (sig / cscale).min(1)
         if np.any(ratios > kappa * (1 + 1e-9)):
             raise ValueError(
                 f"sigmas: a draw has ratio {ratios.max():.4g} > stiffness_ratio {kappa:g}"
             )
     else:
         if stiffness is None:
-            L = max(float(np.max(np.linalg.norm(pts, axis=1))), 1e-3)
+            L = L_ref(pts)
             fscale = max(float(np.max(np.abs(f0))), float(np.max(np.abs(ws[:, : c.dim]))))
             stiffness = fscale / (1e-3 * L)
-        sig = sample_stiffness(n_stiffness, D, stiffness, kappa, seed=rng.integers(2**31))
+        sig = cscale * sample_stiffness(n_stiffness, D, stiffness, kappa, seed=rng.integers(2**31))
+    kind = ["given" if sigmas is not None else "random"] * len(sig)
+    if n_worst:
+        base = float(stiffness) if sigmas is None else float((sig / cscale).min())
+        worst = base * worst_stiffness(c, f0, ws, kappa, n=n_worst, seed=seed,
+                                       coordinate_scale=cscale)
+        sig = np.concatenate([sig, worst])
+        kind += ["worst"] * len(worst)
+    if len(sig) == 0:
+        raise ValueError("n_stiffness: no stiffness draws to simulate (n_stiffness = n_worst = 0)")
     S, M = len(sig), len(ws)
 
     model, layout = build_model(Scene(c, f0, scene.shape), sig[0], sig.max(), settings)
@@ -508,23 +730,47 @@ def verify(
     forces = np.empty((n_cases, D))
     pre = np.empty((n_cases, D))
     slip = np.empty((n_cases, k))
+    spin = np.empty((n_cases, k))
     for i in range(n_cases):
         m = models[case_draw[i]]
         sp = m.qpos_spring[layout.finger_qpos]
         sg = sig[case_draw[i]]
         forces[i] = _forces(qe[i], sg, sp, layout, c)
         pre[i] = _forces(qs[i], sg, sp, layout, c)
-        slip[i] = _slip(qe[i], qs[i], layout, pts, normals)
+        slip[i], spin[i] = _slip(qe[i], qs[i], layout, pts, normals)
     dF = forces - pre
+    # the spring force a slip released: slip x the contact's stiffest tangential (torsional)
+    # spring. A slip is tiny in metres when the springs are stiff (excess force / sigma), and
+    # the absolute slip_tol alone misses it.
+    ti = layout.tangent_coord
+    sig_c = sig[case_draw]
+    k_t = sig_c[:, ti].max(axis=2) if ti.shape[1] else np.zeros((n_cases, k))
+    released = slip * k_t
+    si = layout.torsion_coord
+    spun = np.zeros((n_cases, k), bool)
+    if si.shape[1]:
+        # a soft finger's spin releases the torque spin x sigma_tau, compared with its capacity
+        # scale gamma max f0^n. MuJoCo's spin friction creeps (up to ~6 % of it measured on held
+        # cases; ~50 % on a torsional witness), hence the looser spin_rtol. Needs a physical
+        # torsional stiffness (torsion_scale ~ L^2): with the SI box's ~1e6 N m/rad the poses'
+        # error (~1e-8 rad) alone would exceed it.
+        gam = np.maximum(np.asarray(c.torsion, float), 1e-3 * L_ref(pts))
+        torque = spin * sig_c[:, si[:, 0]]
+        spun = torque > settings.spin_rtol * gam * float(np.max(f0[c.normal_index]))
+        released = np.maximum(released, torque / gam)
+    f_ref = float(np.max(np.abs(f0[c.normal_index])))
+    released_t = slip * k_t
+    slipped = (slip > settings.slip_tol) | (released_t > settings.slip_force_rtol * f_ref) | spun
     status = np.full(n_cases, HELD)
-    status[np.any(slip > settings.slip_tol, axis=1)] = SLIPPED
+    status[np.any(slipped, axis=1)] = SLIPPED
     status[np.any(fn < settings.break_tol, axis=1)] = BROKE
     # F1, in numpy (no JAX compile): -Sigma G^T (G Sigma G^T)^{-1} w per case
     SGt = sig[case_draw][:, :, None] * G.T[None]
     y = np.linalg.solve(np.einsum("rd,cdq->crq", G, SGt), case_w[:, :, None])[:, :, 0]
     predicted = -np.einsum("cdr,cr->cd", SGt, y)
+    pred_slack = cone_slack(c, f0 + predicted).min(axis=1)
 
-    bound_ratio = kappa if D <= 12 else math.inf
+    bound_ratio = kappa if D <= 12 and ts == 1.0 else math.inf
     dist = np.zeros(n_cases)
     tol = np.zeros(n_cases)
     if check_bound:
@@ -538,8 +784,9 @@ def verify(
             dist[i] = hull_distance(Pj, dF[i])
     in_bound = dist <= tol
 
-    L = max(float(np.max(np.linalg.norm(pts, axis=1))), 1e-3)
-    qr = float(np.max(np.abs(f0))) / (sig.min(axis=1) * L)
+    L = L_ref(pts)
+    lin = cscale == 1.0 if ts != 1.0 else np.ones(D, bool)  # force coordinates (N/m)
+    qr = float(np.max(np.abs(f0))) / (sig[:, lin].min(axis=1) * L)
     shp2 = (S, M)
     return VerifyReport(
         held=(status == HELD).reshape(shp2),
@@ -548,11 +795,15 @@ def verify(
         is_vertex=is_vertex,
         sigmas=sig,
         slip=slip.reshape(S, M, k),
+        spin=spin.reshape(S, M, k),
+        released_force=released.reshape(S, M, k),
         min_normal=fn.reshape(S, M, k),
         forces=forces.reshape(S, M, D),
         preload_forces=pre.reshape(S, M, D),
         force_change=dF.reshape(S, M, D),
         predicted=predicted.reshape(S, M, D),
+        predicted_slack=pred_slack.reshape(shp2),
+        sigma_kind=np.asarray(kind),
         bound_distance=dist.reshape(shp2),
         bound_tol=tol.reshape(shp2),
         in_bound=in_bound.reshape(shp2),
@@ -569,6 +820,11 @@ def verify(
             cases_per_s=n_cases / max(run_s, 1e-12),
         ),
     )
+
+
+def L_ref(points) -> float:
+    """The object's size for the quasi-rigid ratio: max |p_i| over the contacts [m] (>= 1 mm)."""
+    return max(float(np.max(np.linalg.norm(np.asarray(points, float), axis=1))), 1e-3)
 
 
 def _copy_model(model):
