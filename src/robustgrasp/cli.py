@@ -15,6 +15,7 @@ Units and conventions (all sub-commands):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -156,7 +157,21 @@ def print_design(design, out=None):
     print(f"time {design.time:.2f} s, {design.evaluations} LP evaluations", file=out)
 
 
+def _check_plot_path(path):
+    """Fail before the computation if the PNG cannot be written (matplotlib missing, bad dir)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as e:
+        raise ValueError(f"--plot: needs matplotlib (pip install 'robustgrasp[plot]'): {e}") from e
+    d = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(d) and not os.path.isdir(d):
+        raise ValueError(f"--plot: {d} is not a directory")
+    if os.path.isdir(path):
+        raise ValueError(f"--plot: {path} is a directory; give a file name such as out.png")
+
+
 def _save_plot(design, path, history=True):
+    """The grasp (2-D axes for a planar design, 3-D for a spatial one) and its history."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -165,17 +180,52 @@ def _save_plot(design, path, history=True):
     from .plot import plot_grasp, plot_history
 
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    proj = "3d" if design.contacts.dim == 3 else None
     if history:
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4.5),
-                                 gridspec_kw=dict(width_ratios=[1.2, 1]))
-        plot_grasp(design, ax=axes[0])
-        plot_history(design, ax=axes[1])
+        fig = plt.figure(figsize=(11.5, 5))
+        gs = fig.add_gridspec(1, 2, width_ratios=[1.3, 1])
+        plot_grasp(design, ax=fig.add_subplot(gs[0], projection=proj))
+        plot_history(design, ax=fig.add_subplot(gs[1]))
     else:
-        fig, ax = plt.subplots(figsize=(6, 5))
-        plot_grasp(design, ax=ax)
+        fig = plt.figure(figsize=(6, 5))
+        plot_grasp(design, ax=fig.add_subplot(111, projection=proj))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+@contextlib.contextmanager
+def _eta_progress(enabled: bool):
+    """Progress bars that stay on screen and say the expected remaining time (ETA).
+
+    ``synthesize(progress=True)`` draws a tqdm bar over its iterations (sampling, then
+    gradient steps); here every tqdm bar created inside the block keeps its last state
+    (``leave=True``) and spells out elapsed time and ETA. The ETA is tqdm's smoothed rate:
+    the first iteration includes the JIT compile (cached on disk after the first run), so early
+    estimates are high.
+    """
+    if not enabled:
+        yield
+        return
+    import tqdm.auto as tqdm_auto
+
+    base = tqdm_auto.tqdm
+
+    class _Bar(base):
+        def __init__(self, *args, **kwargs):
+            kwargs["leave"] = True
+            kwargs.setdefault(
+                "bar_format",
+                "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} "
+                "[{elapsed} elapsed, ETA {remaining}{postfix}]",
+            )
+            super().__init__(*args, **kwargs)
+
+    tqdm_auto.tqdm = _Bar
+    try:
+        yield
+    finally:
+        tqdm_auto.tqdm = base
 
 
 # ----------------------------------------------------------------------------- commands
@@ -213,12 +263,16 @@ def cmd_synthesize(args) -> int:
     spec = shape_spec(args.shape, args.dims, args.rounding)
     shape = make_shape(spec)
     W = _wrench_set(args, shape.dim)
+    if args.plot:
+        _check_plot_path(args.plot)
     cons = rg.Constraints(min_spacing=args.min_spacing)
-    design = rg.synthesize(shape, args.contacts, W, mu=args.mu, stiffness_ratio=_kappa(args.kappa),
-                           method=args.method, objective=args.objective, seed=args.seed,
-                           constraints=cons, n_samples=args.samples, n_iters=args.iters,
-                           steps=args.steps, n_starts=args.starts, model=args.model,
-                           progress=not args.no_progress)
+    with _eta_progress(not args.no_progress):
+        design = rg.synthesize(shape, args.contacts, W, mu=args.mu,
+                               stiffness_ratio=_kappa(args.kappa), method=args.method,
+                               objective=args.objective, seed=args.seed, constraints=cons,
+                               n_samples=args.samples, n_iters=args.iters, steps=args.steps,
+                               n_starts=args.starts, model=args.model,
+                               progress=not args.no_progress)
     print_design(design)
     if args.json:
         _write_json(design_json(design, spec), args.json)

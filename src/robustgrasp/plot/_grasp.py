@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from ._axes import check_axes
+
 __all__ = ["plot_grasp", "plot_history", "worst_case_forces"]
 
 
@@ -70,14 +72,42 @@ def _to_object(contacts, coords):
     return out
 
 
+def _surface_grid(shape, n_lon=32, n_lat=17):
+    """(n_lat, n_lon + 1, 3) points of a spatial shape on a (longitude, colatitude) grid."""
+    import jax
+
+    u1 = np.linspace(0.0, 1.0, n_lon + 1)
+    u2 = np.linspace(0.0, 1.0, n_lat)
+    U = np.stack(np.meshgrid(u1, u2), -1).reshape(-1, 2)
+    pts, _ = jax.vmap(shape.boundary)(U)
+    return np.asarray(pts, np.float64).reshape(n_lat, n_lon + 1, 3)
+
+
+def _cone_lines(p, n, t1, mu, length, n_gen=8):
+    """Generator segments and the rim circle of the cone of pushing forces at p, drawn outside
+    the object (along -n): half-angle atan(mu)."""
+    t2 = np.cross(n, t1)
+    h = length / math.sqrt(1.0 + mu * mu)  # slant length = length
+    ang = np.linspace(0, 2 * np.pi, 41)
+    rim = p - h * n + (h * mu) * (np.cos(ang)[:, None] * t1 + np.sin(ang)[:, None] * t2)
+    gens = [np.stack([p, rim[i]]) for i in range(0, 40, 40 // n_gen)]
+    return gens, rim
+
+
 def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=True,
                show_worst=True, force_length=0.6, title=None):
-    """Draw a grasp: object outline, contacts, friction cones, preloads, worst-case forces.
+    """Draw a grasp: object, contacts, friction cones, preloads, worst-case forces.
+
+    Planar designs are drawn on 2-D axes (outline, cones as two edges); spatial ones on 3-D
+    axes: the object surface as a wireframe (``shape.boundary`` on a longitude x colatitude
+    grid), the contact points with their indices, each friction cone as a wire cone of
+    half-angle atan(mu) outside the object, and the forces as arrows ending at the contacts.
 
     Args:
         grasp: a :class:`robustgrasp.GraspDesign`, or a tuple ``(shape, contacts, preload)``
             (preload (D,) or None).
-        ax: a matplotlib axes (planar) or 3-D axes (spatial); created when None.
+        ax: matplotlib axes: 2-D for a planar design, 3-D (``projection="3d"``) for a spatial
+            one; created when None. A wrong one is a ``ValueError`` before any computation.
         wrenches: W for the worst-case forces (default: the design's).
         stiffness_ratio: kappa for the worst-case forces (default: the design's).
         show_cones, show_worst: draw the friction cones / the worst-case forces f0 + b.
@@ -87,12 +117,13 @@ def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=T
     Returns:
         The axes.
     """
+    shape, contacts, f0, W, kappa = _unpack(grasp)
+    dim = contacts.dim
+    check_axes(ax, dim == 3, f"a {'spatial' if dim == 3 else 'planar'} grasp")
     import matplotlib.pyplot as plt
 
-    shape, contacts, f0, W, kappa = _unpack(grasp)
     W = wrenches if wrenches is not None else W
     kappa = stiffness_ratio if stiffness_ratio is not None else kappa
-    dim = contacts.dim
     if ax is None:
         fig = plt.figure(figsize=(6, 5))
         ax = fig.add_subplot(111, projection="3d" if dim == 3 else None)
@@ -109,13 +140,15 @@ def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=T
             forces["worst"] = _to_object(contacts, worst_case_forces(contacts, f0, W, kappa))
     fmax = max([np.max(np.linalg.norm(v, axis=-1)) for v in forces.values()] + [1e-300])
     scale = force_length * size / fmax
+    labels = {"preload": "preload f0", "worst": "worst case f0 + b"}
+    friction = show_cones and contacts.model != "frictionless"
     if dim == 2:
         closed = np.concatenate([outline, outline[:1]])
         ax.fill(closed[:, 0], closed[:, 1], color="0.9", zorder=0)
         ax.plot(closed[:, 0], closed[:, 1], color="0.3", lw=1.2)
         ax.plot([0], [0], "+", color="0.5")
         T = np.stack([N[:, 1], -N[:, 0]], -1)
-        if show_cones and contacts.model != "frictionless":
+        if friction:
             L = 0.35 * size
             for i in range(contacts.k):
                 for sgn in (-1, 1):
@@ -132,8 +165,7 @@ def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=T
             for i in range(contacts.k):
                 ax.annotate("", xy=P[i], xytext=P[i] - Fv[i],
                             arrowprops=dict(arrowstyle="->", **style))
-            ax.plot([], [], label={"preload": "preload f0",
-                                   "worst": "worst case f0 + b"}[name], **style)
+            ax.plot([], [], label=labels[name], **style)
         ax.plot(P[:, 0], P[:, 1], "o", color="k", ms=5, label="contacts")
         for i in range(contacts.k):
             ax.annotate(str(i), P[i] + 0.04 * size * (-N[i]), ha="center", va="center",
@@ -144,25 +176,48 @@ def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=T
         ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        ax.legend(loc="upper right", fontsize=8)
     else:
-        ax.scatter(outline[:, 0], outline[:, 1], outline[:, 2], s=1, color="0.6", alpha=0.4)
-        ax.scatter(P[:, 0], P[:, 1], P[:, 2], color="k", s=25)
-        for name, color in (("preload", "tab:blue"), ("worst", "tab:red")):
-            if name in forces:
-                Fv = forces[name] * scale
-                S0 = P - Fv
-                ax.quiver(S0[:, 0], S0[:, 1], S0[:, 2], Fv[:, 0], Fv[:, 1], Fv[:, 2],
-                          color=color, label=name)
+        grid = _surface_grid(shape)
+        ax.plot_wireframe(grid[..., 0], grid[..., 1], grid[..., 2], color="0.55", lw=0.4,
+                          alpha=0.6)
+        Fr = np.asarray(contacts.frames, np.float64)
+        if friction:
+            for i in range(contacts.k):
+                gens, rim = _cone_lines(P[i], N[i], Fr[i][:, 0], mu[i], 0.3 * size)
+                for g in gens:
+                    ax.plot(g[:, 0], g[:, 1], g[:, 2], color="tab:green", lw=0.7, alpha=0.8)
+                ax.plot(rim[:, 0], rim[:, 1], rim[:, 2], color="tab:green", lw=0.7, alpha=0.8,
+                        label="friction cones" if i == 0 else None)
+        for name, style in (("preload", dict(color="tab:blue", lw=2.0)),
+                            ("worst", dict(color="tab:red", lw=1.3))):
+            if name not in forces:
+                continue
+            Fv = forces[name] * scale
+            S0 = P - Fv
+            ax.quiver(S0[:, 0], S0[:, 1], S0[:, 2], Fv[:, 0], Fv[:, 1], Fv[:, 2],
+                      arrow_length_ratio=0.2, label=labels[name], **style)
+        ax.scatter(P[:, 0], P[:, 1], P[:, 2], color="k", s=25, depthshade=False,
+                   label="contacts")
+        for i in range(contacts.k):
+            q = P[i] - 0.08 * size * N[i]
+            ax.text(q[0], q[1], q[2], str(i), fontsize=9)
+        lo, hi = outline.min(0), outline.max(0)
+        mid, half = (lo + hi) / 2, 0.5 * float(np.max(hi - lo)) + 0.45 * size
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_zlim(mid[2] - half, mid[2] + half)
+        ax.set_box_aspect((1, 1, 1))
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
+    ax.legend(loc="upper right", fontsize=8)
     if title is None:
         from .._synthesis import GraspDesign
 
         if isinstance(grasp, GraspDesign):
-            title = (f"{type(shape).__name__}, k = {contacts.k}: required preload "
-                     f"{float(grasp.value):.4g} N ({grasp.status})")
+            kap = "inf" if math.isinf(grasp.stiffness_ratio) else f"{grasp.stiffness_ratio:g}"
+            title = (f"{type(shape).__name__}, k = {contacts.k}, kappa = {kap}: required "
+                     f"preload {float(grasp.value):.4g} N ({grasp.status})")
     if title:
         ax.set_title(title, fontsize=10)
     return ax
@@ -174,6 +229,7 @@ def plot_history(design, ax=None):
     Returns:
         The axes.
     """
+    check_axes(ax, False, "the optimisation history")
     import matplotlib.pyplot as plt
 
     h = design.history or {}

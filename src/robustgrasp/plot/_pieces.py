@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._axes import check_axes
+
 __all__ = ["plot_pieces"]
 
 
@@ -67,6 +69,7 @@ def plot_pieces(pieces, ax=None, colors=None, alpha: float = 0.35, labels: bool 
     m = plist[0].vertices_nu.shape[1]
     if m not in (1, 2, 3):
         raise ValueError(f"pieces: can draw null spaces of dimension 1, 2 or 3, got {m}")
+    check_axes(ax, m == 3, f"pieces in a {m}-dimensional null space")
     if colors is None:
         colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     if ax is None:

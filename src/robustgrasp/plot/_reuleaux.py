@@ -8,6 +8,7 @@ import numpy as np
 
 from .._contacts import Contacts
 from ..kinematics import reuleaux
+from ._axes import check_axes
 
 __all__ = ["reuleaux_grid", "plot_reuleaux"]
 
@@ -69,6 +70,7 @@ def plot_reuleaux(
 
     if contacts.dim != 2:
         raise ValueError("contacts: the Reuleaux construction is planar (2-D contacts)")
+    check_axes(ax, False, "the Reuleaux construction")
     p = np.asarray(contacts.points)
     n = np.asarray(contacts.normals)
     lo, hi = p.min(0), p.max(0)

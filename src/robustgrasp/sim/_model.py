@@ -115,7 +115,7 @@ class SimSettings:
     spin_rtol: float = 0.2
     ccd_tolerance: float = 1e-10
     ccd_iterations: int = 200
-    native_ccd: bool = False
+    native_ccd: bool | None = None
     soft_friction_scale: float = 1.0
 
     @property
@@ -452,6 +452,11 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     centers = points - (s.finger_radius - pen)[:, None] * normals
 
     c_lin, c_rot = _object_damping(sigma, m_o, inertia, scale, s)
+    # MuJoCo's native convex collision jitters sphere-mesh contacts by ~1e-7 m (a 1 % force
+    # error at these stiffnesses: measured slips of 3e-7 m on a still grasp); libccd at
+    # ccd_tolerance is exact to ~1e-12 m there, but misses the ~1e-7 m penetrations of
+    # sphere-ellipsoid pairs, which the native code resolves at the same tolerance.
+    native = (not asset) if s.native_ccd is None else bool(s.native_ccd)
     lines = [
         '<mujoco model="robustgrasp">',
         '  <compiler angle="radian" autolimits="true"/>',
@@ -460,7 +465,7 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         f'iterations="{s.iterations}" tolerance="{s.tolerance:.17g}" '
         f'integrator="{s.integrator}" ccd_tolerance="{s.ccd_tolerance:.17g}" '
         f'ccd_iterations="{s.ccd_iterations}">'
-        f'<flag nativeccd="{"enable" if s.native_ccd else "disable"}"/></option>',
+        f'<flag nativeccd="{"enable" if native else "disable"}"/></option>',
         "  <asset>" + asset + "</asset>" if asset else "",
         "  <worldbody>",
         '    <body name="object" pos="0 0 0">',
