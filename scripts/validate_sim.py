@@ -1,19 +1,128 @@
-"""Larger physics validation of the bound and of robust preloads (prints a markdown table).
+"""Physics validation of the bound and of robust preloads in MuJoCo (prints markdown tables).
 
-    python scripts/validate_sim.py [--draws 32] [--backend mujoco]
+    python scripts/validate_sim.py [--draws 4] [--worst 4] [--shapes sphere box] [--planar]
 
-Rows: Theorem 1 (a 3-finger ellipse grasp, box W: force changes of held cases in the bound),
-Lemma 5.1 (certified 1.25x minimal preloads hold: 3-finger grasp and Example 6), the converse
-(0.8x minimal preload: certify's witness fails in simulation), and Example 1's paper segment.
+Spatial table (the default): one row per shape x stiffness ratio x contact model, each a fixed
+grasp (contacts at hand-picked boundary parameters, mu = 0.8, W = box |f_i| <= 1 N,
+|tau_i| <= 0.02 N m) with its minimal robust preload f_min from an independent HiGHS LP over the
+bound's points (corner stiffness solutions at kappa = 10, basic solutions at kappa = inf):
+
+* hold 1.1x: cases held / simulated at 1.1 f_min (random stiffness draws and the stiffness box's
+  worst corners, every vertex of W);
+* witness 0.8x: ``rg.certify(contacts, 0.8 f_min, W, kappa)``'s witness (w, sigma) replayed;
+* worst / random 0.8x: failed cases among the worst-corner draws and among the random draws at
+  0.8 f_min (random draws alone rarely fail: why a check without the corners passed 0.8x);
+* Thm 1: the largest inf-norm distance from a held case's steady force change to the reference
+  bound's hull, relative to the bound's size;
+* model: cases where physics and the quasi-rigid model (the stiffness solution's cone slack)
+  disagree, over both preloads, but for cases within 1 % of the preload of a cone (the model
+  is first order).
+
+kappa = inf rows simulate draws of ratio 100 (the kappa = inf bound contains every stiffness's
+forces); their witness needs the ratio printed, too large to replay (see the README). Soft rows
+draw torsional stiffnesses from [s, 10 s] x L^2 N m/rad (L = 4 cm) and use the matching
+reference bound (``verify(..., torsion_scale=L**2)``).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
+import os
 import time
 
 import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _reference():
+    """The independent reference of tests/test_sim.py (grasp matrix, bound maps, LPs)."""
+    spec = importlib.util.spec_from_file_location(
+        "test_sim_reference", os.path.join(HERE, "..", "tests", "test_sim.py")
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def spatial_rows(draws=4, worst=4, shapes_=None, kappas=(10.0, math.inf), soft=True):
+    import robustgrasp as rg
+    from robustgrasp import sim
+
+    T = _reference()
+    cases = [(n, k, "point") for n in (shapes_ or list(T.SPATIAL_DESIGNS)) for k in kappas]
+    if soft:
+        cases += [("sphere", k, "soft") for k in kappas]
+    rows = []
+    for name, kappa, model in cases:
+        t0 = time.perf_counter()
+        scale, kw = None, {}
+        if model == "soft":
+            scale = np.ones(12)
+            scale[3::4] = T.SOFT_TORSION_SCALE
+            kw = dict(torsion_scale=T.SOFT_TORSION_SCALE)
+        shape, c, W, f, val, maps = T.spatial_design(
+            name, kappa, model=model, torsion=T.SOFT_GAMMA if model == "soft" else 0.0,
+            scale=scale if math.isfinite(kappa) else None,
+        )
+        ratio = kappa if math.isfinite(kappa) else 100.0
+        settings = sim.SimSettings()
+        if model == "soft":
+            hold_settings = sim.SimSettings(soft_friction_scale=math.sqrt(2.0))
+        else:
+            hold_settings = settings
+        common = dict(n_stiffness=draws, n_worst=worst, n_interior=0, stiffness_ratio=ratio,
+                      check_bound=False, seed=1, **kw)
+        rep11 = sim.verify((c, 1.1 * f, shape), W, settings=hold_settings, **common)
+        rep08 = sim.verify((c, 0.8 * f, shape), W, settings=settings, **common)
+        d, size = T.theorem1_distances(rep11, maps)
+        # the witness: certify's for point contacts (the library's bound); for soft ones the
+        # reference's own worst corner (the library's soft box is in SI units, not simulated)
+        f08 = 0.8 * f
+        if model == "point":
+            cert = rg.certify(c, f08, W, stiffness_ratio=kappa)
+            assert not cert.robust
+            sig, w = np.asarray(cert.witness_sigma, float), np.asarray(cert.witness_w, float)
+        else:
+            V = np.asarray(W.vertices)
+            sl = T.ref_slack(c, f08 + np.einsum("ndr,jr->njd", maps, V)).min(-1)
+            n_, j = np.unravel_index(np.argmin(sl), sl.shape)
+            if math.isfinite(kappa):
+                import itertools
+
+                sig = np.array(list(itertools.product((1.0, kappa), repeat=12)))[n_] * scale
+            else:
+                sig = None
+            w = V[j]
+        wratio = float(sig.max() / sig.min()) if sig is not None else math.inf
+        if sig is not None and wratio <= 10.0 * ratio:
+            base = np.max(np.abs(f08)) / (1e-3 * 0.04)
+            repw = sim.verify((c, f08, shape), None, sigmas=[sig / sig.min() * base],
+                              wrenches=[w], stiffness_ratio=max(wratio, 1.0) * (1 + 1e-9),
+                              check_bound=False, settings=settings, **kw)
+            witness = repw.labels()[0, 0]
+        else:
+            witness = f"not replayed (ratio {wratio:.0e})"
+        worst_rows = rep08.sigma_kind == "worst"
+        fail08 = ~rep08.held
+        dis = 0
+        for r, f_ in ((rep11, 1.1 * f), (rep08, f08)):
+            a = r.agreement(margin=0.01 * float(np.max(f_[c.normal_index])))
+            dis += a["hold/failed"] + a["fail/held"]
+        rows.append(dict(
+            shape=name, kappa=kappa, model=model, k=c.k, f_min=val,
+            hold=f"{int(rep11.held.sum())}/{rep11.held.size}",
+            witness=witness,
+            worst08=f"{int(fail08[worst_rows].sum())}/{fail08[worst_rows].size}",
+            random08=f"{int(fail08[~worst_rows].sum())}/{fail08[~worst_rows].size}",
+            thm1=float(np.max(d / size)) if d.size else float("nan"),
+            model_disagree=f"{dis}/{rep11.held.size + rep08.held.size}",
+            seconds=time.perf_counter() - t0,
+        ))
+        print(_row(rows[-1]), flush=True)
+    return rows
 
 
 def _example1(mu=1.5):
@@ -37,7 +146,9 @@ def _three_finger():
     return rg.Contacts.planar(pts, nrm, mu=0.8)
 
 
-def main(draws: int = 32, backend: str = "mujoco", kappa: float = 10.0) -> list[dict]:
+def planar_rows(draws: int = 32, backend: str = "mujoco", kappa: float = 10.0) -> list[dict]:
+    """The planar table: Theorem 1 / Lemma 5.1 on a 3-finger ellipse grasp and Example 6, the
+    converse on both, Example 1."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -112,12 +223,41 @@ def main(draws: int = 32, backend: str = "mujoco", kappa: float = 10.0) -> list[
     return rows
 
 
-if __name__ == "__main__":
+
+
+_HEAD = ("| shape | kappa | model | k | f_min [N] | hold 1.1x | witness 0.8x | worst 0.8x failed "
+         "| random 0.8x failed | Thm 1 max dist / size | model vs physics disagree | s |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|")
+
+
+def _row(r):
+    kap = "inf" if math.isinf(r["kappa"]) else f"{r['kappa']:g}"
+    return (f"| {r['shape']} | {kap} | {r['model']} | {r['k']} | {r['f_min']:.4g} | {r['hold']} "
+            f"| {r['witness']} | {r['worst08']} | {r['random08']} | {r['thm1']:.2e} "
+            f"| {r['model_disagree']} | {r['seconds']:.0f} |")
+
+
+def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--draws", type=int, default=32)
-    p.add_argument("--backend", default="mujoco", choices=["mujoco", "mjx", "auto"])
-    p.add_argument("--kappa", type=float, default=10.0)
-    a = p.parse_args()
+    p.add_argument("--draws", type=int, default=4, help="random stiffness draws per row")
+    p.add_argument("--worst", type=int, default=4, help="worst-case corners per row")
+    p.add_argument("--shapes", nargs="+", default=None, help="subset of the spatial shapes")
+    p.add_argument("--no-soft", action="store_true")
+    p.add_argument("--planar", action="store_true", help="also the planar table (32 draws)")
+    a = p.parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
     t0 = time.perf_counter()
-    main(a.draws, a.backend, a.kappa)
-    print(f"\ntotal {time.perf_counter() - t0:.1f} s")
+    if a.planar:
+        planar_rows()
+        print()
+    print(f"{a.draws} random draws + {a.worst} worst corners per row, x 64 W vertices\n")
+    print(_HEAD)
+    rows = spatial_rows(a.draws, a.worst, a.shapes, soft=not a.no_soft)
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -289,8 +289,11 @@ def test_cli_verify_main(tmp_path, capsys):
     )
     text = capsys.readouterr().out
     assert code == 0, text
-    assert "| wrench |" in text and "2/2 cases held" in text
-    assert __import__("json").loads(out_json.read_text())["labels"] == [["held", "held"]]
+    # 1 random draw + 4 worst-case corners, x 2 wrenches
+    assert "| wrench |" in text and "10/10 cases held" in text
+    out = __import__("json").loads(out_json.read_text())
+    assert out["labels"] == [["held", "held"]] * 5
+    assert out["sigma_kind"] == ["random"] + ["worst"] * 4
 
 
 # ========================================================================= spatial grasps
@@ -521,9 +524,11 @@ def test_spatial_converse_witness_slips_or_breaks(name):
             (c, f08, shape), W, n_stiffness=2, n_worst=2, n_interior=0, stiffness_ratio=kappa,
             check_bound=False, seed=2,
         )
-        # the worst corners fail; physics and the quasi-rigid model agree case by case
+        # the worst corners fail; physics and the quasi-rigid model agree case by case, but
+        # for cases within 1 % of the preload of a cone (the model is first order)
         assert not rep.held[rep.sigma_kind == "worst"].all()
-        assert rep.agreement()["fail/held"] == 0 and rep.agreement()["hold/failed"] == 0
+        agree = rep.agreement(margin=0.01 * np.max(f08[c.normal_index]))
+        assert agree["fail/held"] == 0 and agree["hold/failed"] == 0, agree
 
 
 SOFT_GAMMA = 0.005  # soft-finger torsion coefficient [m]: |tau^n| <= gamma f^n

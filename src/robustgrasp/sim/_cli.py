@@ -4,10 +4,14 @@ The design file (JSON)::
 
     {
       "dim": 2,                          # 2 planar, 3 spatial
-      "model": "point",                  # contact model: "point" or "frictionless"
+      "model": "point",                  # contact model: "point", "soft" or "frictionless"
       "points": [[x, y], ...],           # (k, d) contact points, object frame [m]
       "normals": [[nx, ny], ...],        # (k, d) inward normals
       "mu": 0.8,                         # scalar or (k,)
+      "tangents": [[...], ...],          # optional (k, 3) t1 of each contact frame (spatial):
+                                         # the fingers' stiffness axes (default: the frame rule
+                                         # of rg.Contacts.spatial)
+      "torsion": 0.005,                  # optional soft-finger gamma [m] (model "soft")
       "preload": [f1t, f1n, ...],        # (D,) preload in contact coordinates [N]
       "shape": {"type": "Ellipse", "a": 0.05, "b": 0.025},   # a robustgrasp.shapes class
       "wrench_vertices": [[fx, fy, tau], ...],               # (m, r) vertices of W
@@ -38,6 +42,14 @@ def add_verify_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
         help="kappa of the draws (default: the file's, else 10)",
     )
     parser.add_argument("--n-interior", type=int, default=4, help="random interior wrenches")
+    parser.add_argument(
+        "--n-worst", type=int, default=4,
+        help="worst-case stiffness corners added to the draws (the cases that discriminate)",
+    )
+    parser.add_argument(
+        "--torsion-scale", type=float, default=1.0,
+        help="soft fingers: torsional stiffness box x this [m^2] (e.g. L^2 for a physical one)",
+    )
     parser.add_argument(
         "--backend", choices=["auto", "mujoco", "mjx"], default="auto",
         help="auto: C MuJoCo on CPU, MJX on GPU/TPU",
@@ -72,7 +84,9 @@ def load_design(path_or_dict):
     if dim == 2:
         contacts = rg.Contacts.planar(pts, d["normals"], mu=mu, model=model)
     elif dim == 3:
-        contacts = rg.Contacts.spatial(pts, d["normals"], mu=mu, model=model)
+        contacts = rg.Contacts.spatial(pts, d["normals"], mu=mu, model=model,
+                                       torsion=d.get("torsion", 0.0),
+                                       tangents=d.get("tangents"))
     else:
         raise ValueError(f"design: dim must be 2 or 3, got {dim}")
     scene = Scene(contacts, np.asarray(d["preload"], float), shape_from_dict(d["shape"]))
@@ -107,6 +121,8 @@ def verify_main(argv=None) -> int:
         seed=args.seed,
         preload_scale=args.preload_scale,
         n_interior=args.n_interior,
+        n_worst=args.n_worst,
+        torsion_scale=args.torsion_scale,
         stiffness=args.stiffness,
         progress=not args.no_progress,
     )
@@ -123,6 +139,8 @@ def verify_main(argv=None) -> int:
             wrenches=rep.wrenches.tolist(),
             sigmas=rep.sigmas.tolist(),
             labels=rep.labels().tolist(),
+            sigma_kind=rep.sigma_kind.tolist(),
+            predicted_slack=rep.predicted_slack.tolist(),
             slip=rep.slip.tolist(),
             forces=rep.forces.tolist(),
             force_change=rep.force_change.tolist(),

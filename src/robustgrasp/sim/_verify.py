@@ -174,16 +174,26 @@ class VerifyReport:
         """(S, M) the quasi-rigid model's verdict: f0 + predicted inside every cone."""
         return self.predicted_slack >= 0
 
-    def agreement(self) -> dict:
+    def agreement(self, margin: float = 0.0) -> dict:
         """Physics vs the quasi-rigid model, case by case: counts of (predicted, simulated)
-        pairs ``hold/held``, ``hold/failed``, ``fail/held``, ``fail/failed``."""
+        pairs ``hold/held``, ``hold/failed``, ``fail/held``, ``fail/failed``.
+
+        Args:
+            margin: [N] cases whose predicted slack is within +-margin of the cone are counted
+                as ``marginal`` instead: the model is first order (its forces are off by a few
+                1e-3 of the bound's size here), so it cannot call them.
+        """
         p, h = self.predicted_hold, self.held
-        return {
-            "hold/held": int(np.sum(p & h)),
-            "hold/failed": int(np.sum(p & ~h)),
-            "fail/held": int(np.sum(~p & h)),
-            "fail/failed": int(np.sum(~p & ~h)),
+        m = np.abs(self.predicted_slack) <= float(margin)
+        out = {
+            "hold/held": int(np.sum(p & h & ~m)),
+            "hold/failed": int(np.sum(p & ~h & ~m)),
+            "fail/held": int(np.sum(~p & h & ~m)),
+            "fail/failed": int(np.sum(~p & ~h & ~m)),
         }
+        if margin > 0:
+            out["marginal"] = int(np.sum(m))
+        return out
 
     def labels(self) -> np.ndarray:
         """(S, M) strings "held" / "slipped" / "broke"."""
