@@ -53,6 +53,8 @@ def spatial_rows(draws=4, worst=4, shapes_=None, kappas=(10.0, math.inf), soft=T
 
     T = _reference()
     cases = [(n, k, "point") for n in (shapes_ or list(T.SPATIAL_DESIGNS)) for k in kappas]
+    if shapes_ == []:
+        cases = []
     if soft:
         cases += [("sphere", k, "soft") for k in kappas]
     rows = []
@@ -96,15 +98,17 @@ def spatial_rows(draws=4, worst=4, shapes_=None, kappas=(10.0, math.inf), soft=T
             else:
                 sig = None
             w = V[j]
-        wratio = float(sig.max() / sig.min()) if sig is not None else math.inf
+        rel = None if sig is None else sig / (scale if scale is not None else 1.0)
+        wratio = float(rel.max() / rel.min()) if sig is not None else math.inf
         if sig is not None and wratio <= 10.0 * ratio:
             base = np.max(np.abs(f08)) / (1e-3 * 0.04)
-            repw = sim.verify((c, f08, shape), None, sigmas=[sig / sig.min() * base],
+            repw = sim.verify((c, f08, shape), None, sigmas=[sig / rel.min() * base],
                               wrenches=[w], stiffness_ratio=max(wratio, 1.0) * (1 + 1e-9),
                               check_bound=False, settings=settings, **kw)
             witness = repw.labels()[0, 0]
         else:
-            witness = f"not replayed (ratio {wratio:.0e})"
+            witness = (f"not replayed (ratio {wratio:.0e})" if math.isfinite(wratio)
+                       else "not replayed (witness needs sigma -> 0)")
         worst_rows = rep08.sigma_kind == "worst"
         fail08 = ~rep08.held
         dis = 0
@@ -241,7 +245,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--draws", type=int, default=4, help="random stiffness draws per row")
     p.add_argument("--worst", type=int, default=4, help="worst-case corners per row")
-    p.add_argument("--shapes", nargs="+", default=None, help="subset of the spatial shapes")
+    p.add_argument("--shapes", nargs="*", default=None,
+                   help="subset of the spatial shapes (none: soft rows only)")
     p.add_argument("--no-soft", action="store_true")
     p.add_argument("--planar", action="store_true", help="also the planar table (32 draws)")
     a = p.parse_args(argv)

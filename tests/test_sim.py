@@ -144,7 +144,7 @@ def test_theorem1_force_changes_lie_in_bound():
     """Theorem 1 in physics: steady force changes under random stiffnesses lie in the bound.
 
     Quasi-rigid regime (default stiffness: f0 / (sigma L) = 1e-3). The tolerance is the report's:
-    5 % of the bound's size + 1e-4 N (the bound is first order, DESIGN.md section 6).
+    5 % of the bound's size + 1e-4 N (the bound is first order in the displacements).
     """
     c = three_finger()
     W = rg.WrenchSet.box([-0.5, -0.5, -0.01], [0.5, 0.5, 0.01])

@@ -7,8 +7,12 @@ does not. MuJoCo is imported lazily inside the functions that need it.
   grasp as a MuJoCo model (object on planar / free joints, spring-loaded sphere fingers, stiff
   explicit contact pairs); the settings and their reasons are in :mod:`robustgrasp.sim._model`.
 * :func:`verify`: ramp every wrench of W (vertices and interior points) onto the grasp for random
-  stiffness draws, label each case held / slipped / broke and check the steady force change
-  against ``rg.polyhedral_bound`` (Theorem 1); returns a :class:`VerifyReport`.
+  stiffness draws and the stiffness box's worst corners (:func:`worst_stiffness`), label each
+  case held / slipped / broke, compare with the quasi-rigid model's verdict and check the steady
+  force change against ``rg.polyhedral_bound`` (Theorem 1); returns a :class:`VerifyReport`.
+* Stiffness frames: each finger's springs act along its contact frame ``contacts.frames``
+  (t1, t2, n), the frame the bound's per-coordinate stiffness is diagonal in; choosing other
+  ``tangents=`` in ``rg.Contacts.spatial`` is choosing another finger.
 """
 
 from ._model import Disc as Disc
@@ -21,9 +25,11 @@ from ._verify import BROKE as BROKE
 from ._verify import HELD as HELD
 from ._verify import SLIPPED as SLIPPED
 from ._verify import VerifyReport as VerifyReport
+from ._verify import cone_slack as cone_slack
 from ._verify import hull_distance as hull_distance
 from ._verify import sample_stiffness as sample_stiffness
 from ._verify import verify as verify
+from ._verify import worst_stiffness as worst_stiffness
 
 __all__ = [
     "BROKE",
@@ -35,8 +41,10 @@ __all__ = [
     "VerifyReport",
     "build_mjcf",
     "build_model",
+    "cone_slack",
     "hull_distance",
     "sample_stiffness",
     "shape_from_dict",
     "verify",
+    "worst_stiffness",
 ]

@@ -10,16 +10,22 @@ The model (MJCF built as a string, compiled with ``mujoco.MjModel.from_xml_strin
   slides come before the hinge, so they are world-aligned; the free joint's torque is in the body
   frame: both equal the object frame to first order (rotations here are ~1e-3 rad).
 * **Fingers.** Contact i is a sphere (radius ``finger_radius``, default 3 mm) on slide joints along
-  its contact frame (t, n planar; t1, t2, n spatial; n only for frictionless contacts), axes fixed
-  in the world = the object's initial frame. Joint j has stiffness sigma_j (the paper's sigma_i^t,
-  sigma_i^n) and spring reference f0_j / sigma_j, so at the initial pose the springs push the object
-  with exactly the preload f0 (Gbar f0 = 0). The finger springs *are* the quasi-rigid contact
-  compliance; the MuJoCo contact itself is made far stiffer (below).
+  its contact frame ``contacts.frames`` (t, n planar; t1, t2, n spatial; n only for frictionless
+  contacts), axes fixed in the world = the object's initial frame; a soft finger (spatial model
+  "soft") also turns on a hinge about n. Joint j has stiffness sigma_j (the paper's sigma_i^t,
+  sigma_i^n; N m/rad for a torsion hinge) and spring reference f0_j / sigma_j, so at the initial
+  pose the springs push the object with exactly the preload f0 (Gbar f0 = 0). The finger springs
+  *are* the quasi-rigid contact compliance; the MuJoCo contact itself is made far stiffer (below).
+* **Stiffness frames.** The bound's stiffness is diagonal in each contact's coordinates
+  (t1, t2, n[, tau]), so in space its answer depends on the tangent frame: the frame is a
+  physical property of a finger, the axes of its compliance. The fingers here are built along
+  ``contacts.frames`` exactly, so a grasp built with other ``tangents=`` is another finger
+  (different bound, different physics).
 * **Wrench.** One motor per object degree of freedom (gear = unit vector); ``ctrl`` is the wrench
   (f_x, f_y, tau) or (f, tau), ramped by the caller.
 
-MuJoCo settings and why (measured with mujoco 4.0.1 / mujoco-mjx 3.17, DESIGN.md section 6; the
-defaults lose 30-90 % of the preload and let the object creep away under half its capacity):
+MuJoCo settings and why (measured with mujoco 4.0.1 / mujoco-mjx 3.17; MuJoCo's defaults lose
+30-90 % of the preload and let the object creep away under half its capacity):
 
 =============================  =====================================================================
 ``cone="elliptic"``            Coulomb's cone itself, not a pyramid (the bound's cones are round).
@@ -29,6 +35,15 @@ defaults lose 30-90 % of the preload and let the object creep away under half it
                                MJX ignores it and shows ~2e-7 m/s creep, still far below the slip
                                criterion over a 1 s run).
 ``solver="Newton"``            exact-enough constraint forces; ``tolerance`` 1e-12, 100 iters.
+``ccd_tolerance="1e-10"``,     convex collision (sphere-ellipsoid, sphere-mesh) to ~1e-12 m: the
+``ccd_iterations="200"``       default 1e-6 m jitters contact points by ~1e-7 m, which against
+                               stiff springs (deflections ~1e-6 of the object) is a large force
+                               error (measured: a certified ellipsoid grasp slipped in 20 % of
+                               its cases at stiffness ratio 1000; none with 1e-10).
+``nativeccd`` off for meshes   MuJoCo's native convex collision still jitters sphere-mesh contacts
+                               by ~3e-7 m (a still grasp "slipped"); libccd is exact there, but
+                               misses the ~1e-7 m sphere-ellipsoid penetrations the native code
+                               resolves: native for primitives, libccd for meshes (``native_ccd``).
 ``timestep=1e-3``,             implicit joint springs / dampers: stiff finger springs are stable.
 ``integrator="implicitfast"``
 ``<pair solref="0.002 1">``    contact time constant 2 ms = 2 dt (MuJoCo clamps values below 2 dt);
@@ -36,7 +51,14 @@ defaults lose 30-90 % of the preload and let the object creep away under half it
 0.001 0.5 2"``                 a contact stiffness ~1e8 x m_eff N/m, >= 100x the finger springs, so
                                the contact is rigid next to the quasi-rigid springs (0.9999 as the
                                first value was fragile).
-finger mass >= 2 sigma dt^2    keeps every finger mode resolved by the time step (omega dt <= 0.7).
+soft fingers: ``condim="4"``   friction (mu, mu, gamma): Coulomb plus torsional friction. MuJoCo's
+                               elliptic condim-4 cone is (|f_t| / mu)^2 + (tau / gamma)^2 <= f_n^2,
+                               inside the bound's soft cone {|f_t| <= mu f_n, |tau| <= gamma f_n}
+                               and containing it once mu, gamma are scaled by sqrt 2
+                               (``soft_friction_scale``): use 1 to show a failure, sqrt 2 to show
+                               a hold.
+finger mass >= 2 sigma dt^2    keeps every finger mode resolved by the time step (omega dt <= 0.7);
+                               a soft finger's inertia likewise for its torsion hinge.
 finger damping 2 sqrt(sigma m) critical damping per finger joint: quasi-static response, no ringing;
                                the object joints get critical damping against the finger springs
                                too. Damping changes no steady state (velocities are zero there).
@@ -81,14 +103,27 @@ class SimSettings:
         solimp: contact impedance (d0, dwidth, width [m], midpoint, power).
         impratio, noslip_iterations, iterations, tolerance: MuJoCo <option> values.
         integrator: "implicitfast" (or "implicit").
-        slip_tol: [m] tangential slip of material points that counts as slipping (DESIGN: held
-            cases stay <= 1.2e-7 m, slipping ones >= 2e-4 m).
+        slip_tol: [m] tangential slip of material points that counts as slipping (in the
+            plane held cases stayed <= 1.2e-7 m, slipping ones >= 2e-4 m).
+        slip_force_rtol: a contact also slipped if its slip times its stiffest tangential
+            spring (the spring force the slip released) exceeds this x the largest normal
+            preload. A real slip is tiny in metres with stiff springs (excess force / sigma,
+            ~1e-7 m in 3-D, where the other fingers take the load); measured: held cases
+            release <= 1e-3 of the preload, slipped ones >= 1.
         break_tol: [N] a normal spring force below this (over the hold phase) counts as broken.
         mesh_points: boundary samples for a convex mesh.
         contact_facet: [m] half-width of the flat facet put at each contact of a mesh (0: none).
         object_geom: "primitive" (MuJoCo primitives where they exist, else mesh), "mesh" (always
             a convex mesh with contact facets) or "auto": primitives on C MuJoCo, mesh on MJX,
             whose ellipsoid collision is not accurate enough (``_mesh_xml``).
+        spin_rtol: a soft finger slipped (spun) if its spin times its torsional stiffness
+            exceeds this x gamma x the largest normal preload (MuJoCo's spin friction creeps by
+            up to ~6 % of that on held cases; a torsional witness released ~50 %).
+        soft_friction_scale: MuJoCo's (mu, gamma) of a soft contact = this x the design's
+            (module docstring: 1 shows failures, sqrt 2 holds).
+        ccd_tolerance, ccd_iterations: MuJoCo's convex collision accuracy (module docstring).
+        native_ccd: MuJoCo's native convex collision (True), libccd (False) or None: native
+            for primitive objects, libccd for meshes (module docstring).
     """
 
     timestep: float = 1e-3

@@ -1,19 +1,29 @@
-"""``verify``: ramp every wrench of W onto the grasp under random stiffnesses and watch it hold.
+"""``verify``: ramp every wrench of W onto the grasp under many stiffnesses and watch it hold.
 
-Each *case* is one stiffness draw sigma (D,) and one wrench w (r,). The simulation (both backends
-run the same model, :mod:`robustgrasp.sim._model`):
+Each *case* is one stiffness draw sigma (D,) and one wrench w (r,). The draws are random
+(log-uniform in the box [s, kappa s]^D) plus the box's **worst corners** (:func:`worst_stiffness`):
+the quasi-rigid model's force change is linear-fractional along each sigma_j, so the worst cone
+slack over the box is at a corner, and random draws almost never come near one (measured on a
+3-D sphere grasp at 0.8x its minimal preload: the model itself predicts every random draw holds,
+while its worst corners slip). Without them a check cannot tell a robust preload from one 20 %
+too small. The simulation (both backends run the same model, :mod:`robustgrasp.sim._model`):
 
 1. settle ``settle_time`` with no load (the steady state of the preload; forces and poses are
    measured from here, so the residual preload error of the initial placement cancels);
 2. ramp the wrench linearly from 0 to w over ``ramp_time`` (quasi-static: much slower than the
-   10-30 ms modes of the fingers and object);
+   modes of the fingers and object; the slowest grows as sqrt(kappa): ~30 ms at kappa = 10,
+   ~90 ms at 100; the defaults were enough up to kappa = 1000 in the tests here);
 3. hold it for ``hold_time`` and read the steady state.
 
-Labels (DESIGN.md section 6): **broke** if some contact's normal spring force fell below
-``break_tol`` (1e-3 N) at any time after settling (a lost contact relaxes its spring to zero, so
-this also catches separation); else **slipped** if the tangential slip of material points (finger
-point vs. the object's material point at the contact) exceeds ``slip_tol`` (1e-5 m) at some contact;
-else **held**.
+Labels: **broke** if some contact's normal spring force fell below ``break_tol`` (1e-3 N) at any
+time after settling (a lost contact relaxes its spring to zero, so this also catches
+separation); else **slipped** if at some contact the tangential slip of material points (finger
+point vs. the object's material point at the contact) exceeds ``slip_tol`` (1e-5 m), or the
+spring force that slip released (slip x the contact's stiffest tangential spring) exceeds
+``slip_force_rtol`` (1 %) of the largest normal preload -- with stiff springs a real slip is
+tiny in metres -- or (soft fingers) its spin released more than ``spin_rtol`` of the torsional
+capacity; else **held**. ``predicted_slack`` is the quasi-rigid model's verdict on the same case,
+and :meth:`VerifyReport.agreement` counts where physics and model agree.
 
 The force check (Theorem 1): the steady force change Delta f = f(end) - f(settled), in the current
 contact frames (rotated with the object), must lie in the library's bound: the convex hull of
@@ -21,11 +31,11 @@ contact frames (rotated with the object), must lie in the library's bound: the c
 for the draws' ratio kappa, or the C(D, r) basic solutions if D > 12). Membership is an LP (scipy
 HiGHS) that returns the infinity-norm distance from Delta f to the hull. Tolerance:
 ``bound_rtol * max_n ||b_n||_inf + bound_atol`` with defaults 5 % and 1e-4 N. Why: the bound is
-*first order* (DESIGN.md section 6). The real steady state differs from
--Sigma G^T (G Sigma G^T)^{-1} w by the preload's geometric stiffness (relative size
-f0 / (sigma |p|), reported as ``quasi_rigid_ratio``), by finite rotation (|theta| ~ 1e-3) and by the
-contact's own compliance (~1/250 of the springs'), each well under 1 % in the quasi-rigid regime;
-5 % leaves room for near-capacity cases, 1e-4 N is ~100x the spring-force resolution (creep).
+*first order*. The real steady state differs from -Sigma G^T (G Sigma G^T)^{-1} w by the
+preload's geometric stiffness (relative size f0 / (sigma |p|), reported as
+``quasi_rigid_ratio``), by finite rotation (|theta| ~ 1e-3) and by the contact's own compliance
+(~1/250 of the springs'); measured: <= 0.3 % of the bound's size at kappa = 10, ~1.5 % at ratio
+1000; 5 % leaves room for near-capacity cases, 1e-4 N is ~100x the spring-force resolution.
 """
 
 from __future__ import annotations
@@ -497,7 +507,7 @@ def _run_mjx(base_model, stiff, spring, damp, wrenches_case, settings, layout, c
     import jax.numpy as jnp
     from mujoco import mjx
 
-    # MJX needs float64 (float32 exploded, DESIGN.md section 6) and broadcasts implicitly
+    # MJX needs float64 (float32 exploded: measured) and broadcasts implicitly
     with jax.enable_x64(True), jax.numpy_rank_promotion("allow"):
         mx = mjx.put_model(base_model)
         prof = jnp.asarray(settings.load_profile())
