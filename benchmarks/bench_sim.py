@@ -51,7 +51,7 @@ def main(n_cases: int = 64, chunk_size: int = 32, print_table: bool = True,
     rows = []
     for backend in ("mujoco", "mjx"):
         rep = sim.verify(
-            (c, f0, shape), None, wrenches=ws, n_stiffness=n_s, stiffness_ratio=10.0,
+            (c, f0, shape), None, wrenches=ws, n_stiffness=n_s, n_worst=0, stiffness_ratio=10.0,
             backend=backend, settings=settings, check_bound=False, chunk_size=chunk_size,
         )
         t = rep.timings
@@ -66,7 +66,8 @@ def main(n_cases: int = 64, chunk_size: int = 32, print_table: bool = True,
                 held=int(rep.held.sum()),
             )
         )
-    spatial = _spatial_rows(n_cases) if spatial_rows else []
+    # the spatial rows compile the bound (tens of s): not in the quick smoke run (n_cases < 64)
+    spatial = _spatial_rows(n_cases) if spatial_rows and n_cases >= 64 else []
     if print_table:
         print(f"{settings.n_steps} steps per case (dt {settings.timestep:g} s), mesh object\n")
         print("| backend | cases | compile [s] | run [s] | cases/s | steps/s | held |")
@@ -114,10 +115,13 @@ def _spatial_rows(n_cases):
         worst_s = time.perf_counter() - t0
         rep = sim.verify((c, f0, shape), W, n_stiffness=n_draws, n_worst=0, n_interior=0,
                          stiffness_ratio=10.0, check_bound=False, **kw)
+        chk = dict(wrenches=rep.wrenches[:8], sigmas=rep.sigmas[:1], stiffness_ratio=10.0, **kw)
+        sim.verify((c, f0, shape), None, check_bound=True, **chk)  # compiles the bound
         t0 = time.perf_counter()
-        sim.verify((c, f0, shape), None, wrenches=rep.wrenches[:8], sigmas=rep.sigmas[:1],
-                   stiffness_ratio=10.0, check_bound=True, **kw)
-        bound_s = (time.perf_counter() - t0) * 64 / 8  # per 64 cases, simulation included
+        sim.verify((c, f0, shape), None, check_bound=True, **chk)
+        t1 = time.perf_counter()
+        sim.verify((c, f0, shape), None, check_bound=False, **chk)
+        bound_s = (2 * t1 - t0 - time.perf_counter()) * 64 / 8  # per 64 cases, warm
         rows.append(dict(grasp=name, cases=rep.timings["n_cases"],
                          cases_per_s=rep.timings["cases_per_s"], worst_s=worst_s,
                          bound_s=bound_s, held=int(rep.held.sum())))
