@@ -138,6 +138,55 @@ def test_spatial_sphere_model_compiles_and_settles():
     np.testing.assert_allclose(rep.preload_forces[0, 0], f0, atol=2e-3)
 
 
+def test_worst_stiffness_is_the_brute_force_worst_corner():
+    """sim.worst_stiffness against a brute-force scan of every corner of [1, kappa]^D: the first
+    corner returned has the smallest cone slack over all corners and wrenches, and each contact's
+    own worst corner is among those returned (planar: D = 6, 63 corners)."""
+    c = three_finger()
+    W = rg.WrenchSet.box([-0.5, -0.5, -0.01], [0.5, 0.5, 0.01])
+    V = np.asarray(W.vertices)
+    G = np.asarray(rg.grasp_matrix(c))
+    f0 = 0.9 * np.asarray(rg.min_preload(c, W, stiffness_ratio=KAPPA).forces)
+    corners = np.array(list(itertools.product((1.0, KAPPA), repeat=6)))[:-1]
+    slack = np.empty((len(corners), c.k))
+    for n_, sig in enumerate(corners):
+        S = sig[:, None] * G.T
+        F = f0 - (S @ np.linalg.solve(G @ S, V.T)).T  # (m, D)
+        F = F.reshape(-1, 3, 2)
+        slack[n_] = np.minimum(0.8 * F[..., 1] - np.abs(F[..., 0]), F[..., 1]).min(axis=0)
+    got = sim.worst_stiffness(c, f0, V, KAPPA, n=4)
+    assert got.shape[1] == 6 and 1 <= len(got) <= 4
+    assert set(np.unique(got)) <= {1.0, KAPPA}
+    idx = [int(np.flatnonzero(np.all(corners == g, axis=1))[0]) for g in got]
+    assert slack[idx[0]].min() == pytest.approx(slack.min(), abs=1e-12)
+    for i in range(c.k):  # each contact's worst corner (up to ties) is returned
+        assert slack[idx, i].min() == pytest.approx(slack[:, i].min(), abs=1e-12)
+
+
+def test_worst_stiffness_local_search_beyond_16_coordinates():
+    """D = 18 (six spatial point contacts): coordinate descent over corners; its best corner is
+    a local minimum (no single flip lowers the worst slack), checked with the stiffness form."""
+    sph = shapes.Sphere(0.04)
+    u = np.array([[0.0, 0.3], [0.2, 0.5], [0.4, 0.7], [0.6, 0.4], [0.8, 0.6], [0.9, 0.2]])
+    c = sph.contacts(u, 0.8)
+    G = np.asarray(rg.grasp_matrix(c))
+    E = np.asarray(rg.null_space(G))
+    f0 = E @ np.linalg.lstsq(E[c.normal_index], np.ones(6), rcond=None)[0]
+    V = np.array([[1.0, 0, 0, 0, 0, 0.01], [0, -1.0, 0.5, 0.01, 0, 0]])
+    got = sim.worst_stiffness(c, f0, V, KAPPA, n=2, seed=0)
+
+    def worst(sig):
+        S = sig[:, None] * G.T
+        F = (f0 - (S @ np.linalg.solve(G @ S, V.T)).T).reshape(-1, 6, 3)
+        return np.minimum(0.8 * F[..., 2] - np.hypot(F[..., 0], F[..., 1]), F[..., 2]).min()
+
+    best = worst(got[0])
+    for j in range(18):
+        s2 = got[0].copy()
+        s2[j] = KAPPA + 1.0 - s2[j]
+        assert worst(s2) >= best - 1e-12
+
+
 # ------------------------------------------------------------------------- physics
 @pytest.mark.slow
 def test_theorem1_force_changes_lie_in_bound():
