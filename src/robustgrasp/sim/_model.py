@@ -10,16 +10,22 @@ The model (MJCF built as a string, compiled with ``mujoco.MjModel.from_xml_strin
   slides come before the hinge, so they are world-aligned; the free joint's torque is in the body
   frame: both equal the object frame to first order (rotations here are ~1e-3 rad).
 * **Fingers.** Contact i is a sphere (radius ``finger_radius``, default 3 mm) on slide joints along
-  its contact frame (t, n planar; t1, t2, n spatial; n only for frictionless contacts), axes fixed
-  in the world = the object's initial frame. Joint j has stiffness sigma_j (the paper's sigma_i^t,
-  sigma_i^n) and spring reference f0_j / sigma_j, so at the initial pose the springs push the object
-  with exactly the preload f0 (Gbar f0 = 0). The finger springs *are* the quasi-rigid contact
-  compliance; the MuJoCo contact itself is made far stiffer (below).
+  its contact frame ``contacts.frames`` (t, n planar; t1, t2, n spatial; n only for frictionless
+  contacts), axes fixed in the world = the object's initial frame; a soft finger (spatial model
+  "soft") also turns on a hinge about n. Joint j has stiffness sigma_j (the paper's sigma_i^t,
+  sigma_i^n; N m/rad for a torsion hinge) and spring reference f0_j / sigma_j, so at the initial
+  pose the springs push the object with exactly the preload f0 (Gbar f0 = 0). The finger springs
+  *are* the quasi-rigid contact compliance; the MuJoCo contact itself is made far stiffer (below).
+* **Stiffness frames.** The bound's stiffness is diagonal in each contact's coordinates
+  (t1, t2, n[, tau]), so in space its answer depends on the tangent frame: the frame is a
+  physical property of a finger, the axes of its compliance. The fingers here are built along
+  ``contacts.frames`` exactly, so a grasp built with other ``tangents=`` is another finger
+  (different bound, different physics).
 * **Wrench.** One motor per object degree of freedom (gear = unit vector); ``ctrl`` is the wrench
   (f_x, f_y, tau) or (f, tau), ramped by the caller.
 
-MuJoCo settings and why (measured with mujoco 4.0.1 / mujoco-mjx 3.17, DESIGN.md section 6; the
-defaults lose 30-90 % of the preload and let the object creep away under half its capacity):
+MuJoCo settings and why (measured with mujoco 4.0.1 / mujoco-mjx 3.17; MuJoCo's defaults lose
+30-90 % of the preload and let the object creep away under half its capacity):
 
 =============================  =====================================================================
 ``cone="elliptic"``            Coulomb's cone itself, not a pyramid (the bound's cones are round).
@@ -29,6 +35,15 @@ defaults lose 30-90 % of the preload and let the object creep away under half it
                                MJX ignores it and shows ~2e-7 m/s creep, still far below the slip
                                criterion over a 1 s run).
 ``solver="Newton"``            exact-enough constraint forces; ``tolerance`` 1e-12, 100 iters.
+``ccd_tolerance="1e-10"``,     convex collision (sphere-ellipsoid, sphere-mesh) to ~1e-12 m: the
+``ccd_iterations="200"``       default 1e-6 m jitters contact points by ~1e-7 m, which against
+                               stiff springs (deflections ~1e-6 of the object) is a large force
+                               error (measured: a certified ellipsoid grasp slipped in 20 % of
+                               its cases at stiffness ratio 1000; none with 1e-10).
+``nativeccd`` off for meshes   MuJoCo's native convex collision still jitters sphere-mesh contacts
+                               by ~3e-7 m (a still grasp "slipped"); libccd is exact there, but
+                               misses the ~1e-7 m sphere-ellipsoid penetrations the native code
+                               resolves: native for primitives, libccd for meshes (``native_ccd``).
 ``timestep=1e-3``,             implicit joint springs / dampers: stiff finger springs are stable.
 ``integrator="implicitfast"``
 ``<pair solref="0.002 1">``    contact time constant 2 ms = 2 dt (MuJoCo clamps values below 2 dt);
@@ -36,7 +51,14 @@ defaults lose 30-90 % of the preload and let the object creep away under half it
 0.001 0.5 2"``                 a contact stiffness ~1e8 x m_eff N/m, >= 100x the finger springs, so
                                the contact is rigid next to the quasi-rigid springs (0.9999 as the
                                first value was fragile).
-finger mass >= 2 sigma dt^2    keeps every finger mode resolved by the time step (omega dt <= 0.7).
+soft fingers: ``condim="4"``   friction (mu, mu, gamma): Coulomb plus torsional friction. MuJoCo's
+                               elliptic condim-4 cone is (|f_t| / mu)^2 + (tau / gamma)^2 <= f_n^2,
+                               inside the bound's soft cone {|f_t| <= mu f_n, |tau| <= gamma f_n}
+                               and containing it once mu, gamma are scaled by sqrt 2
+                               (``soft_friction_scale``): use 1 to show a failure, sqrt 2 to show
+                               a hold.
+finger mass >= 2 sigma dt^2    keeps every finger mode resolved by the time step (omega dt <= 0.7);
+                               a soft finger's inertia likewise for its torsion hinge.
 finger damping 2 sqrt(sigma m) critical damping per finger joint: quasi-static response, no ringing;
                                the object joints get critical damping against the finger springs
                                too. Damping changes no steady state (velocities are zero there).
@@ -81,14 +103,27 @@ class SimSettings:
         solimp: contact impedance (d0, dwidth, width [m], midpoint, power).
         impratio, noslip_iterations, iterations, tolerance: MuJoCo <option> values.
         integrator: "implicitfast" (or "implicit").
-        slip_tol: [m] tangential slip of material points that counts as slipping (DESIGN: held
-            cases stay <= 1.2e-7 m, slipping ones >= 2e-4 m).
+        slip_tol: [m] tangential slip of material points that counts as slipping (in the
+            plane held cases stayed <= 1.2e-7 m, slipping ones >= 2e-4 m).
+        slip_force_rtol: a contact also slipped if its slip times its stiffest tangential
+            spring (the spring force the slip released) exceeds this x the largest normal
+            preload. A real slip is tiny in metres with stiff springs (excess force / sigma,
+            ~1e-7 m in 3-D, where the other fingers take the load); measured: held cases
+            release <= 1e-3 of the preload, slipped ones >= 1.
         break_tol: [N] a normal spring force below this (over the hold phase) counts as broken.
         mesh_points: boundary samples for a convex mesh.
         contact_facet: [m] half-width of the flat facet put at each contact of a mesh (0: none).
         object_geom: "primitive" (MuJoCo primitives where they exist, else mesh), "mesh" (always
             a convex mesh with contact facets) or "auto": primitives on C MuJoCo, mesh on MJX,
             whose ellipsoid collision is not accurate enough (``_mesh_xml``).
+        spin_rtol: a soft finger slipped (spun) if its spin times its torsional stiffness
+            exceeds this x gamma x the largest normal preload (MuJoCo's spin friction creeps by
+            up to ~6 % of that on held cases; a torsional witness released ~50 %).
+        soft_friction_scale: MuJoCo's (mu, gamma) of a soft contact = this x the design's
+            (module docstring: 1 shows failures, sqrt 2 holds).
+        ccd_tolerance, ccd_iterations: MuJoCo's convex collision accuracy (module docstring).
+        native_ccd: MuJoCo's native convex collision (True), libccd (False) or None: native
+            for primitive objects, libccd for meshes (module docstring).
     """
 
     timestep: float = 1e-3
@@ -111,6 +146,12 @@ class SimSettings:
     mesh_points: int = 96
     contact_facet: float = 1.5e-3
     object_geom: str = "auto"
+    slip_force_rtol: float = 1e-2
+    spin_rtol: float = 0.2
+    ccd_tolerance: float = 1e-10
+    ccd_iterations: int = 200
+    native_ccd: bool | None = None
+    soft_friction_scale: float = 1.0
 
     @property
     def n_settle(self) -> int:
@@ -361,6 +402,8 @@ class _Layout:
     normal_coord: np.ndarray  # (k,) coordinate index of each contact's normal
     tangent_coord: np.ndarray  # (k, n_t)
     finger_mass: float
+    finger_inertia: float  # rotational inertia of a finger (its torsion hinge, soft contacts)
+    torsion_coord: np.ndarray  # (k, 0 or 1) coordinate index of each soft contact's torsion
     object_mass: float
     object_inertia: float
     scale: float  # characteristic radius [m]
@@ -402,9 +445,9 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     """
     c = scene.contacts
     dim, k = c.dim, c.k
-    if c.model not in ("point", "frictionless"):
+    if c.model not in ("point", "frictionless", "soft"):
         raise ValueError(
-            f"contacts: model {c.model!r} is not simulated (point and frictionless contacts only)"
+            f"contacts: model {c.model!r} is not simulated (point, soft and frictionless only)"
         )
     D = c.n_coords
     f0 = np.asarray(scene.preload, float)
@@ -427,13 +470,15 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
 
     asset, geom, scale = _object_geom_xml(scene.shape, dim, s, c)
     m_f, m_o = _model_constants(scene, sigma_max, s)
+    soft = c.model == "soft"
     inertia = m_o * scale**2 / 2.0
-    # axes of each coordinate in world (= object initial) frame, padded to 3-D
+    # axes of each coordinate in world (= object initial) frame, padded to 3-D; a torsion
+    # coordinate's axis is the normal (its joint is a hinge about n)
     axes = np.zeros((D, 3))
     coord_contact = np.repeat(np.arange(k), ncpc)
     for i in range(k):
         for j, name in enumerate(c.coords):
-            col = {"t": 0, "t1": 0, "t2": 1, "n": dim - 1}[name]
+            col = {"t": 0, "t1": 0, "t2": 1, "n": dim - 1, "tau": dim - 1}[name]
             axes[i * ncpc + j, :dim] = frames[i][:, col]
     d_ratio = (1 - s.solimp[0]) / s.solimp[0]
     k_imp = 1.0 / (s.solimp[0] ** 2 * s.solref[0] ** 2 * s.solref[1] ** 2)
@@ -442,13 +487,20 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     centers = points - (s.finger_radius - pen)[:, None] * normals
 
     c_lin, c_rot = _object_damping(sigma, m_o, inertia, scale, s)
+    # MuJoCo's native convex collision jitters sphere-mesh contacts by ~1e-7 m (a 1 % force
+    # error at these stiffnesses: measured slips of 3e-7 m on a still grasp); libccd at
+    # ccd_tolerance is exact to ~1e-12 m there, but misses the ~1e-7 m penetrations of
+    # sphere-ellipsoid pairs, which the native code resolves at the same tolerance.
+    native = (not asset) if s.native_ccd is None else bool(s.native_ccd)
     lines = [
         '<mujoco model="robustgrasp">',
         '  <compiler angle="radian" autolimits="true"/>',
         f'  <option timestep="{s.timestep:.17g}" gravity="0 0 0" cone="elliptic" '
         f'impratio="{s.impratio:.17g}" noslip_iterations="{s.noslip_iterations}" solver="Newton" '
         f'iterations="{s.iterations}" tolerance="{s.tolerance:.17g}" '
-        f'integrator="{s.integrator}"/>',
+        f'integrator="{s.integrator}" ccd_tolerance="{s.ccd_tolerance:.17g}" '
+        f'ccd_iterations="{s.ccd_iterations}">'
+        f'<flag nativeccd="{"enable" if native else "disable"}"/></option>',
         "  <asset>" + asset + "</asset>" if asset else "",
         "  <worldbody>",
         '    <body name="object" pos="0 0 0">',
@@ -468,17 +520,22 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     lines += ["      " + geom, "    </body>"]
     pos3 = np.zeros((k, 3))
     pos3[:, :dim] = centers
+    # a soft finger also spins about n (a hinge): its rotational inertia [kg m^2] resolves the
+    # torsional spring's mode as the mass resolves the slides' (sigma_max dt^2, in SI numbers)
+    i_f = m_f if soft else m_f * 1e-4
     for i in range(k):
         lines.append(f'    <body name="finger{i}" pos="{_fmt(pos3[i])}">')
         lines.append(
             f'      <inertial pos="0 0 0" mass="{m_f:.17g}" '
-            f'diaginertia="{_fmt([m_f * 1e-4] * 3)}"/>'
+            f'diaginertia="{_fmt([i_f] * 3)}"/>'
         )
         for j in range(ncpc):
             q = i * ncpc + j
-            damp = 2.0 * math.sqrt(sigma[q] * m_f)
+            torsion = c.coords[j] == "tau"
+            damp = 2.0 * math.sqrt(sigma[q] * (i_f if torsion else m_f))
+            kind = "hinge" if torsion else "slide"
             lines.append(
-                f'      <joint name="f{i}_{c.coords[j]}" type="slide" axis="{_fmt(axes[q])}" '
+                f'      <joint name="f{i}_{c.coords[j]}" type="{kind}" axis="{_fmt(axes[q])}" '
                 f'stiffness="{sigma[q]:.17g}" springref="{f0[q] / sigma[q]:.17g}" '
                 f'damping="{damp:.17g}"/>'
             )
@@ -489,11 +546,14 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         lines.append("    </body>")
     lines.append("  </worldbody>")
     lines.append("  <contact>")
+    gamma = np.asarray(c.torsion, float)
     for i in range(k):
-        condim = 1 if c.model == "frictionless" else 3
+        condim = {"frictionless": 1, "point": 3, "soft": 4}[c.model]
+        fr = s.soft_friction_scale if soft else 1.0
+        friction = [fr * mu[i], fr * mu[i], fr * gamma[i] if soft else 0.0, 0.0, 0.0]
         lines.append(
             f'    <pair geom1="finger{i}" geom2="object" condim="{condim}" '
-            f'friction="{_fmt([mu[i], mu[i], 0.0, 0.0, 0.0])}" solref="{_fmt(s.solref)}" '
+            f'friction="{_fmt(friction)}" solref="{_fmt(s.solref)}" '
             f'solimp="{_fmt(s.solimp)}" margin="0"/>'
         )
     lines.append("  </contact>")
@@ -521,6 +581,7 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         tangent_coord=tangent_idx,
         finger_center=centers,
         finger_mass=m_f,
+        finger_inertia=i_f,
         object_mass=m_o,
         object_inertia=inertia,
         scale=scale,
@@ -598,7 +659,9 @@ def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = Sim
         finger_center=centers,
         normal_coord=np.asarray(lay["normal_coord"]),
         tangent_coord=np.asarray(lay["tangent_coord"]),
+        torsion_coord=np.asarray(c.torsion_index).reshape(k, -1),
         finger_mass=lay["finger_mass"],
+        finger_inertia=lay["finger_inertia"],
         object_mass=lay["object_mass"],
         object_inertia=lay["object_inertia"],
         scale=lay["scale"],
@@ -612,7 +675,9 @@ def set_stiffness(model, layout: _Layout, preload, sigma, settings: SimSettings 
     f0 = np.asarray(preload, float)
     model.jnt_stiffness[layout.finger_joint] = sigma
     model.qpos_spring[layout.finger_qpos] = f0 / sigma
-    model.dof_damping[layout.finger_dof] = 2.0 * np.sqrt(sigma * layout.finger_mass)
+    inert = np.full(len(sigma), layout.finger_mass)
+    inert[np.ravel(layout.torsion_coord)] = layout.finger_inertia
+    model.dof_damping[layout.finger_dof] = 2.0 * np.sqrt(sigma * inert)
     c_lin, c_rot = _object_damping(
         sigma, layout.object_mass, layout.object_inertia, layout.scale, settings
     )
