@@ -12,7 +12,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,sim,sweep,notebooks,mesh,meshdata]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,sim,sim-mesh,sweep,notebooks,mesh,meshdata]"
 	touch $(STAMP)
 
 demo: $(STAMP)

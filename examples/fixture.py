@@ -1,6 +1,6 @@
 """Fixture design, end to end: a machined L-bracket held by locators and a clamp during milling.
 
-    python examples/fixture.py [--out out/fixture] [--quick]
+    python examples/fixture.py [--out out/fixture] [--quick] [--no-physics]
 
 1. The part: an aluminium L-bracket (base 100 x 40 x 10 mm, upright 10 x 40 x 60 mm), generated
    here and written as an STL in millimetres, then read back as ``shapes.Mesh`` with the torque
@@ -14,12 +14,23 @@
 3. The fixture: k = 4 elements with regions where each may touch -- two locators under the base,
    one locator against the back of the upright, one clamp pressing on the top of the base.
 4. ``rg.synthesize`` chooses where each element touches (inside its region) and the preloads,
-   and certifies in float64 that the preload holds the part for every wrench of W (the
-   Rimon-Burdick-Omata bound at kappa = inf: arbitrary contact stiffnesses).
-5. A picture (``<out>.png``), the loads (``<out>_loads.json``) and the design (``<out>.json``).
+   and certifies in float64 that the preload holds the part for every wrench of W and every
+   contact stiffness whose ratio (stiffest / softest coordinate) is at most kappa = 10.
+   Why a finite kappa: fixture elements are real springs with a known spread of stiffness, and
+   kappa = inf (arbitrary stiffnesses, the paper's bound) is the limit of ever more extreme
+   ones -- its worst case needs stiffness ratios of 1e5 and more, which no physical check (nor
+   MuJoCo) can replay, and it costs ~20x the preload here (kappa = inf: ~12 kN on the clamp).
+5. The physics check (``robustgrasp.sim``, MuJoCo): the part floats on a free joint; each
+   element is a 2 mm ball on three spring-loaded slides along its contact frame; the part is a
+   convex decomposition (CoACD) with an exact pad at each contact. Every vertex of W is ramped
+   onto it for random stiffnesses in the kappa box and the box's worst corners: at the
+   certified preload every case must hold; at 0.8x the worst corners slip or break, where the
+   quasi-rigid model says they do (the certified preload is tight, not merely sufficient).
+6. Pictures (``<out>.png``: the layout; ``<out>_physics.png``: the model's cone slack vs the
+   simulated one per case), the loads (``<out>_loads.json``), the design (``<out>.json``, which
+   ``robustgrasp verify`` reads) and the physics results (``<out>_physics.json``).
 
-The same problem without regions is one CLI call (printed at the end). The MuJoCo check of the
-fixture (``robustgrasp.sim``) is not part of this script yet.
+The same problem without regions is one CLI call (printed at the end).
 """
 
 from __future__ import annotations
@@ -120,10 +131,86 @@ def draw(design, part, regions, out_png, tool_path):
     plt.close(fig)
 
 
+KAPPA = 10.0  # the fixture elements' stiffness ratio (see the module docstring, step 4)
+FINGER_RADIUS = 0.002  # [m] ball-ended elements, inside the 3 mm edge margin
+
+
+def physics_check(design, W, quick, seed=0):
+    """Simulate the certified layout at 1x and 0.8x its preload (module docstring, step 5).
+
+    Returns:
+        (report at 1x, report at 0.8x) of ``sim.verify``.
+    """
+    from robustgrasp import sim
+
+    settings = sim.SimSettings(finger_radius=FINGER_RADIUS)
+    kw = dict(n_stiffness=1 if quick else 4, n_worst=2 if quick else 4,
+              n_interior=0 if quick else 4, stiffness_ratio=KAPPA, settings=settings, seed=seed)
+    rep = sim.verify(design, W, **kw)
+    rep08 = sim.verify(design, W, preload_scale=0.8, **kw)
+    return rep, rep08
+
+
+def physics_table(rows):
+    """Markdown table of (preload label, report) rows."""
+    lines = ["| preload | stiffness draws (random + worst) | cases | held | slipped | broke | "
+             "worst corners failed | model agrees | Thm 1: held in bound | max slip held [m] |",
+             "|" + "---|" * 10]
+    for label, rep in rows:
+        worst = rep.sigma_kind == "worst"
+        failed = ~rep.held
+        f_ref = float(np.max(rep.preload_forces[..., 2::3]))
+        agree = rep.agreement(margin=0.01 * f_ref)
+        ok = agree["hold/held"] + agree["fail/failed"]
+        n = ok + agree["hold/failed"] + agree["fail/held"]
+        slip = float(rep.slip[rep.held].max()) if rep.held.any() else float("nan")
+        lines.append(
+            f"| {label} | {int((~worst).sum())} + {int(worst.sum())} | {rep.status.size} | "
+            f"{int(rep.held.sum())} | {int(rep.slipped.sum())} | {int(rep.broke.sum())} | "
+            f"{int(failed[worst].sum())}/{int(failed[worst].size)} | {ok}/{n} | "
+            f"{int(rep.in_bound[rep.held].sum())}/{int(rep.held.sum())} | {slip:.1e} |")
+    return "\n".join(lines)
+
+
+def draw_physics(reps, out_png):
+    """The quasi-rigid model's worst cone slack per case against the simulated one."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robustgrasp import sim
+
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    colors = {"held": "tab:green", "slipped": "tab:orange", "broke": "tab:red"}
+    for (label, rep, c), marker in zip(reps, ["o", "^"]):
+        pred = rep.predicted_slack.ravel()
+        got = sim.cone_slack(c, rep.forces).min(-1).ravel()
+        lab = rep.labels().ravel()
+        for name, col in colors.items():
+            m = lab == name
+            if m.any():
+                ax.scatter(pred[m], got[m], s=18, marker=marker, color=col, alpha=0.7,
+                           label=f"{label}: {name} ({int(m.sum())})")
+    lim = ax.get_xlim()
+    ax.plot(lim, lim, "k:", lw=0.8)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("quasi-rigid model: worst cone slack of f0 + delta f [N]")
+    ax.set_ylabel("MuJoCo: worst cone slack of the steady forces [N]")
+    ax.set_title(f"L-bracket fixture in physics: W's vertices x stiffness draws (kappa = "
+                 f"{KAPPA:g})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=os.path.join("out", "fixture"))
     ap.add_argument("--quick", action="store_true", help="small search (a smoke test)")
+    ap.add_argument("--no-physics", action="store_true", help="skip the MuJoCo check")
     args = ap.parse_args(argv)
 
     import jax
@@ -166,8 +253,10 @@ def main(argv=None):
     # 4. synthesis and certificate (steel pads on aluminium: mu = 0.3)
     opts = dict(n_samples=256, n_iters=3, steps=10) if args.quick else dict(
         n_samples=1024, n_iters=8, steps=60)
-    design = rg.synthesize(shape, 4, W, mu=0.3, constraints=cons, seed=0, **opts)
+    design = rg.synthesize(shape, 4, W, mu=0.3, constraints=cons, seed=0,
+                           stiffness_ratio=KAPPA, **opts)
     print(design.message)
+    physics_ok = True
     if design.contacts is not None:
         names = ["locator (under)", "locator (under)", "locator (back)", "clamp (top)"]
         P = (np.asarray(design.contacts.points) + off) * 1000
@@ -183,10 +272,34 @@ def main(argv=None):
         with open(args.out + ".json", "w") as fh:
             json.dump(design_json(design, shape.to_dict()), fh, indent=1, default=float)
         print(f"wrote {args.out}.json")
+        if not args.no_physics:
+            rep, rep08 = physics_check(design, W, args.quick)
+            print(f"\nphysics (MuJoCo): the certified layout under W's {len(V)} vertices"
+                  + ("" if args.quick else " and 4 interior wrenches")
+                  + f", stiffness ratio {KAPPA:g}")
+            print(physics_table([("1.0x (certified)", rep), ("0.8x", rep08)]))
+            physics_ok = rep.all_held
+            print("certified preload: " + ("every case held" if physics_ok else
+                                            "SOME CASES FAILED"))
+            print("0.8x: " + (f"{int((~rep08.held).sum())} cases slip or break"
+                              if not rep08.all_held else "every case held (not tight)"))
+            draw_physics([("1.0x", rep, design.contacts), ("0.8x", rep08, design.contacts)],
+                         args.out + "_physics.png")
+            print(f"wrote {args.out}_physics.png")
+            res = {}
+            for name, r in (("1.0x", rep), ("0.8x", rep08)):
+                res[name] = dict(labels=r.labels().tolist(), sigma_kind=r.sigma_kind.tolist(),
+                                 predicted_slack=r.predicted_slack.tolist(),
+                                 in_bound=r.in_bound.tolist(), slip=r.slip.tolist(),
+                                 agreement=r.agreement(), stiffness_ratio=r.stiffness_ratio)
+            with open(args.out + "_physics.json", "w") as fh:
+                json.dump(res, fh, indent=1)
+            print(f"wrote {args.out}_physics.json")
     print("the same load without regions, from the command line:\n"
           f"  robustgrasp synthesize --mesh {stl} --units mm --origin com --margin 0.003 "
-          f"--vertices {loads} -k 4 --mu 0.3")
-    return 0 if design.certified else 1
+          f"--vertices {loads} -k 4 --mu 0.3 --kappa {KAPPA:g} --json {args.out}_cli.json\n"
+          f"  robustgrasp verify {args.out}_cli.json")
+    return 0 if design.certified and physics_ok else 1
 
 
 if __name__ == "__main__":

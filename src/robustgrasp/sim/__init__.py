@@ -6,6 +6,10 @@ does not. MuJoCo is imported lazily inside the functions that need it.
 * :class:`Scene` (contacts, preload, shape) and :func:`build_model` / :func:`build_mjcf`: the
   grasp as a MuJoCo model (object on planar / free joints, spring-loaded sphere fingers, stiff
   explicit contact pairs); the settings and their reasons are in :mod:`robustgrasp.sim._model`.
+* Triangle meshes (``shapes.Mesh``): a convex part is one mesh geom of its own vertices; a
+  non-convex one is a CoACD decomposition (:func:`convex_pieces`, the ``[sim-mesh]`` extra)
+  with an exact contact pad at each contact; inertia from the mesh
+  (:func:`mesh_mass_properties`). Details in :mod:`robustgrasp.sim._mesh`.
 * :func:`verify`: ramp every wrench of W (vertices and interior points) onto the grasp for random
   stiffness draws and the stiffness box's worst corners (:func:`worst_stiffness`), label each
   case held / slipped / broke, compare with the quasi-rigid model's verdict and check the steady
@@ -15,6 +19,8 @@ does not. MuJoCo is imported lazily inside the functions that need it.
   ``tangents=`` in ``rg.Contacts.spatial`` is choosing another finger.
 """
 
+from ._mesh import convex_pieces as convex_pieces
+from ._mesh import mass_properties as mesh_mass_properties
 from ._model import Disc as Disc
 from ._model import Scene as Scene
 from ._model import SimSettings as SimSettings
@@ -42,7 +48,9 @@ __all__ = [
     "build_mjcf",
     "build_model",
     "cone_slack",
+    "convex_pieces",
     "hull_distance",
+    "mesh_mass_properties",
     "sample_stiffness",
     "shape_from_dict",
     "verify",

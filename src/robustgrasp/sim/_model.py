@@ -124,6 +124,17 @@ class SimSettings:
         ccd_tolerance, ccd_iterations: MuJoCo's convex collision accuracy (module docstring).
         native_ccd: MuJoCo's native convex collision (True), libccd (False) or None: native
             for primitive objects, libccd for meshes (module docstring).
+        mesh_collision: a ``shapes.Mesh`` object: "convex" (one mesh geom of its own vertices
+            and faces; convex meshes only), "pads" (an exact thin box at each contact, the
+            part itself a CoACD decomposition; :mod:`robustgrasp.sim._mesh`) or "auto"
+            (convex meshes "convex", others "pads").
+        mesh_clearance: [m] with pads: a finger sphere must keep this distance from every wall
+            of the part off its contact's plane (the quasi-static motions are ~1e-3 of the
+            size at the default stiffness).
+        coacd_threshold: CoACD's concavity threshold for a non-convex mesh's pieces.
+        object_density: [kg/m^3] a mesh object's mass = density x volume (when
+            ``object_mass`` is None); None: the numerical default (the fingers' total mass).
+            Either way its centre of mass and inertia tensor are the mesh's.
     """
 
     timestep: float = 1e-3
@@ -152,6 +163,10 @@ class SimSettings:
     ccd_iterations: int = 200
     native_ccd: bool | None = None
     soft_friction_scale: float = 1.0
+    mesh_collision: str = "auto"
+    mesh_clearance: float = 1e-4
+    coacd_threshold: float = 0.05
+    object_density: float | None = None
 
     @property
     def n_settle(self) -> int:
@@ -214,7 +229,8 @@ def shape_from_dict(spec: dict):
     """A shape from a JSON-style dict ``{"type": "Ellipse", "a": 0.05, "b": 0.025}``.
 
     Uses ``robustgrasp.shapes`` (any class there, keyword arguments passed through); ``"Disc"``
-    works without it.
+    works without it; ``"Mesh"`` reads its file (``shapes.Mesh.from_dict``: ``file``,
+    ``units``, ``origin``, ``margin``).
     """
     spec = dict(spec)
     kind = spec.pop("type", None)
@@ -229,6 +245,8 @@ def shape_from_dict(spec: dict):
     cls = getattr(shapes, kind, None)
     if cls is None:
         raise ValueError(f"shape: unknown shape type {kind!r}")
+    if kind == "Mesh":  # a file-loaded mesh: {"type": "Mesh", "file": ..., "units": ...}
+        return cls.from_dict(dict(spec, type="Mesh"))
     kwargs = {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in spec.items()}
     return cls(**kwargs)
 
@@ -293,6 +311,19 @@ def _object_geom_xml(shape, dim, settings, contacts=None) -> tuple[str, str, flo
             float(np.linalg.norm(h)),
         )
     return _mesh_xml(shape, dim, settings, contacts, pos)
+
+
+def _object_geometry(shape, dim, settings, contacts):
+    """The object's MJCF parts (``_mesh.ObjectGeometry``): a ``shapes.Mesh`` by its exact
+    triangles (:mod:`robustgrasp.sim._mesh`), any other shape by :func:`_object_geom_xml`."""
+    from ._mesh import ObjectGeometry, is_mesh, mesh_object_xml
+
+    if is_mesh(shape):
+        if dim != 3:
+            raise ValueError(f"shape: a (3-D) Mesh for {dim}-D contacts")
+        return mesh_object_xml(shape, settings, contacts)
+    asset, geom, radius = _object_geom_xml(shape, dim, settings, contacts)
+    return ObjectGeometry(asset, [geom], radius, ["object"] * contacts.k)
 
 
 def _mesh_xml(shape, dim, settings, contacts, pos):
@@ -468,10 +499,22 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     if np.any(f0[normal_idx] <= 0):
         raise ValueError("preload: every normal preload must be > 0 (a finger must touch)")
 
-    asset, geom, scale = _object_geom_xml(scene.shape, dim, s, c)
+    obj = _object_geometry(scene.shape, dim, s, c)
+    asset, scale = obj.asset, obj.radius
     m_f, m_o = _model_constants(scene, sigma_max, s)
+    if obj.volume is not None and s.object_mass is None and s.object_density is not None:
+        m_o = float(s.object_density) * obj.volume
     soft = c.model == "soft"
-    inertia = m_o * scale**2 / 2.0
+    if obj.com is None:
+        inertia = m_o * scale**2 / 2.0
+        inertial = (f'<inertial pos="0 0 0" mass="{m_o:.17g}" '
+                    f'diaginertia="{_fmt([inertia, inertia, inertia])}"/>')
+    else:  # a mesh: its centre of mass and inertia tensor, scaled to the mass
+        I = m_o * obj.inertia_per_mass
+        inertia = float(np.trace(I)) / 3.0
+        full = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+        inertial = (f'<inertial pos="{_fmt(obj.com)}" mass="{m_o:.17g}" '
+                    f'fullinertia="{_fmt(full)}"/>')
     # axes of each coordinate in world (= object initial) frame, padded to 3-D; a torsion
     # coordinate's axis is the normal (its joint is a hinge about n)
     axes = np.zeros((D, 3))
@@ -504,8 +547,7 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         "  <asset>" + asset + "</asset>" if asset else "",
         "  <worldbody>",
         '    <body name="object" pos="0 0 0">',
-        f'      <inertial pos="0 0 0" mass="{m_o:.17g}" '
-        f'diaginertia="{_fmt([inertia, inertia, inertia])}"/>',
+        "      " + inertial,
     ]
     if dim == 2:
         lines += [
@@ -517,7 +559,7 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         lines += [
             f'      <joint name="obj" type="free" damping="{c_lin:.17g}"/>',
         ]
-    lines += ["      " + geom, "    </body>"]
+    lines += ["      " + g for g in obj.geoms] + ["    </body>"]
     pos3 = np.zeros((k, 3))
     pos3[:, :dim] = centers
     # a soft finger also spins about n (a hinge): its rotational inertia [kg m^2] resolves the
@@ -552,7 +594,7 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         fr = s.soft_friction_scale if soft else 1.0
         friction = [fr * mu[i], fr * mu[i], fr * gamma[i] if soft else 0.0, 0.0, 0.0]
         lines.append(
-            f'    <pair geom1="finger{i}" geom2="object" condim="{condim}" '
+            f'    <pair geom1="finger{i}" geom2="{obj.pair_geoms[i]}" condim="{condim}" '
             f'friction="{_fmt(friction)}" solref="{_fmt(s.solref)}" '
             f'solimp="{_fmt(s.solimp)}" margin="0"/>'
         )
@@ -585,6 +627,7 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         object_mass=m_o,
         object_inertia=inertia,
         scale=scale,
+        pair_geoms=list(obj.pair_geoms),
     )
     return xml, layout
 
@@ -616,7 +659,8 @@ def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = Sim
     bid = np.array(
         [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"finger{i}") for i in range(k)]
     )
-    gobj = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object")
+    gobj = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+            for name in lay["pair_geoms"]]
     normals = np.asarray(c.normals, float)
     centers = lay["finger_center"].copy()
     points = np.asarray(c.points, float)
@@ -629,7 +673,7 @@ def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = Sim
         moved = False
         for i in range(k):
             g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"finger{i}")
-            dist = mujoco.mj_geomDistance(model, data, g, gobj, 0.5 * r, fromto)
+            dist = mujoco.mj_geomDistance(model, data, g, gobj[i], 0.5 * r, fromto)
             if dist >= 0.5 * r:
                 raise ValueError(
                     f"contacts: finger {i} at point {points[i]} does not reach the object within "
