@@ -200,6 +200,9 @@ def draw_physics(reps, out_png):
     ax.set_ylabel("MuJoCo: worst cone slack of the steady forces [N]")
     ax.set_title(f"L-bracket fixture in physics: W's vertices x stiffness draws (kappa = "
                  f"{KAPPA:g})", fontsize=9)
+    ax.text(0.98, 0.03, "held cases lie on the diagonal (the model's forces);\n"
+            "a slipped contact re-sticks inside its cone (y > 0)", transform=ax.transAxes,
+            ha="right", va="bottom", fontsize=7, color="0.3")
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(out_png, dpi=120)

@@ -1,6 +1,7 @@
 """Physics validation of the bound and of robust preloads in MuJoCo (prints markdown tables).
 
     python scripts/validate_sim.py [--draws 4] [--worst 4] [--shapes sphere box] [--planar]
+                                   [--meshes icosphere lbracket] [--meshes-only]
 
 Spatial table (the default): one row per shape x stiffness ratio x contact model, each a fixed
 grasp (contacts at hand-picked boundary parameters, mu = 0.8, W = box |f_i| <= 1 N,
@@ -22,6 +23,12 @@ kappa = inf rows simulate draws of ratio 100 (the kappa = inf bound contains eve
 forces); their witness needs the ratio printed, too large to replay (see the README). Soft rows
 draw torsional stiffnesses from [s, 10 s] x L^2 N m/rad (L = 4 cm) and use the matching
 reference bound (``verify(..., torsion_scale=L**2)``).
+
+Mesh table (``shapes.Mesh`` objects, the designs of ``tests/test_mesh_sim.py``): the same columns
+for convex meshes (one MuJoCo mesh geom of the mesh's vertices) and non-convex ones (a CoACD
+decomposition with an exact contact pad per contact), plus the separation of the labels: the
+largest slip and released spring force (over the largest normal preload) of held cases, the
+smallest released force of slipped ones, and the broken cases at 0.8x.
 """
 
 from __future__ import annotations
@@ -127,6 +134,104 @@ def spatial_rows(draws=4, worst=4, shapes_=None, kappas=(10.0, math.inf), soft=T
         ))
         print(_row(rows[-1]), flush=True)
     return rows
+
+
+def _mesh_reference():
+    """The mesh designs of tests/test_mesh_sim.py (which reuses test_sim.py's reference)."""
+    import sys
+
+    tests = os.path.join(HERE, "..", "tests")
+    if tests not in sys.path:
+        sys.path.insert(0, tests)
+    spec = importlib.util.spec_from_file_location(
+        "test_mesh_sim_reference", os.path.join(tests, "test_mesh_sim.py")
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+MESH_ROWS = [("icosphere", 10.0), ("box", 10.0), ("hull", 10.0), ("lbracket", 10.0),
+             ("union", 10.0), ("icosphere", math.inf), ("lbracket", math.inf)]
+
+
+def mesh_rows(draws=4, worst=4, names=None):
+    """Rows of the mesh table: the designs of tests/test_mesh_sim.py (point contacts, mu = 0.8,
+    the same W), their minimal preload by the reference LP, simulated as :func:`spatial_rows`
+    does, plus the scene kind and the slip / break separation of the labels."""
+    import robustgrasp as rg
+    from robustgrasp import sim
+
+    M = _mesh_reference()
+    rows = []
+    for name, kappa in MESH_ROWS:
+        if names is not None and name not in names:
+            continue
+        t0 = time.perf_counter()
+        m, c, f, val, maps = M.mesh_design(name, kappa)
+        W = M.W
+        ratio = kappa if math.isfinite(kappa) else 100.0
+        common = dict(n_stiffness=draws, n_worst=worst, n_interior=0, stiffness_ratio=ratio,
+                      check_bound=False, seed=1)
+        rep11 = sim.verify((c, 1.1 * f, m), W, **common)
+        rep08 = sim.verify((c, 0.8 * f, m), W, **common)
+        d, size = M.theorem1_distances(rep11, maps)
+        f08 = 0.8 * f
+        cert = rg.certify(c, f08, W, stiffness_ratio=kappa)
+        sig, w = np.asarray(cert.witness_sigma, float), np.asarray(cert.witness_w, float)
+        wratio = float(sig.max() / sig.min())
+        if wratio <= 10.0 * ratio:
+            L = float(np.max(np.linalg.norm(np.asarray(c.points), axis=1)))
+            base = np.max(np.abs(f08)) / (1e-3 * L)
+            repw = sim.verify((c, f08, m), None, sigmas=[sig / sig.min() * base], wrenches=[w],
+                              stiffness_ratio=max(wratio, 1.0) * (1 + 1e-9), check_bound=False)
+            witness = repw.labels()[0, 0]
+        else:
+            witness = f"not replayed (ratio {wratio:.0e})"
+        worst_rows = rep08.sigma_kind == "worst"
+        fail08 = ~rep08.held
+        dis = 0
+        rel_held, rel_slip, slip_held = [], [], []
+        for r, f_ in ((rep11, 1.1 * f), (rep08, f08)):
+            a = r.agreement(margin=0.01 * float(np.max(f_[c.normal_index])))
+            dis += a["hold/failed"] + a["fail/held"]
+            rel = r.released_force.max(-1) / float(np.max(f_[c.normal_index]))
+            rel_held += rel[r.held].tolist()
+            rel_slip += rel[r.slipped].tolist()
+            slip_held += r.slip.max(-1)[r.held].tolist()
+        pieces = (sim.convex_pieces(m, sim.SimSettings().coacd_threshold)
+                  if not m.is_convex else None)
+        scene = "mesh geom" if pieces is None else f"CoACD {len(pieces)} + pads"
+        rows.append(dict(
+            shape=f"{name} ({len(m.faces)} faces)", scene=scene, kappa=kappa, k=c.k, f_min=val,
+            hold=f"{int(rep11.held.sum())}/{rep11.held.size}", witness=witness,
+            worst08=f"{int(fail08[worst_rows].sum())}/{fail08[worst_rows].size}",
+            random08=f"{int(fail08[~worst_rows].sum())}/{fail08[~worst_rows].size}",
+            thm1=float(np.max(d / size)) if d.size else float("nan"),
+            model_disagree=f"{dis}/{rep11.held.size + rep08.held.size}",
+            slip_held=max(slip_held) if slip_held else float("nan"),
+            rel_held=max(rel_held) if rel_held else float("nan"),
+            rel_slip=min(rel_slip) if rel_slip else float("nan"),
+            n_broke=int(rep08.broke.sum()),
+            seconds=time.perf_counter() - t0,
+        ))
+        print(_mesh_row(rows[-1]), flush=True)
+    return rows
+
+
+_MESH_HEAD = ("| mesh | scene | kappa | k | f_min [N] | hold 1.1x | witness 0.8x "
+              "| worst 0.8x failed | random 0.8x failed | Thm 1 max dist / size "
+              "| model vs physics disagree "
+              "| held: max slip [m] | held: max release / f0 | slipped: min release / f0 "
+              "| broke 0.8x | s |\n" + "|" + "---|" * 16)
+
+
+def _mesh_row(r):
+    kap = "inf" if math.isinf(r["kappa"]) else f"{r['kappa']:g}"
+    return (f"| {r['shape']} | {r['scene']} | {kap} | {r['k']} | {r['f_min']:.4g} | {r['hold']} "
+            f"| {r['witness']} | {r['worst08']} | {r['random08']} | {r['thm1']:.2e} "
+            f"| {r['model_disagree']} | {r['slip_held']:.1e} | {r['rel_held']:.1e} "
+            f"| {r['rel_slip']:.2g} | {r['n_broke']} | {r['seconds']:.0f} |")
 
 
 def _example1(mu=1.5):
@@ -249,6 +354,10 @@ def main(argv=None):
                    help="subset of the spatial shapes (none: soft rows only)")
     p.add_argument("--no-soft", action="store_true")
     p.add_argument("--planar", action="store_true", help="also the planar table (32 draws)")
+    p.add_argument("--meshes", nargs="*", default=None,
+                   help="subset of the mesh rows (icosphere box hull lbracket union; none: no "
+                        "mesh table)")
+    p.add_argument("--meshes-only", action="store_true", help="only the mesh table")
     a = p.parse_args(argv)
     import jax
 
@@ -258,8 +367,13 @@ def main(argv=None):
         planar_rows()
         print()
     print(f"{a.draws} random draws + {a.worst} worst corners per row, x 64 W vertices\n")
-    print(_HEAD)
-    rows = spatial_rows(a.draws, a.worst, a.shapes, soft=not a.no_soft)
+    rows = []
+    if not a.meshes_only:
+        print(_HEAD)
+        rows = spatial_rows(a.draws, a.worst, a.shapes, soft=not a.no_soft)
+    if a.meshes is None or a.meshes:
+        print("\n" + _MESH_HEAD)
+        rows += mesh_rows(a.draws, a.worst, a.meshes)
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     return rows
 

@@ -627,4 +627,24 @@ def test_fixture_example(tmp_path):
     with open(out + ".json") as fh:
         d = json.load(fh)
     assert d["status"] == "certified" and d["shape"]["type"] == "Mesh"
+    assert d["stiffness_ratio"] == 10  # physics can replay finite-kappa worst cases only
     assert os.path.getsize(out + ".png") > 10_000
+    # the physics check (MuJoCo, quick form: 1 random draw + 2 worst corners x W's vertices):
+    # every case holds at the certified preload; at 0.8x some worst corner slips or breaks, and
+    # MuJoCo and the quasi-rigid model agree on every case the model calls with a margin
+    pytest.importorskip("mujoco")
+    with open(out + "_physics.json") as fh:
+        ph = json.load(fh)
+    one, low = ph["1.0x"], ph["0.8x"]
+    assert one["stiffness_ratio"] == 10
+    labels = np.array(one["labels"])
+    assert labels.shape[0] == 3 and np.all(labels == "held")
+    assert np.all(one["in_bound"])
+    worst = np.array(low["sigma_kind"]) == "worst"
+    assert np.any(np.array(low["labels"])[worst] != "held")
+    f_max = float(np.max(np.reshape(d["preload"], (-1, 3))[:, 2]))
+    for r, scale in ((one, 1.0), (low, 0.8)):
+        lab, slack = np.array(r["labels"]), np.array(r["predicted_slack"])
+        sure = np.abs(slack) > 0.01 * scale * f_max  # 1 % of the largest preload
+        assert np.all((lab[sure] == "held") == (slack[sure] > 0))
+    assert os.path.getsize(out + "_physics.png") > 10_000

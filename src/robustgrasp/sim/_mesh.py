@@ -29,10 +29,15 @@ otherwise): the simulated part is then exactly the certified one at every contac
 tensor of the solid (signed tetrahedra, exact for a closed mesh), scaled to the object's mass:
 ``settings.object_mass``, else ``settings.object_density`` x volume (e.g. 2700 kg/m^3 for
 aluminium), else the numerical default of the analytic scenes (the fingers' total mass). The
-steady state does not depend on the mass (the load's weight belongs in W; MuJoCo's gravity is
-off), only the transient does; the fingers themselves are numerically heavy (mass
-2 sigma dt^2 resolves their springs' modes), so a physical part mass is a light body between
-heavy fingers and settles as fast.
+quasi-rigid steady state does not depend on the mass (the load's weight belongs in W; MuJoCo's
+gravity is off), and the numerical mass is the faithful default: MuJoCo's soft contacts and
+friction are impedances in *acceleration* units, so their stiffness in N/m scales with the
+bodies' mass, and a light part between the numerically heavy fingers (mass 2 sigma dt^2, which
+resolves their springs) creeps. Measured on the 4-finger box mesh at 1.1x its minimal preload
+(32 cases, worst corners): numerical mass (22 kg) all held, force changes within 8e-4 N of
+the model; aluminium (0.52 kg) 28/32 "slipped" by ~6e-8 m (0.2 N released, above the 1 %
+criterion), forces off by 0.04 N; at dt = 0.3 ms still 18/32. Use a physical density to look
+at transients, not to label cases.
 """
 
 from __future__ import annotations

@@ -72,7 +72,10 @@ contype = conaffinity = 0      only the explicit finger-object pairs collide.
 Shapes: primitives where MuJoCo has them (planar ``Ellipse`` -> ellipsoid with its equator in the
 plane; ``Sphere``, ``Ellipsoid``, square ``Box``), otherwise a convex mesh of ``sample_boundary``
 points (planar shapes extruded along z). MuJoCo and MJX collide convex geometry only, so a
-non-convex shape is a ``ValueError``.
+non-convex analytic shape is a ``ValueError``. A triangle mesh (``shapes.Mesh``) is built from its
+own vertices and faces (:mod:`robustgrasp.sim._mesh`): a convex part as one mesh geom, a
+non-convex one as a CoACD decomposition with an exact contact pad (a thin box in the contact's
+face plane) per finger; its inertial frame is the mesh's centre of mass and inertia tensor.
 """
 
 from __future__ import annotations
@@ -112,7 +115,8 @@ class SimSettings:
             release <= 1e-3 of the preload, slipped ones >= 1.
         break_tol: [N] a normal spring force below this (over the hold phase) counts as broken.
         mesh_points: boundary samples for a convex mesh.
-        contact_facet: [m] half-width of the flat facet put at each contact of a mesh (0: none).
+        contact_facet: [m] half-width of the flat facet put at each contact of a sampled mesh
+            (0: none), and of the contact pads of a non-convex ``shapes.Mesh``.
         object_geom: "primitive" (MuJoCo primitives where they exist, else mesh), "mesh" (always
             a convex mesh with contact facets) or "auto": primitives on C MuJoCo, mesh on MJX,
             whose ellipsoid collision is not accurate enough (``_mesh_xml``).
@@ -134,7 +138,9 @@ class SimSettings:
         coacd_threshold: CoACD's concavity threshold for a non-convex mesh's pieces.
         object_density: [kg/m^3] a mesh object's mass = density x volume (when
             ``object_mass`` is None); None: the numerical default (the fingers' total mass).
-            Either way its centre of mass and inertia tensor are the mesh's.
+            Either way its centre of mass and inertia tensor are the mesh's. A physical mass
+            makes MuJoCo's contacts softer and creepy next to the heavy numerical fingers
+            (measured in :mod:`robustgrasp.sim._mesh`): keep None to label cases.
     """
 
     timestep: float = 1e-3
