@@ -301,7 +301,7 @@ def main(argv=None):
     print("the same load without regions, from the command line:\n"
           f"  robustgrasp synthesize --mesh {stl} --units mm --origin com --margin 0.003 "
           f"--vertices {loads} -k 4 --mu 0.3 --kappa {KAPPA:g} --json {args.out}_cli.json\n"
-          f"  robustgrasp verify {args.out}_cli.json")
+          f"  robustgrasp verify {args.out}_cli.json --finger-radius {FINGER_RADIUS:g}")
     return 0 if design.certified and physics_ok else 1
 
 

@@ -404,7 +404,7 @@ def test_cli_synthesize_then_verify_on_a_mesh(tmp_path, capsys):
     d = json.loads(out.read_text())
     assert d["shape"]["type"] == "Mesh" and d["stiffness_ratio"] == 10
     code = main(["verify", str(out), "--n-stiffness", "1", "--n-worst", "2", "--n-interior",
-                 "0", "--no-progress", "--backend", "mujoco"])
+                 "0", "--no-progress", "--backend", "mujoco", "--finger-radius", "0.0025"])
     text = capsys.readouterr().out
     assert code == 0, text
     n = len(Wv) * 3

@@ -13,7 +13,9 @@ The design file (JSON)::
                                          # of rg.Contacts.spatial)
       "torsion": 0.005,                  # optional soft-finger gamma [m] (model "soft")
       "preload": [f1t, f1n, ...],        # (D,) preload in contact coordinates [N]
-      "shape": {"type": "Ellipse", "a": 0.05, "b": 0.025},   # a robustgrasp.shapes class
+      "shape": {"type": "Ellipse", "a": 0.05, "b": 0.025},   # a robustgrasp.shapes class, or
+                                         # {"type": "Mesh", "file": "part.stl", "units": "mm",
+                                         #  "origin": "com", "margin": 0.003} (a mesh file)
       "wrench_vertices": [[fx, fy, tau], ...],               # (m, r) vertices of W
       "stiffness_ratio": 10              # optional default for --stiffness-ratio
     }
@@ -57,6 +59,11 @@ def add_verify_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--preload-scale", type=float, default=1.0)
     parser.add_argument("--stiffness", type=float, default=None, help="base stiffness s [N/m]")
+    parser.add_argument(
+        "--finger-radius", type=float, default=None,
+        help="finger sphere radius [m] (default 3 mm; on a non-convex mesh a finger must keep "
+             "clear of the part's other walls)",
+    )
     parser.add_argument("--json-out", default=None, help="write the per-case results here")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -108,8 +115,14 @@ def verify_main(argv=None) -> int:
             argparse.ArgumentParser(prog="robustgrasp verify", description=__doc__.split("\n")[0])
         )
         args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    from ._model import SimSettings
     from ._verify import verify
 
+    settings = SimSettings()
+    if getattr(args, "finger_radius", None) is not None:
+        if not args.finger_radius > 0:
+            raise ValueError(f"--finger-radius: must be > 0 [m], got {args.finger_radius}")
+        settings = SimSettings(finger_radius=float(args.finger_radius))
     scene, V, file_kappa = load_design(args.design)
     kappa = args.stiffness_ratio or file_kappa or 10.0
     rep = verify(
@@ -124,6 +137,7 @@ def verify_main(argv=None) -> int:
         n_worst=args.n_worst,
         torsion_scale=args.torsion_scale,
         stiffness=args.stiffness,
+        settings=settings,
         progress=not args.no_progress,
     )
     print(rep.summary())
