@@ -9,7 +9,7 @@ does not. MuJoCo is imported lazily inside the functions that need it.
 * Triangle meshes (``shapes.Mesh``): a convex part is one mesh geom of its own vertices; a
   non-convex one is a CoACD decomposition (:func:`convex_pieces`, the ``[sim-mesh]`` extra)
   with an exact contact pad at each contact; inertia from the mesh
-  (:func:`mesh_mass_properties`). Details in :mod:`robustgrasp.sim._mesh`.
+  (:func:`mesh_mass_properties`). Details in ``robustgrasp.sim._mesh``.
 * :func:`verify`: ramp every wrench of W (vertices and interior points) onto the grasp for random
   stiffness draws and the stiffness box's worst corners (:func:`worst_stiffness`), label each
   case held / slipped / broke, compare with the quasi-rigid model's verdict and check the steady

@@ -130,7 +130,7 @@ class SimSettings:
             for primitive objects, libccd for meshes (module docstring).
         mesh_collision: a ``shapes.Mesh`` object: "convex" (one mesh geom of its own vertices
             and faces; convex meshes only), "pads" (an exact thin box at each contact, the
-            part itself a CoACD decomposition; :mod:`robustgrasp.sim._mesh`) or "auto"
+            part itself a CoACD decomposition; ``robustgrasp.sim._mesh``) or "auto"
             (convex meshes "convex", others "pads").
         mesh_clearance: [m] with pads: a finger sphere must keep this distance from every wall
             of the part off its contact's plane (the quasi-static motions are ~1e-3 of the
@@ -140,7 +140,7 @@ class SimSettings:
             ``object_mass`` is None); None: the numerical default (the fingers' total mass).
             Either way its centre of mass and inertia tensor are the mesh's. A physical mass
             makes MuJoCo's contacts softer and creepy next to the heavy numerical fingers
-            (measured in :mod:`robustgrasp.sim._mesh`): keep None to label cases.
+            (measured in ``robustgrasp.sim._mesh``): keep None to label cases.
     """
 
     timestep: float = 1e-3
