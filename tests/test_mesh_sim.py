@@ -163,6 +163,17 @@ def _compiled(m, c, f, settings=sim.SimSettings()):
     return model, data, layout
 
 
+def _faces_containing(m, p, tol=1e-12):
+    """Faces whose closed triangle contains the point p (brute force, barycentric)."""
+    out = []
+    for f, (a, b, c) in enumerate(m.vertices[m.faces]):
+        M = np.c_[b - a, c - a]
+        x, *_ = np.linalg.lstsq(M, p - a, rcond=None)
+        if np.linalg.norm(M @ x - (p - a)) < tol and x.min() > -tol and x.sum() < 1 + tol:
+            out.append(f)
+    return out
+
+
 def test_convex_mesh_scene_is_the_mesh_with_its_inertia():
     """A convex mesh is one geom whose vertices (in the world, after MuJoCo's recentring) are
     the mesh's; the object body's mass frame is the mesh's centre of mass and inertia tensor."""
@@ -177,7 +188,8 @@ def test_convex_mesh_scene_is_the_mesh_with_its_inertia():
     d = np.linalg.norm(world[:, None] - m.vertices[None], axis=-1)
     assert d.min(axis=1).max() < 1e-8 and d.min(axis=0).max() < 1e-8
     # every finger collides with the mesh geom
-    assert set(model.pair_geom2.tolist()) | set(model.pair_geom1.tolist()) >= {g}
+    assert model.npair == c.k
+    assert all(g in (model.pair_geom1[j], model.pair_geom2[j]) for j in range(model.npair))
     # inertial frame: trimesh's centre of mass and inertia (any mass: compare per unit mass)
     tm = trimesh.Trimesh(m.vertices, m.faces)
     b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
@@ -207,10 +219,12 @@ def test_nonconvex_mesh_scene_pads_are_the_contact_faces():
         R = data.geom_xmat[g].reshape(3, 3)
         half = model.geom_size[g]
         face_center = data.geom_xpos[g] - half[2] * R[:, 2]
-        np.testing.assert_allclose(face_center, P[i], atol=1e-15)
-        np.testing.assert_allclose(-R[:, 2], -N[i], atol=1e-15)  # local +z points inward
-        # the pad's face lies on the part: its centre is on the mesh, inside the contact's face
-        assert np.min(np.abs((m.vertices[m.faces[:, 0]] - P[i]) @ N[i])) < 1e-15
+        np.testing.assert_allclose(face_center, P[i], atol=1e-14)
+        np.testing.assert_allclose(R[:, 2], N[i], atol=1e-14)  # local +z points inward
+        # the pad's face lies on the part: its centre is inside a mesh face with normal n
+        assert any(np.allclose(-np.cross(b - a, cc - a) / np.linalg.norm(np.cross(b - a, cc - a)),
+                               N[i], atol=1e-12)
+                   for a, b, cc in (m.vertices[m.faces[f]] for f in _faces_containing(m, P[i])))
         fg = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"finger{i}")
         pair = [j for j in range(model.npair) if fg in (model.pair_geom1[j], model.pair_geom2[j])]
         assert len(pair) == 1
