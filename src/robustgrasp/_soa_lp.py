@@ -1,0 +1,265 @@
+"""Many tiny dense LPs at once, batch axis last: min c.x s.t. A x >= b, exactly.
+
+Each problem has a handful of free variables (m <= ~10) and up to ~150 rows; a batch of B of them
+is solved in one vectorised loop whose every array carries the batch on its last (minor) axis, so
+each step is a few fused elementwise passes over the batch (see :mod:`robustgrasp._batched` for why
+this layout is fast on CPU).
+
+Method: the **dual simplex** from an artificial bounding box, then an **exact vertex polish**.
+
+* Rows are scaled to unit norm and b to max |b| = 1 (x is unchanged up to that one scale).
+* m artificial rows sign(c_i) x_i >= -M (M = ``_BOX``) make a basis whose dual
+  y = A_B^{-T} c = |c| >= 0 is feasible, so no phase 1 is needed. The boxed LP is bounded below.
+* Each pivot enters the most violated row (Dantzig) and leaves by the dual ratio test, which keeps
+  y >= 0; the basis inverse is updated by a rank-one (Sherman-Morrison) product. The loop is a
+  ``lax.while_loop`` that stops when every problem of the batch has stopped, or at ``max_pivots``.
+* A violated row with no positive ratio is a *dual ray*: a Farkas certificate r >= 0, A^T r = 0,
+  b.r > 0 that Ax >= b is infeasible (reported only if it does not lean on the artificial rows).
+* Polish: at the final basis, x = A_B^{-1} b_B and y = A_B^{-T} c are solved afresh (Gaussian
+  elimination with partial pivoting), then primal feasibility (every row) and dual feasibility
+  (y >= 0) are checked with tolerances relative to the *data* (rows of unit norm, |b| <= 1), plus a
+  rounding allowance of a few eps * ||x||. Both holding is an optimality certificate.
+
+Measured against a primal-dual interior point: the simplex needs ~m to 3m pivots of O(L m)
+work each, against 15-30 interior-point iterations of O(L m^2) each, and it ends on an exact basis
+without a crossover (benchmarks/bench_spatial.py).
+
+Gradients: x* = A_B^{-1} b_B at the final basis (indices held constant), i.e. implicit
+differentiation of the KKT conditions at a nondegenerate optimal vertex.
+
+Statuses (int32, the values of :class:`robustgrasp.PreloadStatus`): 0 optimal, 1 infeasible,
+2 not converged (pivot cap reached, a certificate failed, or the artificial box is binding).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._batched import _gauss_solve
+
+__all__ = ["LPBatch", "solve_lp_soa", "lp_tolerances"]
+
+OPTIMAL, INFEASIBLE, NOT_CONVERGED = 0, 1, 2
+
+
+@dataclasses.dataclass(frozen=True)
+class LPBatch:
+    """Solution of a batch of LPs (batch axis last).
+
+    Attributes:
+        x: (m, B) the polished vertex (NaN where not optimal).
+        value: (B,) c.x (+inf where infeasible, NaN where not converged).
+        status: (B,) int32: 0 optimal, 1 infeasible, 2 not converged.
+        basis: (m, B) int32 row indices of the final basis (A_B x = b_B).
+        dual: (m, B) the multipliers y of the basis rows (A_B^T y = c).
+        pivots: (B,) dual-simplex pivots taken.
+        primal_residual: (B,) max_l (b_l - A_l x) / ||A_l|| / max(|b|), the scaled violation.
+    """
+
+    x: jax.Array
+    value: jax.Array
+    status: jax.Array
+    basis: jax.Array
+    dual: jax.Array
+    pivots: jax.Array
+    primal_residual: jax.Array
+
+
+jax.tree_util.register_dataclass(
+    LPBatch, data_fields=["x", "value", "status", "basis", "dual", "pivots", "primal_residual"],
+    meta_fields=[])
+
+_BOX = 1e9  # artificial box, in units of max|b| / min row norm (a preload 1e9 x the load)
+
+
+def lp_tolerances(dtype) -> dict:
+    """The tolerances of :func:`solve_lp_soa` for ``dtype`` (all relative to the scaled data).
+
+    primal: a row may be violated by this much (rows of unit norm, max |b| = 1);
+    dual: a multiplier may be this negative (||c|| = 1); pivot: the smallest ratio-test entry
+    accepted; round: the rounding allowance per unit of ||x|| (added to ``primal``).
+    """
+    eps = float(np.finfo(np.dtype(dtype)).eps)
+    if np.dtype(dtype) == np.float64:
+        return dict(primal=1e-9, dual=1e-9, pivot=1e-11, round=64 * eps)
+    return dict(primal=2e-4, dual=2e-4, pivot=1e-6, round=64 * eps)
+
+
+def _onehot(idx, n, dtype):
+    """(n, B) one-hot of idx (B,)."""
+    return (jnp.arange(n, dtype=idx.dtype)[:, None] == idx[None, :]).astype(dtype)
+
+
+def _sel(arr, oh):
+    """arr (n, ..., B) contracted with a one-hot (n, B) over the first axis -> (..., B)."""
+    oh = oh.reshape(oh.shape[:1] + (1,) * (arr.ndim - 2) + oh.shape[1:])
+    return jnp.sum(arr * oh, axis=0)
+
+
+def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
+    """min c.x subject to A x >= b (x free) for a batch, batch axis last.
+
+    Args:
+        c: (m, B) objectives (nonzero).
+        A: (L, m, B) constraint rows; rows that are exactly zero are ignored when b_l <= 0 and
+            make the problem infeasible when b_l > 0.
+        b: (L, B) right-hand sides.
+        max_pivots: static cap on dual-simplex pivots (default 4 (m + L)^(1/2) m, at least 4 m).
+
+    Returns:
+        :class:`LPBatch`. Problems bounded below with a vertex (A of full column rank) end
+        ``OPTIMAL`` or ``INFEASIBLE`` unless the cap is reached (``NOT_CONVERGED``).
+    """
+    L, m, Bsz = A.shape
+    dtype = A.dtype
+    tol = lp_tolerances(dtype)
+    if max_pivots is None:
+        max_pivots = max(4 * m, int(4 * m * np.sqrt(L + m)))
+    sg = jax.lax.stop_gradient
+    A0, b0, c0 = sg(A), sg(b), sg(c)
+
+    # ---- scaling: unit rows, max|b| = 1, ||c|| = 1 (constants to autodiff)
+    rn = jnp.sqrt(jnp.sum(A0 * A0, axis=1))  # (L, B)
+    live = rn > 0
+    rs = jnp.where(live, rn, 1.0)
+    As = A0 / rs[:, None, :]
+    bs_raw = b0 / rs
+    dead_bad = jnp.any((~live) & (b0 > 0), axis=0)  # 0 >= b > 0: infeasible outright
+    bs_raw = jnp.where(live, bs_raw, -1.0)  # dead rows: 0 >= -1, never violated
+    sb = jnp.max(jnp.abs(jnp.where(live, bs_raw, 0.0)), axis=0)
+    sb = jnp.where(sb > 0, sb, 1.0)
+    bs = bs_raw / sb[None]
+    cn = jnp.sqrt(jnp.sum(c0 * c0, axis=0))
+    cs = c0 / jnp.where(cn > 0, cn, 1.0)[None]
+
+    # ---- artificial rows s_i x_i >= -M, s_i = sign(c_i): the starting basis, y = |c| >= 0
+    s = jnp.where(cs >= 0, 1.0, -1.0).astype(dtype)  # (m, B)
+    eye = jnp.eye(m, dtype=dtype)
+    Abox = eye[:, :, None] * s[:, None, :]  # (m, m, B): row i = s_i e_i
+    Aall = jnp.concatenate([As, Abox], axis=0)  # (L + m, m, B)
+    ball = jnp.concatenate([bs, jnp.full((m, Bsz), -_BOX, dtype)], axis=0)
+    Lt = L + m
+
+    basis0 = jnp.broadcast_to(jnp.arange(L, L + m, dtype=jnp.int32)[:, None], (m, Bsz))
+    Binv0 = Abox  # (s_i e_i)^-1 = s_i e_i; Binv[i, j] with A_B Binv = I
+    x0 = -_BOX * s  # (m, B)
+    y0 = jnp.abs(cs)
+    state0 = dict(basis=basis0, Binv=Binv0, x=x0, y=y0,
+                  done=dead_bad, infeas=dead_bad, it=jnp.zeros((), jnp.int32),
+                  piv=jnp.zeros(Bsz, jnp.int32), ray_l=jnp.zeros(Bsz, jnp.int32))
+
+    def viol_of(x):
+        return ball - jnp.sum(Aall * x[None], axis=1)  # (Lt, B)
+
+    def cond(st):
+        return (st["it"] < max_pivots) & jnp.any(~st["done"])
+
+    def body(st):
+        basis, Binv, x, y = st["basis"], st["Binv"], st["x"], st["y"]
+        v = viol_of(x)
+        thr = tol["primal"] + tol["round"] * jnp.max(jnp.abs(x), axis=0)
+        lstar = jnp.argmax(v, axis=0).astype(jnp.int32)  # most violated (Dantzig)
+        vmax = jnp.max(v, axis=0)
+        opt = vmax <= thr
+        oh_l = _onehot(lstar, Lt, dtype)
+        a = _sel(Aall, oh_l)  # (m, B) entering row
+        alpha = jnp.sum(Binv * a[:, None, :], axis=0)  # alpha_j = sum_i Binv[i, j] a_i
+        pos = alpha > tol["pivot"]
+        ratio = jnp.where(pos, y / jnp.where(pos, alpha, 1.0), jnp.inf)
+        rmin = jnp.min(ratio, axis=0)
+        # ties (degenerate duals): the largest alpha among the near-minimal ratios (stability)
+        near = pos & (ratio <= rmin[None] + 1e-12 * (1.0 + jnp.abs(rmin[None])))
+        jstar = jnp.argmax(jnp.where(near, alpha, -jnp.inf), axis=0).astype(jnp.int32)
+        ray = ~jnp.any(pos, axis=0)  # dual unbounded: primal infeasible (boxed LP)
+        newly_done = opt | ray
+        act = ~st["done"] & ~newly_done
+        oh_j = _onehot(jstar, m, dtype)  # (m, B)
+        aj = jnp.sum(alpha * oh_j, axis=0)
+        theta = jnp.where(jnp.isfinite(rmin), rmin, 0.0)
+        u = jnp.sum(Binv * oh_j[None], axis=1)  # column j*: (m, B)
+        # Binv'[:, j] = Binv[:, j] - u alpha_j / alpha_j*  (j != j*);  Binv'[:, j*] = u / alpha_j*
+        ajs = jnp.where(act, aj, 1.0)
+        coef = (alpha - oh_j) / ajs[None]  # (m, B)
+        Binv_n = Binv - u[:, None, :] * coef[None, :, :]
+        y_n = jnp.where(oh_j > 0, theta[None], y - theta[None] * alpha)
+        basis_n = jnp.where(oh_j > 0, lstar[None], basis)
+        # x' = Binv' b_B'  (b_B' from the new basis)
+        bBn = _gather_rows(ball, basis_n, Lt, dtype)  # (m, B)
+        x_n = jnp.sum(Binv_n * bBn[None, :, :], axis=1)
+        sel = act[None]
+        return dict(
+            basis=jnp.where(sel, basis_n, basis),
+            Binv=jnp.where(act[None, None], Binv_n, Binv),
+            x=jnp.where(sel, x_n, x),
+            y=jnp.where(sel, y_n, y),
+            done=st["done"] | newly_done,
+            infeas=st["infeas"] | (~st["done"] & ray & ~opt),
+            it=st["it"] + 1,
+            piv=st["piv"] + act.astype(jnp.int32),
+            ray_l=jnp.where(~st["done"] & ray & ~opt, lstar, st["ray_l"]),
+        )
+
+    st = jax.lax.while_loop(cond, body, state0)
+    basis = st["basis"]
+
+    # ---- polish: fresh solves at the final basis, certificates against the data
+    AB = _gather_rows(Aall, basis, Lt, dtype)  # (m, m, B) rows of the basis
+    bB = _gather_rows(ball, basis, Lt, dtype)
+    xs = _gauss_solve(AB, bB[:, None])[:, 0]
+    ys = _gauss_solve(jnp.transpose(AB, (1, 0, 2)), cs[:, None])[:, 0]
+    v = viol_of(xs)
+    xmax = jnp.max(jnp.abs(xs), axis=0)
+    primal_ok = jnp.all(v <= tol["primal"] + tol["round"] * xmax[None], axis=0)
+    dual_ok = jnp.all(ys >= -tol["dual"], axis=0)
+    is_box = basis >= L
+    box_binding = jnp.any(is_box & (ys > tol["dual"]), axis=0) | (xmax >= 0.5 * _BOX)
+    optimal = st["done"] & ~st["infeas"] & primal_ok & dual_ok & ~box_binding
+
+    # Farkas ray at the final basis and the entering row: r_B = -A_B^{-T} a_l, r_l = 1
+    oh_r = _onehot(st["ray_l"], Lt, dtype)
+    ar = _sel(Aall, oh_r)
+    alpha_r = _gauss_solve(jnp.transpose(AB, (1, 0, 2)), ar[:, None])[:, 0]
+    ray_ok = jnp.all(alpha_r <= tol["pivot"] * 10, axis=0)
+    gap = _sel(ball, oh_r) - jnp.sum(ar * xs, axis=0)  # b_l - a_l x > 0
+    ray_box = jnp.any(is_box & (alpha_r < -tol["pivot"] * 10), axis=0)
+    infeasible = dead_bad | (st["infeas"] & ray_ok & (gap > tol["primal"]) & ~ray_box)
+
+    status = jnp.where(optimal, OPTIMAL, jnp.where(infeasible, INFEASIBLE, NOT_CONVERGED))
+    status = status.astype(jnp.int32)
+
+    # ---- differentiable vertex: x* = A_B^{-1} b_B with the basis fixed (unscaled data)
+    sbasis = sg(basis)
+    in_real = sbasis < L
+    idx = jnp.where(in_real, sbasis, 0)
+    ohr = _onehot_m(idx, L, dtype)  # (m, L, B)
+    ABr = jnp.sum(ohr[:, :, None, :] * A[None], axis=1)  # (m, m, B), differentiable in A
+    bBr = jnp.sum(ohr * b[None], axis=1)
+    ABr = jnp.where(in_real[:, None, :], ABr, jnp.eye(m, dtype=dtype)[:, :, None])
+    bBr = jnp.where(in_real, bBr, 0.0)
+    ok = status == OPTIMAL
+    ABr = jnp.where(ok[None, None], ABr, jnp.eye(m, dtype=dtype)[:, :, None])
+    bBr = jnp.where(ok[None], bBr, 0.0)
+    x = _gauss_solve(ABr, bBr[:, None])[:, 0]
+    x = jnp.where(ok[None], x, jnp.nan)
+    value = jnp.where(ok, jnp.sum(c * x, axis=0),
+                      jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
+    res = jnp.max(v, axis=0)
+    dual = ys * jnp.where(cn > 0, cn, 1.0)[None]
+    return LPBatch(x=x, value=value, status=status, basis=basis, dual=dual, pivots=st["piv"],
+                   primal_residual=res)
+
+
+def _onehot_m(idx, n, dtype):
+    """(m, n, B) one-hot of idx (m, B)."""
+    return (jnp.arange(n, dtype=idx.dtype)[None, :, None] == idx[:, None, :]).astype(dtype)
+
+
+def _gather_rows(arr, idx, n, dtype):
+    """arr (n, ..., B) at rows idx (m, B) -> (m, ..., B), by a one-hot contraction."""
+    oh = _onehot_m(idx, n, dtype)  # (m, n, B)
+    oh = oh.reshape(oh.shape[:2] + (1,) * (arr.ndim - 2) + oh.shape[2:])
+    return jnp.sum(oh * arr[None], axis=1)

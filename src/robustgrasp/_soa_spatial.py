@@ -1,0 +1,765 @@
+"""Exact minimal robust preloads of many spatial grasps at once, batch axis last.
+
+The problem (Lemma 5.1 made exact, for B grasps at once): point contacts with friction in 3-D
+(coordinates (t1, t2, n) per contact), a convex wrench set W (box, vertex polytope or ellipsoid),
+stiffness ratio kappa = inf (the paper's bound) or finite, objective the sum or the max of the
+normal preloads:
+
+    min objective(f0)  s.t.  G-bar f0 = 0,  f0 + b in FC  for every bound point b of every w in W.
+
+* **Bound maps.** Every bound point is linear in w, b = A_n w (kappa = inf: the basic solution
+  -G_S^{-1} w placed on a support S of 6 coordinates, over all C(D, 6) supports; finite kappa: the
+  corner stiffness solution -Sigma G^T (G Sigma G^T)^{-1} w over all 2^D - 1 corners of the
+  stiffness box {1, kappa}^D, the all-kappa corner being the all-one corner rescaled). For a cone
+  row C_l f >= 0 of contact i the robust constraint is C_l f0 >= c_l with
+  c_l = max_n h_W(-A_n^T C_l^T) (exact: the bound is linear in w and W is convex), and only contact
+  i's rows of A_n enter: -A_n^T C_l^T = sum over contact i's coordinates d of C_l[d] P_n[d], where
+  P_n[d] is row d of G_S^{-1} placed on S (kappa = inf) or sigma_d (G Sigma G^T)^{-1} g_d (corner).
+* **Support functions** h_W in closed form: box c.d + sum_q r_q |d_q|; ellipsoid c.d + ||L^T d||;
+  polytope max_j v_j.d.
+* **Cones.** ``cone="pyramid"``: the inscribed p-facet pyramid, facet j with outward normal at
+  phi_j = 2 pi j / p in the (t1, t2) plane: cos(phi_j) f_t1 + sin(phi_j) f_t2 <= mu cos(pi/p) f_n
+  (an LP; conservative). ``cone="exact"``: Coulomb cones ||f_t|| <= mu f_n by cutting planes with a
+  convergence test on the exact cones (see :func:`spatial_preload_batch`).
+* **LP.** f0 = E nu over ker G-bar (m = D - 6 coordinates, E from Gauss-Jordan elimination with
+  complete pivoting), solved by :func:`robustgrasp._soa_lp.solve_lp_soa` (dual simplex + exact
+  vertex polish + certificates).
+
+Everything runs in blocks of ``block`` grasps (``lax.map``) with every array batch-last, compiled
+with :func:`robustgrasp._numerics.soa_jit`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._numerics import singular_tol, soa_jit
+from ._soa_lp import INFEASIBLE, NOT_CONVERGED, OPTIMAL, solve_lp_soa  # noqa: F401
+from ._wrenches import WrenchSet
+
+__all__ = ["SpatialPreload", "spatial_preload_batch", "spatial_row_offsets"]
+
+RANK_DEFICIENT = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class SpatialPreload:
+    """Result of :func:`spatial_preload_batch` (leading batch axis B).
+
+    Attributes:
+        value: (B,) objective at the preload [N]; +inf where infeasible, NaN where not converged.
+        feasible: (B,) bool, a certified optimum was found.
+        forces: (B, D) the preload f0 in contact coordinates (t1, t2, n per contact) [N]; NaN
+            unless ``feasible``.
+        status: (B,) int32, values of :class:`robustgrasp.PreloadStatus` (0 optimal, 1
+            infeasible, 2 not converged, 3 rank deficient).
+        violation: (B,) worst violation of the exact cones by f0 + b over the bound points,
+            divided by the load scale (max_l |c_l| of the pyramid offsets, at least tiny);
+            pyramid cones: the LP's scaled primal residual.
+        rounds: (B,) cutting-plane rounds (0 for pyramids).
+    """
+
+    value: jax.Array
+    feasible: jax.Array
+    forces: jax.Array
+    status: jax.Array
+    violation: jax.Array
+    rounds: jax.Array
+
+
+jax.tree_util.register_dataclass(
+    SpatialPreload, data_fields=["value", "feasible", "forces", "status", "violation", "rounds"],
+    meta_fields=[])
+
+
+# =============================================================================== configuration
+@dataclasses.dataclass(frozen=True)
+class _Cfg:
+    k: int
+    kappa: float
+    objective: str
+    cone: str
+    facets: int
+    include_unloaded: bool
+    normal_rows: bool
+    wkind: str  # "box", "ellipsoid", "polytope"
+    block: int
+    chunk: int  # supports per scan step (kappa = inf) / inner corners 2^chunk (finite)
+    cut_tol: float
+    max_rounds: int
+
+
+def _box_of(W: WrenchSet):
+    """(center, radius) numpy if W's vertices are exactly an axis-aligned box, else None."""
+    try:
+        V = np.asarray(W.vertices, np.float64)
+    except (TypeError, jax.errors.TracerArrayConversionError,
+            jax.errors.ConcretizationTypeError):
+        return None
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    free = np.flatnonzero(hi > lo)
+    if V.shape[0] != 2 ** len(free):
+        return None
+    on = np.isclose(V, lo[None]) | np.isclose(V, hi[None])
+    if not on.all():
+        return None
+    keys = {tuple((np.isclose(v[free], hi[free])).tolist()) for v in V}
+    if len(keys) != V.shape[0]:
+        return None
+    return (lo + hi) / 2, (hi - lo) / 2
+
+
+# =============================================================================== geometry
+def _grasp_matrix_soa(P, F):
+    """G-bar (6, D, B) from points P (k, 3, B) and frames F (k, 3, 3, B) (columns t1, t2, n)."""
+    k = P.shape[0]
+    cols = []
+    for i in range(k):
+        p = P[i]
+        for c in range(3):
+            d = F[i, :, c]
+            tau = jnp.stack([p[1] * d[2] - p[2] * d[1], p[2] * d[0] - p[0] * d[2],
+                             p[0] * d[1] - p[1] * d[0]])
+            cols.append(jnp.concatenate([d, tau]))
+    return jnp.stack(cols, axis=1)
+
+
+def _null_basis_soa(G):
+    """E (D, m, B) with G E = 0 and E = [free coordinates = I] (Gauss-Jordan, complete pivoting).
+
+    The r pivots are chosen one at a time as the largest remaining entry; the free coordinates
+    (those never pivoted) parametrise ker G exactly: f_pivot = -X f_free.
+    """
+    r, D, Bsz = G.shape
+    m = D - r
+    dtype = G.dtype
+    M = G
+    used_row = jnp.zeros((r, Bsz), bool)
+    used_col = jnp.zeros((D, Bsz), bool)
+    piv_col_of_row = jnp.zeros((r, Bsz), jnp.int32)
+    for _ in range(r):
+        a = jnp.abs(jax.lax.stop_gradient(M))
+        a = jnp.where(used_row[:, None] | used_col[None], -1.0, a)
+        flat = a.reshape(r * D, Bsz)
+        idx = jnp.argmax(flat, axis=0)
+        pr, pc = idx // D, idx % D
+        ohr = (jnp.arange(r)[:, None] == pr[None]).astype(dtype)  # (r, B)
+        ohc = (jnp.arange(D)[:, None] == pc[None]).astype(dtype)  # (D, B)
+        prow = jnp.sum(M * ohr[:, None], axis=0)  # (D, B)
+        pval = jnp.sum(prow * ohc, axis=0)
+        pval = jnp.where(pval == 0, 1.0, pval)
+        prow = prow / pval[None]
+        colv = jnp.sum(M * ohc[None], axis=1)  # (r, B) column pc of M
+        M = M - colv[:, None] * prow[None]
+        M = jnp.where(ohr[:, None] > 0, prow[None], M)
+        used_row = used_row | (ohr > 0)
+        used_col = used_col | (ohc > 0)
+        piv_col_of_row = jnp.where(ohr > 0, pc[None].astype(jnp.int32), piv_col_of_row)
+    free = ~used_col  # (D, B), m of them
+    rank = jnp.cumsum(free.astype(jnp.int32), axis=0) - 1  # position among free columns
+    Q = (free[:, None] & (rank[:, None] == jnp.arange(m)[None, :, None])).astype(dtype)  # (D, m, B)
+    # E[d, j] = Q[d, j] for free d; for pivot column pc_i of row i: -sum_f M[i, f] Q[f, j]
+    X = jnp.sum(M[:, :, None] * Q[None], axis=1)  # (r, m, B): M restricted to free columns
+    ohp = (jnp.arange(D)[None, :, None] == piv_col_of_row[:, None]).astype(dtype)  # (r, D, B)
+    E = Q - jnp.sum(ohp[:, :, None] * X[:, None], axis=0)
+    return E
+
+
+# =============================================================================== cone rows
+def _pyramid_coeffs(cfg, mu):
+    """Static (owner, a1, a2) and traced an (L, B): row l reads a1 f_t1 + a2 f_t2 + an f_n >= .."""
+    p = cfg.facets
+    cp = math.cos(math.pi / p)
+    owner, a1, a2, an = [], [], [], []
+    for i in range(cfg.k):
+        for j in range(p):
+            phi = 2 * math.pi * j / p
+            owner.append(i)
+            a1.append(-math.cos(phi))
+            a2.append(-math.sin(phi))
+            an.append(mu[i] * cp)
+        if cfg.normal_rows:
+            owner.append(i)
+            a1.append(0.0)
+            a2.append(0.0)
+            an.append(jnp.ones_like(mu[i]))
+    return np.array(owner), np.array(a1), np.array(a2), jnp.stack(an)
+
+
+# =============================================================================== small algebra
+def _ldl_solve(Ml, R):
+    """Solve M X = R for SPD M, unrolled LDL^T without square roots, on lists of arrays.
+
+    Args:
+        Ml: n x n nested list of broadcast-compatible arrays (symmetric; only i >= j read).
+        R: n x q nested list of right-hand-side arrays.
+
+    Returns:
+        (X n x q nested list, det, clamped): a pivot below eps^2 |M_jj| is clamped (finite values,
+        no NaN) and reported; such an M is singular for every tolerance used here.
+    """
+    n = len(Ml)
+    q = len(R[0])
+    dtype = Ml[0][0].dtype
+    eps = float(jnp.finfo(dtype).eps)
+    tiny = float(jnp.finfo(dtype).tiny)
+    Lm = [[None] * n for _ in range(n)]
+    d = [None] * n
+    clamped = None
+    det = None
+    for j in range(n):
+        s = Ml[j][j]
+        for t in range(j):
+            s = s - Lm[j][t] * Lm[j][t] * d[t]
+        floor = eps * eps * jnp.abs(jax.lax.stop_gradient(Ml[j][j])) + tiny
+        small = jax.lax.stop_gradient(s) <= floor
+        clamped = small if clamped is None else clamped | small
+        s = jnp.where(small, floor, s)
+        d[j] = s
+        det = s if det is None else det * s
+        inv = 1.0 / s
+        for i in range(j + 1, n):
+            a = Ml[i][j]
+            for t in range(j):
+                a = a - Lm[i][t] * Lm[j][t] * d[t]
+            Lm[i][j] = a * inv
+    X = [[None] * q for _ in range(n)]
+    for c in range(q):
+        z = [None] * n
+        for i in range(n):
+            acc = R[i][c]
+            for t in range(i):
+                acc = acc - Lm[i][t] * z[t]
+            z[i] = acc
+        for i in reversed(range(n)):
+            acc = z[i] / d[i]
+            for t in range(i + 1, n):
+                acc = acc - Lm[t][i] * X[t][c]
+            X[i][c] = acc
+    return X, det, clamped
+
+
+# =============================================================================== support functions
+def _prep_maps(Pd, W, wkind):
+    """Per coordinate map Pd (list of 6 arrays), the quantities its rows need for h_W."""
+    if wkind == "box":
+        c, r = W
+        return dict(lin=sum(c[q] * Pd[q] for q in range(6)), v=[r[q] * Pd[q] for q in range(6)])
+    if wkind == "ellipsoid":
+        c, Lsh = W
+        return dict(lin=sum(c[q] * Pd[q] for q in range(6)),
+                    v=[sum(Lsh[q, j] * Pd[q] for q in range(6)) for j in range(6)])
+    V = W
+    return dict(v=[sum(V[j, q] * Pd[q] for q in range(6)) for j in range(V.shape[0])])
+
+
+def _comb(coefs, parts, key):
+    """sum_k coefs[k] * parts[k][key] (coefs: floats or arrays; 0.0 entries skipped)."""
+    acc = None
+    for a, p in zip(coefs, parts):
+        if isinstance(a, float) and a == 0.0:
+            continue
+        term = p[key] if isinstance(a, float) and a == 1.0 else a * p[key]
+        acc = term if acc is None else acc + term
+    return acc
+
+
+def _comb_list(coefs, parts):
+    n = len(parts[0]["v"])
+    out = []
+    for j in range(n):
+        acc = None
+        for a, p in zip(coefs, parts):
+            if isinstance(a, float) and a == 0.0:
+                continue
+            term = p["v"][j] if isinstance(a, float) and a == 1.0 else a * p["v"][j]
+            acc = term if acc is None else acc + term
+        out.append(acc)
+    return out
+
+
+def _h_from(lin, v, wkind):
+    if wkind == "box":
+        return lin + sum(jnp.abs(x) for x in v)
+    if wkind == "ellipsoid":
+        sq = sum(x * x for x in v)
+        pos = sq > 0
+        return lin + jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+    return functools.reduce(jnp.maximum, v)
+
+
+def _h_pyramid(maps, muc, cfg):
+    """h_W of every pyramid row of one contact: a list of arrays in the order of _pyramid_coeffs.
+
+    maps: the three prepared coordinate maps (t1, t2, n); muc: mu_i (broadcastable). Facets j
+    and j + p/2 have opposite tangential coefficients, so for a box each pair shares its
+    tangential combination (the normal part is added and subtracted).
+    """
+    p = cfg.facets
+    cp = math.cos(math.pi / p)
+    wk = cfg.wkind
+    m1, m2, mn = maps
+    an = muc * cp
+    out = [None] * p
+
+    def coef(phi):
+        a1, a2 = -math.cos(phi), -math.sin(phi)
+        return (0.0 if abs(a1) < 1e-12 else a1), (0.0 if abs(a2) < 1e-12 else a2)
+
+    if wk == "polytope":
+        for j in range(p):
+            a1, a2 = coef(2 * math.pi * j / p)
+            out[j] = _h_from(None, _comb_list([a1, a2, an], [m1, m2, mn]), wk)
+    else:
+        linN = an * mn["lin"]
+        vN = [an * x for x in mn["v"]]
+        half = p // 2 if p % 2 == 0 else 0
+        for j in range(half):
+            a1, a2 = coef(2 * math.pi * j / p)
+            linT = _comb([a1, a2], [m1, m2], "lin")
+            vT = _comb_list([a1, a2], [m1, m2])
+            out[j] = _h_from(linN + linT, [x + y for x, y in zip(vN, vT)], wk)
+            out[j + half] = _h_from(linN - linT, [x - y for x, y in zip(vN, vT)], wk)
+        for j in range(2 * half, p):
+            a1, a2 = coef(2 * math.pi * j / p)
+            linT = _comb([a1, a2], [m1, m2], "lin")
+            vT = _comb_list([a1, a2], [m1, m2])
+            out[j] = _h_from(linN + linT, [x + y for x, y in zip(vN, vT)], wk)
+    if cfg.normal_rows:
+        out.append(_h_from(mn.get("lin"), mn["v"], wk))
+    return out
+
+
+def _h_cuts(maps, d1, d2, muc, cfg):
+    """h_W of the cut rows mu f_n - d1 f_t1 - d2 f_t2 >= .. (traced unit directions d1, d2)."""
+    m1, m2, mn = maps
+    wk = cfg.wkind
+    co = [-d1, -d2, muc]
+    return _h_from(None if wk == "polytope" else _comb(co, [m1, m2, mn], "lin"),
+                   _comb_list(co, [m1, m2, mn]), wk)
+
+
+# =============================================================================== bound maps
+@functools.cache
+def _minor_tables(D):
+    """Static index tables of the Laplace recursion for all k x k minors of a 6 x D matrix."""
+    tabs = []
+    rows_prev = {(r,): r for r in range(6)}
+    cols_prev = {(c,): c for c in range(D)}
+    for k in range(2, 6):
+        rows_k = list(itertools.combinations(range(6), k))
+        cols_k = list(itertools.combinations(range(D), k))
+        prev_row = np.array([[rows_prev[tuple(x for x in R if x != R[t])] for t in range(k)]
+                             for R in rows_k], np.int32)
+        row_of = np.array([[R[t] for t in range(k)] for R in rows_k], np.int32)
+        prev_col = np.array([cols_prev[C[:-1]] for C in cols_k], np.int32)
+        last = np.array([C[-1] for C in cols_k], np.int32)
+        sign = np.array([(-1.0) ** (t + k - 1) for t in range(k)])
+        tabs.append((prev_row, row_of, prev_col, last, sign))
+        rows_prev = {R: a for a, R in enumerate(rows_k)}
+        cols_prev = {C: b for b, C in enumerate(cols_k)}
+    return tabs, cols_prev  # cols_prev: index of each 5-subset
+
+
+@functools.cache
+def _support_pairs(D):
+    """Supports, their canonical pair, and per coordinate d the pairs (T, d) and support maps.
+
+    Returns dict with:
+      S: (N, 6) supports; canon_T: (N,) index of S[:-1] among 5-subsets; canon_d: (N,) S[-1];
+      pairT[d]: (D-1 choose 5,) 5-subsets T not containing d (indices); pairS[d]: support index of
+      T + {d} for each of them; slot[d]: (N,) position of (S - d, d) in pairT[d] for supports
+      containing d, else len(pairT[d]) (a zero slot).
+    """
+    _, idx5 = _minor_tables(D)
+    S = list(itertools.combinations(range(D), 6))
+    sidx = {s: n for n, s in enumerate(S)}
+    canon_T = np.array([idx5[s[:-1]] for s in S], np.int32)
+    canon_d = np.array([s[-1] for s in S], np.int32)
+    pairT, pairS, slot = [], [], []
+    for d in range(D):
+        Ts = [T for T in itertools.combinations([x for x in range(D) if x != d], 5)]
+        pos = {T: t for t, T in enumerate(Ts)}
+        pairT.append(np.array([idx5[T] for T in Ts], np.int32))
+        pairS.append(np.array([sidx[tuple(sorted(T + (d,)))] for T in Ts], np.int32))
+        slot.append(np.array([pos[tuple(x for x in s if x != d)] if d in s else len(Ts)
+                              for s in S], np.int32))
+    return dict(S=np.array(S, np.int32), canon_T=canon_T, canon_d=canon_d, pairT=pairT,
+                pairS=pairS, slot=slot)
+
+
+def _cofactor_normals(G):
+    """c (6, C(D, 5), B): c_T . x = det([G_T, x]) for every 5-subset T of columns (Laplace)."""
+    D = G.shape[1]
+    tabs, _ = _minor_tables(D)
+    Mk = G  # level 1: (6, D, B)
+    for prev_row, row_of, prev_col, last, sign in tabs:
+        Glast = G[:, last]  # (6, nC, B)
+        acc = None
+        for t in range(prev_row.shape[1]):
+            term = Glast[row_of[:, t]] * Mk[prev_row[:, t]][:, prev_col]
+            term = term if sign[t] > 0 else -term
+            acc = term if acc is None else acc + term
+        Mk = acc
+    # rows_5[a] omits row 5 - a; c[o] = (-1)^(o + 5) minor(rows != o)
+    return jnp.stack([(-1.0) ** (o + 5) * Mk[5 - o] for o in range(6)])
+
+
+def _support_maps_inf(G):
+    """For kappa = inf: per coordinate d, the row y_d(S) of G_S^{-1} for every support (zero
+    where d is not in S), and the support validity.
+
+    y_d(S) = c_T / (c_T . g_d) with T = S - {d} (c_T as in :func:`_cofactor_normals`): row d of
+    the adjugate over the determinant. Returns (Y list over d of (6, N, B), ok (N, B)).
+    """
+    r, D, Bsz = G.shape
+    dtype = G.dtype
+    tab = _support_pairs(D)
+    cT = _cofactor_normals(G)  # (6, n5, B)
+    gnorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(G) ** 2, axis=0))  # (D, B)
+    # support determinants from the canonical pair, Hadamard ratio
+    detS = jnp.sum(cT[:, tab["canon_T"]] * G[:, tab["canon_d"]], axis=0)  # (N, B)
+    norms = jnp.prod(gnorm[tab["S"]], axis=1)
+    had = jnp.abs(jax.lax.stop_gradient(detS)) / jnp.maximum(norms, jnp.finfo(dtype).tiny)
+    ok = had > singular_tol(dtype)  # (N, B)
+    Y = []
+    for d in range(D):
+        cd = cT[:, tab["pairT"][d]]  # (6, nP, B)
+        den = jnp.sum(cd * G[:, d][:, None], axis=0)  # (nP, B)
+        okp = ok[tab["pairS"][d]]
+        y = cd / jnp.where(okp, den, 1.0)[None]
+        y = jnp.where(okp[None], y, 0.0)
+        y = jnp.concatenate([y, jnp.zeros((6, 1, Bsz), dtype)], axis=1)
+        Y.append(y[:, tab["slot"][d]])  # (6, N, B)
+    return Y, ok
+
+
+def _offsets_inf(G, mu, W, cfg):
+    """Pyramid offsets c (L, B) for kappa = inf, the rank flag, and the maps (for the cuts)."""
+    Y, ok = _support_maps_inf(G)
+    cols = []
+    for i in range(cfg.k):
+        maps = [_prep_maps([Y[3 * i + c][q] for q in range(6)], W, cfg.wkind) for c in range(3)]
+        for h in _h_pyramid(maps, mu[i][None], cfg):
+            cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
+    return jnp.stack(cols), jnp.any(ok, axis=0), (Y, ok)
+
+
+@functools.cache
+def _corner_table(D, inner):
+    """Inner 0/1 patterns (2^inner, inner) and outer patterns (2^(D - inner), D - inner)."""
+    ia = (np.arange(2 ** inner)[:, None] >> np.arange(inner)[None]) & 1
+    ob = (np.arange(2 ** (D - inner))[:, None] >> np.arange(D - inner)[None]) & 1
+    return ia.astype(np.float64), ob.astype(np.float64)
+
+
+def _corner_maps(G, cfg):
+    """A function step -> (maps P[d][q] (na, B), ok (na, B)) over the corner stiffness solutions,
+    and the number of steps. Corner = (inner bits, outer bits of ``step``); P[d] = sigma_d
+    (G Sigma G^T)^{-1} g_d, so that -A^T C_l^T = sum_d C_l[d] P[d] (kappa-corner solution
+    -Sigma G^T (G Sigma G^T)^{-1} w). All 2^D patterns are visited: the all-kappa corner repeats
+    the all-one corner exactly (a harmless duplicate)."""
+    r, D, Bsz = G.shape
+    dtype = G.dtype
+    kappa = cfg.kappa
+    inner = min(cfg.chunk, D - 1)
+    ia, ob = _corner_table(D, inner)
+    tol = singular_tol(dtype)
+    tri = [(i, j) for i in range(r) for j in range(i + 1)]
+    g = [[G[q, d][None] for d in range(D)] for q in range(r)]  # (1, B)
+    gg = {(i, j): [g[i][d] * g[j][d] for d in range(D)] for i, j in tri}
+    base = {t: sum(v) for t, v in gg.items()}
+    Ia = [jnp.asarray(ia[:, d:d + 1], dtype) for d in range(inner)]  # (na, 1)
+    Qa = {t: sum(Ia[d] * v[d] for d in range(inner)) for t, v in gg.items()}  # (na, B)
+    sig_in = [jnp.asarray(np.where(ia[:, d:d + 1] > 0, kappa, 1.0), dtype) for d in range(inner)]
+    obj = jnp.asarray(ob, dtype)
+
+    def maps(step):
+        bits = obj[step]
+        Qb = {t: sum(bits[d - inner] * v[d] for d in range(inner, D)) for t, v in gg.items()}
+        Ml = [[None] * r for _ in range(r)]
+        for t in tri:
+            Ml[t[0]][t[1]] = base[t] + (kappa - 1.0) * (Qa[t] + Qb[t])
+        Ml = [[Ml[i][j] if j <= i else Ml[j][i] for j in range(r)] for i in range(r)]
+        X, det, clamped = _ldl_solve(Ml, g)
+        cn = [jnp.sqrt(sum(jax.lax.stop_gradient(Ml[i][j]) ** 2 for i in range(r)))
+              for j in range(r)]
+        had = jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(
+            functools.reduce(jnp.multiply, cn), jnp.finfo(dtype).tiny)
+        ok = (had > tol) & ~clamped
+        sig = sig_in + [1.0 + (kappa - 1.0) * bits[d - inner] for d in range(inner, D)]
+        P = [[jnp.where(ok, sig[d] * X[q][d], 0.0) for q in range(r)] for d in range(D)]
+        return P, ok
+
+    return maps, ob.shape[0]
+
+
+def _offsets_corners(G, mu, W, cfg):
+    maps_of, steps = _corner_maps(G, cfg)
+    k = cfg.k
+
+    def body(carry, step):
+        cmax, allok = carry
+        P, ok = maps_of(step)
+        cols = []
+        for i in range(k):
+            maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]
+            for h in _h_pyramid(maps, mu[i][None], cfg):
+                cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
+        return (jnp.maximum(cmax, jnp.stack(cols)), allok & jnp.all(ok, axis=0)), None
+
+    L = k * (cfg.facets + (1 if cfg.normal_rows else 0))
+    Bsz = G.shape[-1]
+    init = (jnp.full((L, Bsz), -jnp.inf, G.dtype), jnp.ones(Bsz, bool))
+    (c, allok), _ = jax.lax.scan(body, init, jnp.arange(steps))
+    return c, allok, None
+
+
+# =============================================================================== the LP
+def _lp_rows(E, cfg, owner, a1, a2, an, c):
+    """(cobj (n, B), A (L', n, B), b (L', B)) of the preload LP in nu (and t for "max")."""
+    D, m, Bsz = E.shape
+    dtype = E.dtype
+    rows = []
+    for l in range(len(owner)):
+        i = owner[l]
+        row = an[l][None] * E[3 * i + 2]
+        if a1[l] != 0.0:
+            row = row + a1[l] * E[3 * i]
+        if a2[l] != 0.0:
+            row = row + a2[l] * E[3 * i + 1]
+        rows.append(row)
+    CE = jnp.stack(rows)  # (L, m, B)
+    Fn = E[2::3]  # (k, m, B)
+    if cfg.objective == "sum":
+        return jnp.sum(Fn, axis=0), CE, c
+    k = cfg.k
+    A1 = jnp.concatenate([CE, jnp.zeros((CE.shape[0], 1, Bsz), dtype)], axis=1)
+    A2 = jnp.concatenate([-Fn, jnp.ones((k, 1, Bsz), dtype)], axis=1)
+    cobj = jnp.concatenate([jnp.zeros((m, Bsz), dtype), jnp.ones((1, Bsz), dtype)])
+    return cobj, jnp.concatenate([A1, A2]), jnp.concatenate([c, jnp.zeros((k, Bsz), dtype)])
+
+
+def _offsets(G, mu, W, cfg):
+    """(c (L, B) pyramid offsets, rank_ok (B,), maps or None) for the configured kappa."""
+    if math.isinf(cfg.kappa):
+        c, rank_ok, maps = _offsets_inf(G, mu, W, cfg)
+    else:
+        c, rank_ok, maps = _offsets_corners(G, mu, W, cfg)
+    if cfg.include_unloaded:
+        c = jnp.maximum(c, 0.0)
+    c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank-deficient grasps: masked by rank_ok
+    return c, rank_ok, maps
+
+
+def _solve_block(P, F, mu, W, cfg):
+    """One block, batch-last: P (k, 3, B), F (k, 3, 3, B), mu (k, B)."""
+    G = _grasp_matrix_soa(P, F)
+    owner, a1, a2, an = _pyramid_coeffs(cfg, mu)
+    c, rank_ok, _ = _offsets(G, mu, W, cfg)
+    E = _null_basis_soa(G)
+    cobj, A, b = _lp_rows(E, cfg, owner, a1, a2, an, c)
+    sol = solve_lp_soa(cobj, A, b)
+    m = E.shape[1]
+    nu = sol.x[:m]
+    f = jnp.sum(E * nu[None], axis=1)  # (D, B)
+    status = jnp.where(~rank_ok, RANK_DEFICIENT, sol.status).astype(jnp.int32)
+    feasible = status == OPTIMAL
+    fn = f[2::3]
+    value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
+    value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
+    f = jnp.where(feasible[None], f, jnp.nan)
+    return value, feasible, f.T, status, sol.primal_residual, jnp.zeros_like(status)
+
+
+@soa_jit(static_argnames=("cfg",))
+def _batch_jit(points, frames, mu, W, cfg):
+    B = points.shape[0]
+    nb = -(-B // cfg.block)
+    pad = nb * cfg.block - B
+
+    def blocked(x):
+        if pad:
+            x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])])
+        x = x.reshape((nb, cfg.block) + x.shape[1:])
+        return jnp.moveaxis(x, 1, -1)  # batch last inside each block
+
+    def run(blk):
+        P, F, m_ = blk
+        return _solve_block(P, F, m_, W, cfg)
+
+    out = jax.lax.map(run, (blocked(points), blocked(frames), blocked(mu)))
+    return tuple(o.reshape((nb * cfg.block,) + o.shape[2:])[:B] for o in out)
+
+
+# =============================================================================== entry point
+def _default_frames(normals):
+    """Contact frames by the rule of :meth:`robustgrasp.Contacts.spatial` (batched)."""
+    axis = jnp.argmin(jnp.abs(normals) + jnp.array([0.0, 1e-9, 2e-9], normals.dtype), axis=-1)
+    ref = jax.nn.one_hot(axis, 3, dtype=normals.dtype)
+    t1 = ref - jnp.sum(ref * normals, -1, keepdims=True) * normals
+    t1 = t1 / jnp.linalg.norm(t1, axis=-1, keepdims=True)
+    t2 = jnp.cross(normals, t1)
+    return jnp.stack([t1, t2, normals], axis=-1)
+
+
+def _concrete(x):
+    try:
+        return np.asarray(x)
+    except (TypeError, jax.errors.TracerArrayConversionError,
+            jax.errors.ConcretizationTypeError):
+        return None
+
+
+def spatial_preload_batch(
+    points,
+    normals=None,
+    frames=None,
+    mu=0.5,
+    wrenches: WrenchSet | None = None,
+    stiffness_ratio=math.inf,
+    objective="sum",
+    cone="pyramid",
+    facets=8,
+    include_unloaded=True,
+    *,
+    block=None,
+    chunk=None,
+    cut_tol=None,
+    max_rounds=40,
+) -> SpatialPreload:
+    """The exact minimal robust preload of B spatial grasps with point contacts (Lemma 5.1, exact).
+
+    min objective(f0) s.t. G-bar f0 = 0 and f0 + b in FC for every bound point b of every wrench
+    in W (see the module docstring for the bound maps, cones and support functions).
+
+    Args:
+        points: (B, k, 3) contact points in the object frame [m], k >= 3.
+        normals: (B, k, 3) inward normals; used for the frames when ``frames`` is None.
+        frames: (B, k, 3, 3) contact frames, columns (t1, t2, n), right-handed (the axes of the
+            per-coordinate stiffnesses); default: the rule of ``Contacts.spatial``.
+        mu: friction coefficients, scalar, (k,) or (B, k), >= 0.
+        wrenches: W, a 6-dimensional :class:`robustgrasp.WrenchSet` (a box given by
+            ``WrenchSet.box`` is recognised and its support function used in closed form).
+        stiffness_ratio: kappa >= 1 (static); math.inf is the paper's bound.
+        objective: ``"sum"`` or ``"max"`` of the normal preloads [N].
+        cone: ``"pyramid"`` (inscribed ``facets``-pyramid, an LP) or ``"exact"`` (Coulomb cones by
+            cutting planes until the worst exact-cone violation over the bound points is at most
+            ``cut_tol`` times the load scale; ``NOT_CONVERGED`` after ``max_rounds`` rounds).
+        facets: pyramid facets p >= 3 (for ``"exact"``: the initial circumscribed pyramid).
+        include_unloaded: also require f0 alone in the cones.
+        block: grasps per batch-last block (static; default 16 for kappa = inf, 64 finite).
+        chunk: log2 of the corners per step (finite kappa, default 6).
+        cut_tol: relative tolerance of the exact-cone test (default 1e-7 float64, 1e-4 float32).
+        max_rounds: cutting-plane rounds at most.
+
+    Returns:
+        :class:`SpatialPreload`.
+
+    Raises:
+        ValueError: for shapes, options or a wrench set that do not fit.
+    """
+    if wrenches is None or not isinstance(wrenches, WrenchSet):
+        raise ValueError(f"wrenches: expected a robustgrasp.WrenchSet, got "
+                         f"{type(wrenches).__name__}")
+    if wrenches.dim != 6:
+        raise ValueError(f"wrenches: spatial grasps need 6-dimensional wrenches, got dimension "
+                         f"{wrenches.dim}")
+    pts = jnp.asarray(points)
+    if not jnp.issubdtype(pts.dtype, jnp.floating):
+        pts = pts.astype(jnp.zeros(()).dtype)
+    dtype = pts.dtype
+    if pts.ndim != 3 or pts.shape[-1] != 3:
+        raise ValueError(f"points: expected shape (B, k, 3), got {pts.shape}")
+    B, k, _ = pts.shape
+    if k < 3:
+        raise ValueError(f"points: need k >= 3 contacts (the null space of G-bar is empty for "
+                         f"k = 2), got k = {k}")
+    if frames is None:
+        if normals is None:
+            raise ValueError("normals: give normals or frames")
+        nrm = jnp.asarray(normals, dtype)
+        if nrm.shape != pts.shape:
+            raise ValueError(f"normals: expected shape {pts.shape}, got {nrm.shape}")
+        nn = _concrete(nrm)
+        if nn is not None and np.any(np.linalg.norm(nn, axis=-1) < 1e-12):
+            raise ValueError("normals: a normal is zero")
+        nrm = nrm / jnp.linalg.norm(nrm, axis=-1, keepdims=True)
+        frm = _default_frames(nrm)
+    else:
+        frm = jnp.asarray(frames, dtype)
+        if frm.shape != (B, k, 3, 3):
+            raise ValueError(f"frames: expected shape {(B, k, 3, 3)}, got {frm.shape}")
+        fc = _concrete(frm)
+        if fc is not None:
+            orth = np.einsum("bkji,bkjl->bkil", fc, fc) - np.eye(3)
+            if not np.all(np.isfinite(fc)) or np.max(np.abs(orth)) > 1e-5:
+                raise ValueError("frames: every frame must be a rotation matrix (orthonormal "
+                                 "columns t1, t2, n)")
+            if np.any(np.linalg.det(fc) < 0):
+                raise ValueError("frames: every frame must be right-handed (det = +1)")
+            if normals is not None:
+                nn = np.asarray(normals, np.float64)
+                nn = nn / np.linalg.norm(nn, axis=-1, keepdims=True)
+                if np.max(np.abs(fc[..., :, 2] - nn)) > 1e-5:
+                    raise ValueError("frames: the third column of each frame must be the normal")
+    mu_a = jnp.asarray(mu, dtype)
+    if mu_a.ndim == 0 or mu_a.shape == (k,) or mu_a.shape == (B, k):
+        mu_a = jnp.broadcast_to(mu_a, (B, k))
+    else:
+        raise ValueError(f"mu: expected a scalar, ({k},) or ({B}, {k}), got {mu_a.shape}")
+    mc = _concrete(mu_a)
+    if mc is not None and (not np.all(np.isfinite(mc)) or np.any(mc < 0)):
+        raise ValueError("mu: friction coefficients must be finite and >= 0")
+    normal_rows = True if mc is None else bool(np.any(mc <= 0))
+    if objective not in ("sum", "max"):
+        raise ValueError(f"objective: expected 'sum' or 'max', got {objective!r}")
+    if cone not in ("pyramid", "exact"):
+        raise ValueError(f"cone: expected 'pyramid' or 'exact', got {cone!r}")
+    if not (isinstance(facets, int) and facets >= 3):
+        raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
+    try:
+        kappa = float(stiffness_ratio)
+    except (TypeError, jax.errors.ConcretizationTypeError) as e:
+        raise ValueError("stiffness_ratio: must be a concrete Python number (static)") from e
+    if not kappa >= 1.0:
+        raise ValueError(f"stiffness_ratio: must be >= 1 or math.inf, got {stiffness_ratio}")
+    D = 3 * k
+    if not math.isinf(kappa) and D > 20:
+        raise ValueError(f"stiffness_ratio: a finite ratio enumerates 2^D corners; D = {D} is "
+                         "too many")
+    box = _box_of(wrenches) if wrenches.is_polytope else None
+    if box is not None:
+        wkind, Wd = "box", (jnp.asarray(box[0], dtype), jnp.asarray(box[1], dtype))
+    elif wrenches.is_polytope:
+        wkind, Wd = "polytope", jnp.asarray(wrenches.vertices, dtype)
+    else:
+        wkind, Wd = "ellipsoid", (jnp.asarray(wrenches.center, dtype),
+                                  jnp.asarray(wrenches.shape, dtype))
+    if block is None:
+        # keep a block's (maps x grasps) arrays in cache: ~16k support-grasps (kappa = inf),
+        # 64 grasps x 2^chunk corners (finite)
+        block = (int(np.clip(16384 // math.comb(D, 6), 16, 256)) if math.isinf(kappa) else 64)
+    if chunk is None:
+        chunk = 6
+    if cut_tol is None:
+        cut_tol = 1e-7 if dtype == jnp.float64 else 1e-4
+    cfg = _Cfg(k, kappa, objective, cone, int(facets), bool(include_unloaded), normal_rows,
+               wkind, int(min(block, max(B, 1)) if B < block else block), int(chunk),
+               float(cut_tol), int(max_rounds))
+    value, feasible, forces, status, viol, rounds = _batch_jit(pts, frm, mu_a, Wd, cfg)
+    return SpatialPreload(value=value, feasible=feasible, forces=forces, status=status,
+                          violation=viol, rounds=rounds)
+
+
+def spatial_row_offsets(points, frames, mu, wrenches, stiffness_ratio=math.inf, facets=8,
+                        include_unloaded=True):
+    """The robust pyramid offsets c (B, L) and G-bar (B, 6, D) (for tests and the redesign)."""
+    raise NotImplementedError
