@@ -15,10 +15,11 @@ Method: the **dual simplex** from an artificial bounding box, then an **exact ve
   ``lax.while_loop`` that stops when every problem of the batch has stopped, or at ``max_pivots``.
 * A violated row with no positive ratio is a *dual ray*: a Farkas certificate r >= 0, A^T r = 0,
   b.r > 0 that Ax >= b is infeasible (reported only if it does not lean on the artificial rows).
-* Polish: at the final basis, x = A_B^{-1} b_B and y = A_B^{-T} c are solved afresh (Gaussian
-  elimination with partial pivoting), then primal feasibility (every row) and dual feasibility
-  (y >= 0) are checked with tolerances relative to the *data* (rows of unit norm, |b| <= 1), plus a
-  rounding allowance of a few eps * ||x||. Both holding is an optimality certificate.
+* Polish: at the final basis, x = A_B^{-1} b_B and y = A_B^{-T} c from the loop's inverse with
+  two steps of iterative refinement, then the equalities A_B x = b_B, A_B^T y = c, primal
+  feasibility (every row) and dual feasibility (y >= 0) are checked with tolerances relative to
+  the *data* (rows of unit norm, |b| <= 1), plus a rounding allowance of a few eps * ||x||. All
+  holding is an optimality certificate.
 
 Measured against a primal-dual interior point: the simplex needs ~m to 3m pivots of O(L m)
 work each, against 15-30 interior-point iterations of O(L m^2) each, and it ends on an exact basis
@@ -38,8 +39,6 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-from ._batched import _gauss_solve
 
 __all__ = ["LPBatch", "solve_lp_soa", "lp_tolerances"]
 
@@ -206,15 +205,33 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     st = jax.lax.while_loop(cond, body, state0)
     basis = st["basis"]
 
-    # ---- polish: fresh solves at the final basis, certificates against the data
+    # ---- polish at the final basis: x = A_B^{-1} b_B, y = A_B^{-T} c from the loop's inverse
+    # and two steps of iterative refinement against the data (residuals checked below, so a
+    # poor inverse can only make the certificate fail, never pass)
     AB = _gather_rows(Aall, basis, Lt, dtype)  # (m, m, B) rows of the basis
     bB = _gather_rows(ball, basis, Lt, dtype)
-    xs = _gauss_solve(AB, bB[:, None])[:, 0]
-    ys = _gauss_solve(jnp.transpose(AB, (1, 0, 2)), cs[:, None])[:, 0]
+    Binv = st["Binv"]
+
+    def mv(M, v):  # M (m, m, B) @ v (m, B)
+        return jnp.sum(M * v[None], axis=1)
+
+    def mtv(M, v):  # M^T @ v
+        return jnp.sum(M * v[:, None], axis=0)
+
+    xs = mv(Binv, bB)
+    ys = mtv(Binv, cs)
+    for _ in range(2):
+        xs = xs + mv(Binv, bB - mv(AB, xs))
+        ys = ys + mtv(Binv, cs - mtv(AB, ys))
     v = viol_of(xs)
     xmax = jnp.max(jnp.abs(xs), axis=0)
-    primal_ok = jnp.all(v <= tol["primal"] + tol["round"] * xmax[None], axis=0)
-    dual_ok = jnp.all(ys >= -tol["dual"], axis=0)
+    rtol = tol["primal"] + tol["round"] * xmax
+    eq_ok = jnp.all(jnp.abs(bB - mv(AB, xs)) <= rtol[None], axis=0)
+    primal_ok = eq_ok & jnp.all(v <= rtol[None], axis=0)
+    ymax = jnp.max(jnp.abs(ys), axis=0)
+    dual_ok = (jnp.all(ys >= -tol["dual"], axis=0)
+               & jnp.all(jnp.abs(cs - mtv(AB, ys)) <= tol["dual"] + tol["round"] * ymax[None],
+                         axis=0))
     is_box = basis >= L
     box_binding = jnp.any(is_box & (ys > tol["dual"]), axis=0) | (xmax >= 0.5 * _BOX)
     optimal = st["done"] & ~st["infeas"] & primal_ok & dual_ok & ~box_binding
@@ -222,8 +239,11 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     # Farkas ray at the final basis and the entering row: r_B = -A_B^{-T} a_l, r_l = 1
     oh_r = _onehot(st["ray_l"], Lt, dtype)
     ar = _sel(Aall, oh_r)
-    alpha_r = _gauss_solve(jnp.transpose(AB, (1, 0, 2)), ar[:, None])[:, 0]
-    ray_ok = jnp.all(alpha_r <= tol["pivot"] * 10, axis=0)
+    alpha_r = mtv(Binv, ar)
+    for _ in range(2):
+        alpha_r = alpha_r + mtv(Binv, ar - mtv(AB, alpha_r))
+    ray_ok = (jnp.all(alpha_r <= tol["pivot"] * 10, axis=0)
+              & jnp.all(jnp.abs(ar - mtv(AB, alpha_r)) <= tol["dual"], axis=0))
     gap = _sel(ball, oh_r) - jnp.sum(ar * xs, axis=0)  # b_l - a_l x > 0
     ray_box = jnp.any(is_box & (alpha_r < -tol["pivot"] * 10), axis=0)
     infeasible = dead_bad | (st["infeas"] & ray_ok & (gap > tol["primal"]) & ~ray_box)
@@ -231,19 +251,22 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     status = jnp.where(optimal, OPTIMAL, jnp.where(infeasible, INFEASIBLE, NOT_CONVERGED))
     status = status.astype(jnp.int32)
 
-    # ---- differentiable vertex: x* = A_B^{-1} b_B with the basis fixed (unscaled data)
+    # ---- differentiable vertex: x* = A_B^{-1} b_B with the basis held fixed. x0 (the polished
+    # value, unscaled) plus one Newton step whose inverse is a constant: the value is x0 (the
+    # residual is ~0) and the derivative is A_B^{-1} (db_B - dA_B x0), the implicit-function
+    # derivative at the vertex.
     sbasis = sg(basis)
     in_real = sbasis < L
     idx = jnp.where(in_real, sbasis, 0)
     ohr = _onehot_m(idx, L, dtype)  # (m, L, B)
     ABr = jnp.sum(ohr[:, :, None, :] * A[None], axis=1)  # (m, m, B), differentiable in A
     bBr = jnp.sum(ohr * b[None], axis=1)
-    ABr = jnp.where(in_real[:, None, :], ABr, jnp.eye(m, dtype=dtype)[:, :, None])
-    bBr = jnp.where(in_real, bBr, 0.0)
     ok = status == OPTIMAL
-    ABr = jnp.where(ok[None, None], ABr, jnp.eye(m, dtype=dtype)[:, :, None])
-    bBr = jnp.where(ok[None], bBr, 0.0)
-    x = _gauss_solve(ABr, bBr[:, None])[:, 0]
+    x0 = sg(xs * sb[None])
+    rsB = jnp.sum(ohr * rs[None], axis=1)  # row norms of the basis rows
+    Minv = sg(Binv / jnp.where(in_real, rsB, 1.0)[None])  # (A_B unscaled)^{-1}
+    corr = jnp.where(in_real, bBr - mv(ABr, x0), 0.0)
+    x = x0 + mv(Minv, corr)
     x = jnp.where(ok[None], x, jnp.nan)
     value = jnp.where(ok, jnp.sum(c * x, axis=0),
                       jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))

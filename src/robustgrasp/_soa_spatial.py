@@ -173,10 +173,14 @@ def _null_basis_soa(G):
 
 
 # =============================================================================== cone rows
-def _pyramid_coeffs(cfg, mu):
-    """Static (owner, a1, a2) and traced an (L, B): row l reads a1 f_t1 + a2 f_t2 + an f_n >= .."""
+def _pyramid_coeffs(cfg, mu, inscribed=True):
+    """Static (owner, a1, a2) and traced an (L, B): row l reads a1 f_t1 + a2 f_t2 + an f_n >= ..
+
+    ``inscribed``: the facets touch the cone along its edges (mu cos(pi/p), conservative);
+    otherwise they are tangent planes of the cone (mu: the circumscribed pyramid, a relaxation).
+    """
     p = cfg.facets
-    cp = math.cos(math.pi / p)
+    cp = math.cos(math.pi / p) if inscribed else 1.0
     owner, a1, a2, an = [], [], [], []
     for i in range(cfg.k):
         for j in range(p):
@@ -295,7 +299,7 @@ def _h_from(lin, v, wkind):
     return functools.reduce(jnp.maximum, v)
 
 
-def _h_pyramid(maps, muc, cfg):
+def _h_pyramid(maps, muc, cfg, inscribed=True):
     """h_W of every pyramid row of one contact: a list of arrays in the order of _pyramid_coeffs.
 
     maps: the three prepared coordinate maps (t1, t2, n); muc: mu_i (broadcastable). Facets j
@@ -303,7 +307,7 @@ def _h_pyramid(maps, muc, cfg):
     tangential combination (the normal part is added and subtracted).
     """
     p = cfg.facets
-    cp = math.cos(math.pi / p)
+    cp = math.cos(math.pi / p) if inscribed else 1.0
     wk = cfg.wkind
     m1, m2, mn = maps
     an = muc * cp
@@ -441,13 +445,13 @@ def _support_maps_inf(G):
     return Y, ok
 
 
-def _offsets_inf(G, mu, W, cfg):
+def _offsets_inf(G, mu, W, cfg, inscribed=True):
     """Pyramid offsets c (L, B) for kappa = inf, the rank flag, and the maps (for the cuts)."""
     Y, ok = _support_maps_inf(G)
     cols = []
     for i in range(cfg.k):
         maps = [_prep_maps([Y[3 * i + c][q] for q in range(6)], W, cfg.wkind) for c in range(3)]
-        for h in _h_pyramid(maps, mu[i][None], cfg):
+        for h in _h_pyramid(maps, mu[i][None], cfg, inscribed):
             cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
     return jnp.stack(cols), jnp.any(ok, axis=0), (Y, ok)
 
@@ -501,7 +505,7 @@ def _corner_maps(G, cfg):
     return maps, ob.shape[0]
 
 
-def _offsets_corners(G, mu, W, cfg):
+def _offsets_corners(G, mu, W, cfg, inscribed=True):
     maps_of, steps = _corner_maps(G, cfg)
     k = cfg.k
 
@@ -511,7 +515,7 @@ def _offsets_corners(G, mu, W, cfg):
         cols = []
         for i in range(k):
             maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]
-            for h in _h_pyramid(maps, mu[i][None], cfg):
+            for h in _h_pyramid(maps, mu[i][None], cfg, inscribed):
                 cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
         return (jnp.maximum(cmax, jnp.stack(cols)), allok & jnp.all(ok, axis=0)), None
 
@@ -528,13 +532,16 @@ def _lp_rows(E, cfg, owner, a1, a2, an, c):
     D, m, Bsz = E.shape
     dtype = E.dtype
     rows = []
+    a1 = [float(x) if isinstance(x, (float, np.floating)) else x for x in a1]
+    a2 = [float(x) if isinstance(x, (float, np.floating)) else x for x in a2]
     for l in range(len(owner)):
-        i = owner[l]
+        i = int(owner[l])
         row = an[l][None] * E[3 * i + 2]
-        if a1[l] != 0.0:
-            row = row + a1[l] * E[3 * i]
-        if a2[l] != 0.0:
-            row = row + a2[l] * E[3 * i + 1]
+        x1, x2 = a1[l], a2[l]
+        if not (isinstance(x1, float) and x1 == 0.0):
+            row = row + (x1 if isinstance(x1, float) else x1[None]) * E[3 * i]
+        if not (isinstance(x2, float) and x2 == 0.0):
+            row = row + (x2 if isinstance(x2, float) else x2[None]) * E[3 * i + 1]
         rows.append(row)
     CE = jnp.stack(rows)  # (L, m, B)
     Fn = E[2::3]  # (k, m, B)
@@ -547,12 +554,12 @@ def _lp_rows(E, cfg, owner, a1, a2, an, c):
     return cobj, jnp.concatenate([A1, A2]), jnp.concatenate([c, jnp.zeros((k, Bsz), dtype)])
 
 
-def _offsets(G, mu, W, cfg):
+def _offsets(G, mu, W, cfg, inscribed=True):
     """(c (L, B) pyramid offsets, rank_ok (B,), maps or None) for the configured kappa."""
     if math.isinf(cfg.kappa):
-        c, rank_ok, maps = _offsets_inf(G, mu, W, cfg)
+        c, rank_ok, maps = _offsets_inf(G, mu, W, cfg, inscribed)
     else:
-        c, rank_ok, maps = _offsets_corners(G, mu, W, cfg)
+        c, rank_ok, maps = _offsets_corners(G, mu, W, cfg, inscribed)
     if cfg.include_unloaded:
         c = jnp.maximum(c, 0.0)
     c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank-deficient grasps: masked by rank_ok
@@ -579,6 +586,204 @@ def _solve_block(P, F, mu, W, cfg):
     return value, feasible, f.T, status, sol.primal_residual, jnp.zeros_like(status)
 
 
+# =============================================================================== exact cones
+def _map_pass(fun, init, G, cfg, inf_maps):
+    """Fold ``fun(carry, P, ok)`` over every bound map: P[d][q] arrays (n, B), ok (n, B)."""
+    if inf_maps is not None:
+        Y, ok = inf_maps
+        return fun(init, [[Y[d][q] for q in range(6)] for d in range(G.shape[1])], ok)
+    maps_of, steps = _corner_maps(G, cfg)
+
+    def body(carry, step):
+        P, ok = maps_of(step)
+        return fun(carry, P, ok), None
+
+    out, _ = jax.lax.scan(body, init, jnp.arange(steps))
+    return out
+
+
+def _worst_points(f, mu, W, cfg, inf_maps, G):
+    """Per contact, max over bound points b of ||f_t + b_t|| - mu (f_n + b_n) (and, where mu may
+    vanish, -(f_n + b_n)), with the tangential force at the maximiser. Exact: the maximum of a
+    convex function of w over W is attained at a vertex of W (box: all 2^6 sign patterns,
+    visited in Gray-code order so that each step adds one column).
+
+    Returns (val (k, B), x (k, B), y (k, B)).
+    """
+    k = cfg.k
+    dtype = f.dtype
+    Bsz = f.shape[-1]
+    if cfg.wkind == "box":
+        cW, rW = W
+        free = list(range(6))
+        gray = [i ^ (i >> 1) for i in range(64)]
+    else:
+        V = W
+
+    def score(ft1, ft2, fn, m):
+        sq = ft1 * ft1 + ft2 * ft2
+        pos = sq > 0
+        val = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0) - m * fn
+        if cfg.normal_rows:
+            val = jnp.maximum(val, -fn)
+        return val
+
+    def fun(carry, P, ok):
+        bval, bx, by = carry
+        nv, nx, ny = [], [], []
+        for i in range(k):
+            Pc = [P[3 * i + c] for c in range(3)]
+            f1, f2, fn_ = f[3 * i][None], f[3 * i + 1][None], f[3 * i + 2][None]
+            m = mu[i][None]
+            best = bxx = byy = None
+
+            def take(q1, q2, qn, best, bxx, byy):
+                x, y = f1 + q1, f2 + q2
+                v = score(x, y, fn_ + qn, m)
+                if best is None:
+                    return v, x, y
+                better = v > best
+                return (jnp.where(better, v, best), jnp.where(better, x, bxx),
+                        jnp.where(better, y, byy))
+
+            if cfg.wkind == "box":
+                # b_c(w) = -P_c . w; start at w = c - r (all signs -1), flip one sign per step
+                q = [-(sum(cW[j] * Pc[c][j] for j in range(6))
+                       - sum(rW[j] * Pc[c][j] for j in range(6))) for c in range(3)]
+                best, bxx, byy = take(q[0], q[1], q[2], best, bxx, byy)
+                for t in range(1, 64):
+                    j = (gray[t] ^ gray[t - 1]).bit_length() - 1
+                    up = (gray[t] >> j) & 1  # sign of w_j goes -1 -> +1 (up) or back
+                    sgn = -2.0 if up else 2.0
+                    q = [q[c] + sgn * rW[free[j]] * Pc[c][free[j]] for c in range(3)]
+                    best, bxx, byy = take(q[0], q[1], q[2], best, bxx, byy)
+            else:
+                for j in range(V.shape[0]):
+                    q = [-sum(V[j, t] * Pc[c][t] for t in range(6)) for c in range(3)]
+                    best, bxx, byy = take(q[0], q[1], q[2], best, bxx, byy)
+            best = jnp.where(ok, best, -jnp.inf)
+            arg = jnp.argmax(best, axis=0)
+            oh = (jnp.arange(best.shape[0])[:, None] == arg[None]).astype(dtype)
+            nv.append(jnp.max(best, axis=0))
+            nx.append(jnp.sum(jnp.where(oh > 0, bxx, 0.0), axis=0))
+            ny.append(jnp.sum(jnp.where(oh > 0, byy, 0.0), axis=0))
+        nv, nx, ny = jnp.stack(nv), jnp.stack(nx), jnp.stack(ny)
+        better = nv > bval
+        return (jnp.where(better, nv, bval), jnp.where(better, nx, bx), jnp.where(better, ny, by))
+
+    init = (jnp.full((k, Bsz), -jnp.inf, dtype), jnp.zeros((k, Bsz), dtype),
+            jnp.zeros((k, Bsz), dtype))
+    val, x, y = _map_pass(fun, init, G, cfg, inf_maps)
+    if cfg.include_unloaded:  # the preload alone (w = 0 is not a bound point unless 0 in W)
+        f1, f2, fn_ = f[0::3], f[1::3], f[2::3]
+        v0 = score(f1, f2, fn_, mu)
+        better = v0 > val
+        val, x, y = (jnp.where(better, v0, val), jnp.where(better, f1, x),
+                     jnp.where(better, f2, y))
+    return val, x, y
+
+
+def _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G):
+    """c (k, B): offsets of the cuts mu f_n - d1 f_t1 - d2 f_t2 >= c, one per contact."""
+    k = cfg.k
+
+    def fun(cmax, P, ok):
+        cols = []
+        for i in range(k):
+            maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]
+            h = _h_cuts(maps, d1[i][None], d2[i][None], mu[i][None], cfg)
+            cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
+        return jnp.maximum(cmax, jnp.stack(cols))
+
+    c = _map_pass(fun, jnp.full(d1.shape, -jnp.inf, d1.dtype), G, cfg, inf_maps)
+    if cfg.include_unloaded:
+        c = jnp.maximum(c, 0.0)
+    return jnp.where(jnp.isfinite(c), c, 0.0)
+
+
+def _solve_block_exact(P, F, mu, W, cfg):
+    """Exact Coulomb cones by cutting planes, one block batch-last.
+
+    Start: the circumscribed p-pyramid (tangent planes of the cones; an outer approximation, so
+    every LP value is a lower bound on the exact minimum). Each round solves the LP, finds per
+    contact the bound point whose cone violation by f0 + b is largest (exactly, over all maps and
+    vertices of W) and adds the tangent plane of the cone at that point, with its robust offset.
+    Stops when the worst violation is <= cut_tol x the load scale (max_l |c_l|, N); rounds are
+    capped at ``max_rounds`` (then NOT_CONVERGED).
+    """
+    k, R = cfg.k, cfg.max_rounds
+    G = _grasp_matrix_soa(P, F)
+    dtype = G.dtype
+    Bsz = G.shape[-1]
+    owner, a1, a2, an = _pyramid_coeffs(cfg, mu, inscribed=False)
+    c0, rank_ok, inf_maps = _offsets(G, mu, W, cfg, inscribed=False)
+    E = _null_basis_soa(G)
+    scale = jnp.maximum(jnp.max(jnp.abs(c0), axis=0), jnp.finfo(dtype).tiny)  # (B,) [N]
+    m = E.shape[1]
+    n_slots = k * R
+    owner_all = np.concatenate([owner, np.repeat(np.arange(k), R)])
+
+    def lp(cd1, cd2, cc, live):
+        # cut slots: rows mu f_n - d1 f_t1 - d2 f_t2 >= c; dead slots are the zero row 0 >= -1
+        a1s = list(a1) + [-cd1[s] * live[s] for s in range(n_slots)]
+        a2s = list(a2) + [-cd2[s] * live[s] for s in range(n_slots)]
+        ans = jnp.concatenate([an, mu[owner_all[len(owner):]] * live])
+        cs = jnp.concatenate([c0, jnp.where(live > 0, cc, -1.0)])
+        cobj, A, b = _lp_rows(E, cfg, owner_all, a1s, a2s, ans, cs)
+        sol = solve_lp_soa(cobj, A, b)
+        f = jnp.sum(E * sol.x[:m][None], axis=1)
+        return sol, f
+
+    def cond(st):
+        return (st["rnd"] <= R) & jnp.any(~st["done"])
+
+    def body(st):
+        sol, f = lp(st["d1"], st["d2"], st["c"], st["live"])
+        ok = sol.status == OPTIMAL
+        fz = jnp.where(ok[None], f, 0.0)
+        val, x, y = _worst_points(fz, mu, W, cfg, inf_maps, G)
+        vmax = jnp.max(val, axis=0) / scale
+        conv = ok & (vmax <= cfg.cut_tol)
+        stop = conv | ~ok | (st["rnd"] >= R)
+        need = (val / scale[None] > cfg.cut_tol) & ~stop[None]  # (k, B)
+        nrm = jnp.sqrt(x * x + y * y)
+        pos = nrm > 0
+        d1 = jnp.where(pos, x / jnp.where(pos, nrm, 1.0), 1.0)
+        d2 = jnp.where(pos, y / jnp.where(pos, nrm, 1.0), 0.0)
+        d1, d2 = jax.lax.stop_gradient(d1), jax.lax.stop_gradient(d2)
+        cn = _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G)
+        rnd = jnp.minimum(st["rnd"], R - 1)
+        rep = lambda a: jnp.repeat(a, R, axis=0)  # noqa: E731 -- (k, B) -> (k R, B)
+        # slot s holds the cut of contact s // R from round s % R
+        put = ((jnp.asarray(np.arange(n_slots) % R)[:, None] == rnd) & rep(need)
+               & ~st["done"][None])
+        keep = st["done"]
+        return dict(
+            d1=jnp.where(put, rep(d1), st["d1"]), d2=jnp.where(put, rep(d2), st["d2"]),
+            c=jnp.where(put, rep(cn), st["c"]), live=jnp.where(put, 1.0, st["live"]),
+            done=keep | stop, conv=jnp.where(keep, st["conv"], conv),
+            viol=jnp.where(keep, st["viol"], vmax),
+            rounds=jnp.where(keep, st["rounds"], st["rnd"]), rnd=st["rnd"] + 1,
+        )
+
+    z = jnp.zeros((n_slots, Bsz), dtype)
+    st0 = dict(d1=z, d2=z, c=z, live=z, done=~rank_ok, conv=jnp.zeros(Bsz, bool),
+               viol=jnp.full(Bsz, jnp.inf, dtype), rounds=jnp.zeros(Bsz, jnp.int32),
+               rnd=jnp.zeros((), jnp.int32))
+    st = jax.lax.while_loop(cond, body, st0)
+    # final, differentiable solve on the accumulated cuts (directions held constant)
+    sol, f = lp(st["d1"], st["d2"], st["c"], st["live"])
+    status = jnp.where(sol.status == OPTIMAL,
+                       jnp.where(st["conv"], OPTIMAL, NOT_CONVERGED), sol.status)
+    status = jnp.where(~rank_ok, RANK_DEFICIENT, status).astype(jnp.int32)
+    feasible = status == OPTIMAL
+    fn = f[2::3]
+    value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
+    value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
+    f = jnp.where(feasible[None], f, jnp.nan)
+    return value, feasible, f.T, status, st["viol"], st["rounds"]
+
+
 @soa_jit(static_argnames=("cfg",))
 def _batch_jit(points, frames, mu, W, cfg):
     B = points.shape[0]
@@ -593,6 +798,8 @@ def _batch_jit(points, frames, mu, W, cfg):
 
     def run(blk):
         P, F, m_ = blk
+        if cfg.cone == "exact":
+            return _solve_block_exact(P, F, m_, W, cfg)
         return _solve_block(P, F, m_, W, cfg)
 
     out = jax.lax.map(run, (blocked(points), blocked(frames), blocked(mu)))
