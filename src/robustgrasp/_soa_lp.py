@@ -18,8 +18,8 @@ Method: the **dual simplex** from an artificial bounding box, then an **exact ve
 * Polish: at the final basis, x = A_B^{-1} b_B and y = A_B^{-T} c from the loop's inverse with
   two steps of iterative refinement, then the equalities A_B x = b_B, A_B^T y = c, primal
   feasibility (every row) and dual feasibility (y >= 0) are checked with tolerances relative to
-  the *data* (rows of unit norm, |b| <= 1), plus a rounding allowance of a few eps * ||x||. All
-  holding is an optimality certificate.
+  the *data* (rows of unit norm, max |b| = 1, ||c|| = 1), never to |x|: a far-out vertex whose
+  residuals are rounding noise is not certified. All holding is an optimality certificate.
 
 Measured against a primal-dual interior point: the simplex needs ~m to 3m pivots of O(L m)
 work each, against 15-30 interior-point iterations of O(L m^2) each, and it ends on an exact basis
@@ -72,20 +72,21 @@ jax.tree_util.register_dataclass(
     LPBatch, data_fields=["x", "value", "status", "basis", "dual", "pivots", "primal_residual"],
     meta_fields=[])
 
-_BOX = 1e9  # artificial box, in units of max|b| / min row norm (a preload 1e9 x the load)
+# artificial box, in units of max|b| (rows of unit norm): a preload up to 1e9 x the load (float64),
+# 1e5 x (float32, whose rounding at larger |x| exceeds its tolerances anyway)
+_BOX, _BOX32 = 1e9, 1e5
 
 
 def lp_tolerances(dtype) -> dict:
     """The tolerances of :func:`solve_lp_soa` for ``dtype`` (all relative to the scaled data).
 
-    primal: a row may be violated by this much (rows of unit norm, max |b| = 1);
-    dual: a multiplier may be this negative (||c|| = 1); pivot: the smallest ratio-test entry
-    accepted; round: the rounding allowance per unit of ||x|| (added to ``primal``).
+    primal: a row may be violated by this much (rows of unit norm, max |b| = 1, so in units of
+    the largest right-hand side); dual: a multiplier may be this negative (||c|| = 1); pivot: the
+    smallest ratio-test entry accepted.
     """
-    eps = float(np.finfo(np.dtype(dtype)).eps)
     if np.dtype(dtype) == np.float64:
-        return dict(primal=1e-9, dual=1e-9, pivot=1e-11, round=64 * eps)
-    return dict(primal=2e-4, dual=2e-4, pivot=1e-6, round=64 * eps)
+        return dict(primal=1e-9, dual=1e-9, pivot=1e-11)
+    return dict(primal=2e-4, dual=2e-4, pivot=1e-6)
 
 
 def _onehot(idx, n, dtype):
@@ -140,12 +141,13 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     eye = jnp.eye(m, dtype=dtype)
     Abox = eye[:, :, None] * s[:, None, :]  # (m, m, B): row i = s_i e_i
     Aall = jnp.concatenate([As, Abox], axis=0)  # (L + m, m, B)
-    ball = jnp.concatenate([bs, jnp.full((m, Bsz), -_BOX, dtype)], axis=0)
+    big = _BOX if np.dtype(dtype) == np.float64 else _BOX32
+    ball = jnp.concatenate([bs, jnp.full((m, Bsz), -big, dtype)], axis=0)
     Lt = L + m
 
     basis0 = jnp.broadcast_to(jnp.arange(L, L + m, dtype=jnp.int32)[:, None], (m, Bsz))
     Binv0 = Abox  # (s_i e_i)^-1 = s_i e_i; Binv[i, j] with A_B Binv = I
-    x0 = -_BOX * s  # (m, B)
+    x0 = -big * s  # (m, B)
     y0 = jnp.abs(cs)
     state0 = dict(basis=basis0, Binv=Binv0, x=x0, y=y0,
                   done=dead_bad, infeas=dead_bad, it=jnp.zeros((), jnp.int32),
@@ -160,7 +162,7 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     def body(st):
         basis, Binv, x, y = st["basis"], st["Binv"], st["x"], st["y"]
         v = viol_of(x)
-        thr = tol["primal"] + tol["round"] * jnp.max(jnp.abs(x), axis=0)
+        thr = tol["primal"]
         lstar = jnp.argmax(v, axis=0).astype(jnp.int32)  # most violated (Dantzig)
         vmax = jnp.max(v, axis=0)
         opt = vmax <= thr
@@ -225,15 +227,15 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
         ys = ys + mtv(Binv, cs - mtv(AB, ys))
     v = viol_of(xs)
     xmax = jnp.max(jnp.abs(xs), axis=0)
-    rtol = tol["primal"] + tol["round"] * xmax
-    eq_ok = jnp.all(jnp.abs(bB - mv(AB, xs)) <= rtol[None], axis=0)
-    primal_ok = eq_ok & jnp.all(v <= rtol[None], axis=0)
-    ymax = jnp.max(jnp.abs(ys), axis=0)
+    # data-relative tolerances only (rows of unit norm, max|b| = 1, ||c|| = 1): a vertex far out
+    # (|x| >> |b|) whose residuals are rounding noise of that size is not certified
+    rtol = tol["primal"]
+    eq_ok = jnp.all(jnp.abs(bB - mv(AB, xs)) <= rtol, axis=0)
+    primal_ok = eq_ok & jnp.all(v <= rtol, axis=0)
     dual_ok = (jnp.all(ys >= -tol["dual"], axis=0)
-               & jnp.all(jnp.abs(cs - mtv(AB, ys)) <= tol["dual"] + tol["round"] * ymax[None],
-                         axis=0))
+               & jnp.all(jnp.abs(cs - mtv(AB, ys)) <= tol["dual"], axis=0))
     is_box = basis >= L
-    box_binding = jnp.any(is_box & (ys > tol["dual"]), axis=0) | (xmax >= 0.5 * _BOX)
+    box_binding = jnp.any(is_box & (ys > tol["dual"]), axis=0) | (xmax >= 0.5 * big)
     optimal = st["done"] & ~st["infeas"] & primal_ok & dual_ok & ~box_binding
 
     # Farkas ray at the final basis and the entering row: r_B = -A_B^{-T} a_l, r_l = 1

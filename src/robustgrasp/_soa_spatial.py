@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import singular_tol, soa_jit
+from ._numerics import is_traced, singular_tol, soa_jit
 from ._soa_lp import INFEASIBLE, NOT_CONVERGED, OPTIMAL, solve_lp_soa  # noqa: F401
 from ._wrenches import WrenchSet
 
@@ -475,7 +475,6 @@ def _corner_maps(G, cfg):
     kappa = cfg.kappa
     inner = min(cfg.chunk, D - 1)
     ia, ob = _corner_table(D, inner)
-    tol = singular_tol(dtype)
     tri = [(i, j) for i in range(r) for j in range(i + 1)]
     g = [[G[q, d][None] for d in range(D)] for q in range(r)]  # (1, B)
     gg = {(i, j): [g[i][d] * g[j][d] for d in range(D)] for i, j in tri}
@@ -493,16 +492,29 @@ def _corner_maps(G, cfg):
             Ml[t[0]][t[1]] = base[t] + (kappa - 1.0) * (Qa[t] + Qb[t])
         Ml = [[Ml[i][j] if j <= i else Ml[j][i] for j in range(r)] for i in range(r)]
         X, det, clamped = _ldl_solve(Ml, g)
-        cn = [jnp.sqrt(sum(jax.lax.stop_gradient(Ml[i][j]) ** 2 for i in range(r)))
-              for j in range(r)]
-        had = jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(
-            functools.reduce(jnp.multiply, cn), jnp.finfo(dtype).tiny)
-        ok = (had > tol) & ~clamped
+        # G Sigma G^T is SPD whenever G-bar has full rank (checked once, on G G^T): a corner
+        # fails only if its factorisation breaks down numerically. (Its Hadamard ratio is no
+        # test: at kappa = 1e6 a corner with 3 stiff coordinates has ratio ~1e-18 and is fine.)
+        ok = ~clamped
         sig = sig_in + [1.0 + (kappa - 1.0) * bits[d - inner] for d in range(inner, D)]
         P = [[jnp.where(ok, sig[d] * X[q][d], 0.0) for q in range(r)] for d in range(D)]
         return P, ok
 
     return maps, ob.shape[0]
+
+
+def _rank_ok_gram(G):
+    """G-bar has full rank 6: sqrt of the Hadamard ratio of G G^T (~ that of G) > tol."""
+    r = G.shape[0]
+    g = [[G[q, d] for d in range(G.shape[1])] for q in range(r)]
+    Ml = [[sum(a * b for a, b in zip(g[i], g[j])) for j in range(r)] for i in range(r)]
+    _, det, clamped = _ldl_solve(Ml, [[jnp.ones_like(Ml[0][0])] for _ in range(r)])
+    cn = [jnp.sqrt(sum(jax.lax.stop_gradient(Ml[i][j]) ** 2 for i in range(r)))
+          for j in range(r)]
+    had = jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(
+        functools.reduce(jnp.multiply, cn), jnp.finfo(G.dtype).tiny)
+    pos = had > 0
+    return (~clamped) & (jnp.sqrt(jnp.where(pos, had, 0.0)) > singular_tol(G.dtype))
 
 
 def _offsets_corners(G, mu, W, cfg, inscribed=True):
@@ -523,7 +535,7 @@ def _offsets_corners(G, mu, W, cfg, inscribed=True):
     Bsz = G.shape[-1]
     init = (jnp.full((L, Bsz), -jnp.inf, G.dtype), jnp.ones(Bsz, bool))
     (c, allok), _ = jax.lax.scan(body, init, jnp.arange(steps))
-    return c, allok, None
+    return c, allok & _rank_ok_gram(G), None
 
 
 # =============================================================================== the LP
@@ -701,6 +713,18 @@ def _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G):
     return jnp.where(jnp.isfinite(c), c, 0.0)
 
 
+@jax.custom_jvp
+def _not_differentiable(x):
+    return x
+
+
+@_not_differentiable.defjvp
+def _not_differentiable_jvp(primals, tangents):
+    raise ValueError(
+        "cone: the exact-cone (cutting-plane) preload is not differentiable in this kernel (its "
+        "cuts come from a loop); differentiate cone='pyramid', or the final LP at fixed cuts")
+
+
 def _solve_block_exact(P, F, mu, W, cfg):
     """Exact Coulomb cones by cutting planes, one block batch-last.
 
@@ -712,6 +736,7 @@ def _solve_block_exact(P, F, mu, W, cfg):
     capped at ``max_rounds`` (then NOT_CONVERGED).
     """
     k, R = cfg.k, cfg.max_rounds
+    P, F, mu = (_not_differentiable(x) for x in (P, F, mu))
     G = _grasp_matrix_soa(P, F)
     dtype = G.dtype
     Bsz = G.shape[-1]
@@ -771,7 +796,6 @@ def _solve_block_exact(P, F, mu, W, cfg):
                viol=jnp.full(Bsz, jnp.inf, dtype), rounds=jnp.zeros(Bsz, jnp.int32),
                rnd=jnp.zeros((), jnp.int32))
     st = jax.lax.while_loop(cond, body, st0)
-    # final, differentiable solve on the accumulated cuts (directions held constant)
     sol, f = lp(st["d1"], st["d2"], st["c"], st["live"])
     status = jnp.where(sol.status == OPTIMAL,
                        jnp.where(st["conv"], OPTIMAL, NOT_CONVERGED), sol.status)
@@ -784,8 +808,7 @@ def _solve_block_exact(P, F, mu, W, cfg):
     return value, feasible, f.T, status, st["viol"], st["rounds"]
 
 
-@soa_jit(static_argnames=("cfg",))
-def _batch_jit(points, frames, mu, W, cfg):
+def _batch(points, frames, mu, W, cfg):
     B = points.shape[0]
     nb = -(-B // cfg.block)
     pad = nb * cfg.block - B
@@ -804,6 +827,11 @@ def _batch_jit(points, frames, mu, W, cfg):
 
     out = jax.lax.map(run, (blocked(points), blocked(frames), blocked(mu)))
     return tuple(o.reshape((nb * cfg.block,) + o.shape[2:])[:B] for o in out)
+
+
+_batch_jit = soa_jit(_batch, static_argnames=("cfg",))
+# inside a user's jit / grad the compiler options cannot be set (they are top-level only)
+_batch_nested = jax.jit(_batch, static_argnames=("cfg",))
 
 
 # =============================================================================== entry point
@@ -942,6 +970,9 @@ def spatial_preload_batch(
     if not math.isinf(kappa) and D > 20:
         raise ValueError(f"stiffness_ratio: a finite ratio enumerates 2^D corners; D = {D} is "
                          "too many")
+    if cone == "exact" and not wrenches.is_polytope:
+        raise ValueError("wrenches: the exact-cone convergence test enumerates the vertices of W; "
+                         "an ellipsoid has none (use cone='pyramid', or a polytope)")
     box = _box_of(wrenches) if wrenches.is_polytope else None
     if box is not None:
         wkind, Wd = "box", (jnp.asarray(box[0], dtype), jnp.asarray(box[1], dtype))
@@ -961,7 +992,8 @@ def spatial_preload_batch(
     cfg = _Cfg(k, kappa, objective, cone, int(facets), bool(include_unloaded), normal_rows,
                wkind, int(min(block, max(B, 1)) if B < block else block), int(chunk),
                float(cut_tol), int(max_rounds))
-    value, feasible, forces, status, viol, rounds = _batch_jit(pts, frm, mu_a, Wd, cfg)
+    fn = _batch_nested if is_traced(pts, frm, mu_a, Wd) else _batch_jit
+    value, feasible, forces, status, viol, rounds = fn(pts, frm, mu_a, Wd, cfg)
     return SpatialPreload(value=value, feasible=feasible, forces=forces, status=status,
                           violation=viol, rounds=rounds)
 

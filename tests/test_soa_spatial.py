@@ -1,0 +1,335 @@
+"""Batch-last spatial preload kernels against independent references written here.
+
+References: the bound points are enumerated by plain numpy in this file (every 6-column support
+of G-bar, or every stiffness corner sigma in {1, kappa}^D, times every vertex of W), the preload
+LP is solved by scipy HiGHS and the exact-cone SOCP by cvxpy + Clarabel.
+"""
+
+import itertools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+import robustgrasp as rg
+from robustgrasp._soa_lp import solve_lp_soa
+from robustgrasp._soa_spatial import spatial_preload_batch
+
+W6 = rg.WrenchSet.box([-2.0, -2.0, -2.0, -0.05, -0.05, -0.05], [2.0, 2.0, 2.0, 0.05, 0.05, 0.05])
+SING = 1e3 * np.finfo(np.float64).eps  # supports with |det| / prod ||g|| below this are singular
+
+
+# ----------------------------------------------------------------------------- references
+def np_frames(normals):
+    """Right-handed frames (t1, t2, n): t1 from the world axis least aligned with n."""
+    n = normals / np.linalg.norm(normals, axis=-1, keepdims=True)
+    ref = np.eye(3)[np.argmin(np.abs(n) + np.array([0.0, 1e-9, 2e-9]), axis=-1)]
+    t1 = ref - np.sum(ref * n, -1, keepdims=True) * n
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    return np.stack([t1, np.cross(n, t1), n], -1)
+
+
+def np_gbar(p, F):
+    cols = []
+    for i in range(len(p)):
+        for c in range(3):
+            d = F[i][:, c]
+            cols.append(np.concatenate([d, np.cross(p[i], d)]))
+    return np.array(cols).T
+
+
+def np_bound_maps(G, kappa):
+    """Matrices A_n (D, 6): bound point n is A_n w (basic solutions or stiffness corners)."""
+    D = G.shape[1]
+    maps = []
+    if math.isinf(kappa):
+        for S in itertools.combinations(range(D), 6):
+            GS = G[:, S]
+            if abs(np.linalg.det(GS)) <= SING * np.prod(np.linalg.norm(GS, axis=0)):
+                continue
+            A = np.zeros((D, 6))
+            A[list(S)] = -np.linalg.inv(GS)
+            maps.append(A)
+    else:
+        for bits in itertools.product((1.0, kappa), repeat=D):
+            s = np.array(bits)
+            maps.append(-(s[:, None] * G.T) @ np.linalg.inv(G @ (s[:, None] * G.T)))
+    return np.array(maps)
+
+
+def np_pyramid(mu, p, normal_rows):
+    k = len(mu)
+    rows = []
+    for i in range(k):
+        for j in range(p):
+            phi = 2 * math.pi * j / p
+            r = np.zeros(3 * k)
+            r[3 * i: 3 * i + 3] = [-math.cos(phi), -math.sin(phi), mu[i] * math.cos(math.pi / p)]
+            rows.append(r)
+        if normal_rows:
+            r = np.zeros(3 * k)
+            r[3 * i + 2] = 1.0
+            rows.append(r)
+    return np.array(rows)
+
+
+def np_support(W, dirs):
+    if W.is_polytope:
+        return np.max(dirs @ np.asarray(W.vertices, float).T, axis=-1)
+    c, L = np.asarray(W.center, float), np.asarray(W.shape, float)
+    return dirs @ c + np.linalg.norm(dirs @ L, axis=-1)
+
+
+def highs_preload(p, F, mu, W, kappa, objective, facets=8, include_unloaded=True):
+    """The pyramid preload LP from the enumerated bound maps, by HiGHS: (value, status)."""
+    k = len(p)
+    D = 3 * k
+    G = np_gbar(p, F)
+    A = np_bound_maps(G, kappa)
+    C = np_pyramid(mu, facets, bool(np.any(np.asarray(mu) <= 0)))
+    dirs = -np.einsum("ndr,ld->nlr", A, C)  # -A_n^T C_l
+    c = np.max(np_support(W, dirs), axis=0)
+    if include_unloaded:
+        c = np.maximum(c, 0.0)
+    nv = D + (objective == "max")
+    rows = [np.concatenate([r, np.zeros(nv - D)]) for r in C]
+    rhs = list(c)
+    cost = np.zeros(nv)
+    if objective == "max":
+        cost[D] = 1.0
+        for i in range(k):
+            r = np.zeros(nv)
+            r[3 * i + 2], r[D] = -1.0, 1.0
+            rows.append(r)
+            rhs.append(0.0)
+    else:
+        cost[2:D:3] = 1.0
+    res = linprog(cost, A_ub=-np.array(rows), b_ub=-np.array(rhs),
+                  A_eq=np.concatenate([G, np.zeros((6, nv - D))], 1), b_eq=np.zeros(6),
+                  bounds=[(None, None)] * nv, method="highs")
+    return (res.fun if res.status == 0 else math.inf), res.status
+
+
+def clarabel_exact(p, F, mu, W, kappa, objective):
+    """The exact Coulomb-cone SOCP over every bound point, by cvxpy + Clarabel."""
+    import cvxpy as cp
+
+    k = len(p)
+    G = np_gbar(p, F)
+    A = np_bound_maps(G, kappa)
+    pts = np.einsum("ndr,jr->njd", A, np.asarray(W.vertices, float)).reshape(-1, 3 * k)
+    f = cp.Variable(3 * k)
+    cons = [G @ f == 0]
+    for i in range(k):
+        X = f[3 * i: 3 * i + 3][None, :] + pts[:, 3 * i: 3 * i + 3]
+        cons.append(cp.norm(X[:, :2], axis=1) <= mu[i] * X[:, 2])
+        cons.append(cp.norm(f[3 * i: 3 * i + 2]) <= mu[i] * f[3 * i + 2])
+    obj = cp.max(f[2::3]) if objective == "max" else cp.sum(f[2::3])
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return prob.value if prob.status == "optimal" else math.inf
+
+
+def grasps(rng, B, k, radius=(0.04, 0.03, 0.02), spread=0.15):
+    """Contacts on an ellipsoid-like surface with perturbed inward normals."""
+    d = rng.normal(size=(B, k, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    p = d * np.asarray(radius)
+    n = -d + spread * rng.normal(size=(B, k, 3))
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return p, n, np_frames(n)
+
+
+def check_against_highs(p, F, mu, W, kappa, objective, res, rtol=1e-7):
+    for b in range(len(p)):
+        ref, st = highs_preload(p[b], F[b], mu[b], W, kappa, objective)
+        got = float(res.value[b])
+        if math.isinf(ref):
+            assert int(res.status[b]) == rg.PreloadStatus.INFEASIBLE, (b, ref, got)
+            assert not bool(res.feasible[b])
+        else:
+            assert int(res.status[b]) == rg.PreloadStatus.OPTIMAL, (b, ref, got)
+            assert abs(got - ref) <= rtol * max(1.0, abs(ref)), (b, ref, got)
+
+
+# ----------------------------------------------------------------------------- the LP solver
+def test_lp_solver_matches_highs(rng):
+    B, L, m = 96, 30, 6
+    A = rng.normal(size=(B, L, m))
+    xf = rng.normal(size=(B, m))
+    b = np.einsum("blm,bm->bl", A, xf) - rng.uniform(0, 1, (B, L))
+    y = rng.uniform(0, 1, (B, L)) * (rng.uniform(size=(B, L)) < 0.3)
+    c = np.einsum("blm,bl->bm", A, y) + 1e-3 * rng.normal(size=(B, m))
+    # the first 12 are infeasible: a_0 x >= 1 and -a_0 x >= 0
+    A[:12, 1] = -A[:12, 0]
+    b[:12, 0], b[:12, 1] = 1.0, 0.0
+    sol = jax.jit(solve_lp_soa)(jnp.asarray(c.T), jnp.asarray(np.moveaxis(A, 0, -1)),
+                                jnp.asarray(b.T))
+    for i in range(B):
+        r = linprog(c[i], A_ub=-A[i], b_ub=-b[i], bounds=[(None, None)] * m, method="highs")
+        if r.status == 2:
+            assert int(sol.status[i]) == 1 and np.isinf(float(sol.value[i]))
+        elif r.status == 0:
+            assert int(sol.status[i]) == 0, i
+            np.testing.assert_allclose(float(sol.value[i]), r.fun, rtol=1e-9, atol=1e-9)
+            x = np.asarray(sol.x[:, i])
+            assert np.all(A[i] @ x >= b[i] - 1e-8 * (1 + np.abs(b[i])))
+        else:  # unbounded: not certified optimal
+            assert int(sol.status[i]) != 0
+
+
+# ----------------------------------------------------------------------------- pyramid LP
+@pytest.mark.parametrize("k,kappa,objective", [(3, math.inf, "max"), (3, 10.0, "sum"),
+                                               (4, math.inf, "sum")])
+def test_pyramid_matches_highs(rng, k, kappa, objective):
+    B = 6
+    p, n, F = grasps(rng, B, k)
+    mu = np.full((B, k), 0.8)
+    res = spatial_preload_batch(p, n, F, mu, W6, kappa, objective)
+    assert np.sum(np.asarray(res.status) == 0) >= 2  # the batch is not all infeasible
+    check_against_highs(p, F, mu, W6, kappa, objective, res)
+    # forces: an equilibrium satisfying every robust row
+    for b in np.flatnonzero(np.asarray(res.feasible)):
+        f = np.asarray(res.forces[b])
+        G = np_gbar(p[b], F[b])
+        assert np.linalg.norm(G @ f) <= 1e-8 * (1 + np.linalg.norm(f))
+        assert np.isclose(np.max(f[2::3]) if objective == "max" else np.sum(f[2::3]),
+                          float(res.value[b]))
+
+
+@pytest.mark.parametrize("kind", ["polytope", "ellipsoid"])
+def test_other_wrench_sets(rng, kind):
+    B, k = 5, 3
+    p, n, F = grasps(rng, B, k)
+    mu = np.full((B, k), 0.6)
+    if kind == "polytope":
+        W = rg.WrenchSet.from_vertices(rng.uniform(-1, 1, (7, 6)) * np.array([1, 1, 1, .02, .02,
+                                                                              .02]))
+    else:
+        M = np.diag([1.0, 1.0, 1.0, 4e-4, 4e-4, 4e-4])
+        W = rg.WrenchSet.ellipsoid(np.array([0, 0, -0.5, 0, 0, 0]), M)
+    res = spatial_preload_batch(p, n, F, mu, W, math.inf, "sum")
+    check_against_highs(p, F, mu, W, math.inf, "sum", res)
+
+
+def test_degenerate_cases(rng):
+    """mu = 0 contacts, infeasible grasps, repeated contacts, near-singular supports, kappa=1e6."""
+    k = 4
+    p, n, F = grasps(rng, 6, k)
+    mu = np.full((6, k), 0.5)
+    mu[0, 1] = 0.0  # a frictionless-like point contact: its tangential bound forces cannot be held
+    p[1] = p[1, :1] * np.ones((k, 1)) + 1e-3 * rng.normal(size=(k, 3))  # clustered: infeasible
+    p[2, 3], n[2, 3] = p[2, 2], n[2, 2]  # two identical contacts: singular supports
+    F[2] = np_frames(n[2])
+    # a symmetric grasp (contacts on the axes) moved by 1e-7: near-singular supports
+    p[3] = np.array([[0.04, 0, 0], [-0.04, 0, 0], [0, 0.03, 0], [0, -0.03, 1e-7]])
+    n[3] = -p[3] / np.linalg.norm(p[3], axis=-1, keepdims=True)
+    F[3] = np_frames(n[3])
+    res = spatial_preload_batch(p, n, F, mu, W6, math.inf, "max")
+    check_against_highs(p, F, mu, W6, math.inf, "max", res, rtol=1e-6)
+    assert int(res.status[1]) == rg.PreloadStatus.INFEASIBLE
+    assert np.isinf(float(res.value[1])) and np.all(np.isnan(np.asarray(res.forces[1])))
+    # kappa = 1e6 is close to (and never above) kappa = inf
+    p3, n3, F3 = grasps(rng, 3, 3)
+    mu3 = np.full((3, 3), 0.5)
+    big = spatial_preload_batch(p3, n3, F3, mu3, W6, 1e6, "sum")
+    check_against_highs(p3, F3, mu3, W6, 1e6, "sum", big, rtol=1e-6)
+
+
+def test_float32(rng, float32):
+    k = 3
+    p, n, F = grasps(rng, 6, k)
+    mu = np.full((6, k), 0.8)
+    res = spatial_preload_batch(p.astype(np.float32), n.astype(np.float32),
+                                F.astype(np.float32), mu, W6, 10.0, "max")
+    assert res.value.dtype == jnp.float32
+    n_ok = 0
+    for b in range(6):
+        ref, _ = highs_preload(p[b], F[b], mu[b], W6, 10.0, "max")
+        if math.isinf(ref):
+            assert int(res.status[b]) != 0
+            continue
+        if int(res.status[b]) == 0:
+            n_ok += 1
+            assert abs(float(res.value[b]) - ref) <= 2e-3 * ref
+    assert n_ok >= 2
+
+
+# ----------------------------------------------------------------------------- exact cones
+def test_exact_cones_match_clarabel(rng):
+    k = 3
+    p, n, F = grasps(rng, 6, k, spread=0.1)
+    mu = np.full((6, k), 1.0)
+    res = spatial_preload_batch(p, n, F, mu, W6, math.inf, "max", cone="exact")
+    pyr = spatial_preload_batch(p, n, F, mu, W6, math.inf, "max", cone="pyramid")
+    n_ok = 0
+    for b in range(6):
+        ref = clarabel_exact(p[b], F[b], mu[b], W6, math.inf, "max")
+        if math.isinf(ref):
+            assert int(res.status[b]) == rg.PreloadStatus.INFEASIBLE
+            continue
+        assert int(res.status[b]) == rg.PreloadStatus.OPTIMAL, (b, ref)
+        n_ok += 1
+        # the cutting planes are an outer approximation: a lower bound, converged to 1e-7 of
+        # the load in violation; Clarabel's own accuracy is ~1e-8 relative
+        assert abs(float(res.value[b]) - ref) <= 1e-5 * ref, (b, ref, float(res.value[b]))
+        assert float(res.violation[b]) <= 1e-7
+        # the inscribed pyramid is conservative
+        if bool(pyr.feasible[b]):
+            assert float(pyr.value[b]) >= float(res.value[b]) * (1 - 1e-9)
+    assert n_ok >= 2
+    with pytest.raises(ValueError, match="not differentiable"):
+        jax.grad(lambda x: spatial_preload_batch(x, None, F, mu, W6, math.inf, "max",
+                                                 cone="exact").value[0])(jnp.asarray(p))
+
+
+# ----------------------------------------------------------------------------- gradients
+def test_gradient_matches_finite_differences(rng):
+    k = 3
+    p, n, F = grasps(rng, 12, k, spread=0.1)
+    mu = np.full((1, k), 0.5)
+    res = spatial_preload_batch(p, n, F, np.full((12, k), 0.5), W6, 10.0, "sum")
+    assert np.any(np.asarray(res.feasible))
+    b = int(np.flatnonzero(np.asarray(res.feasible))[0])
+
+    def value(x):
+        pts = jnp.reshape(x, (1, k, 3))
+        return spatial_preload_batch(pts, None, jnp.asarray(F[b:b + 1]), mu, W6, 10.0,
+                                     "sum").value[0]
+
+    x0 = p[b].reshape(-1)
+    g = np.asarray(jax.grad(value)(jnp.asarray(x0)))
+    assert np.all(np.isfinite(g))
+    h = 1e-6
+    for j in range(len(x0)):
+        e = np.zeros_like(x0)
+        e[j] = h
+        fd = (float(value(jnp.asarray(x0 + e))) - float(value(jnp.asarray(x0 - e)))) / (2 * h)
+        assert abs(g[j] - fd) <= 1e-4 * (abs(fd) + float(value(jnp.asarray(x0)))), (j, g[j], fd)
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_bad_input_raises(rng):
+    p, n, F = grasps(rng, 2, 3)
+    with pytest.raises(ValueError, match="wrenches"):
+        spatial_preload_batch(p, n, F, 0.5, None)
+    with pytest.raises(ValueError, match="wrenches"):
+        spatial_preload_batch(p, n, F, 0.5, rg.WrenchSet.box([-1, -1, -1], [1, 1, 1]))
+    with pytest.raises(ValueError, match="points"):
+        spatial_preload_batch(p[0], n[0], F[0], 0.5, W6)
+    with pytest.raises(ValueError, match="mu"):
+        spatial_preload_batch(p, n, F, -0.1, W6)
+    with pytest.raises(ValueError, match="frames"):
+        spatial_preload_batch(p, n, F[..., ::-1], 0.5, W6)
+    with pytest.raises(ValueError, match="objective"):
+        spatial_preload_batch(p, n, F, 0.5, W6, objective="min")
+    with pytest.raises(ValueError, match="stiffness_ratio"):
+        spatial_preload_batch(p, n, F, 0.5, W6, stiffness_ratio=0.5)
+    with pytest.raises(ValueError, match="cone"):
+        spatial_preload_batch(p, n, F, 0.5, W6, cone="round")
+    with pytest.raises(ValueError, match="ellipsoid"):
+        spatial_preload_batch(p, n, F, 0.5, rg.WrenchSet.ellipsoid(np.zeros(6), np.eye(6)),
+                              cone="exact")
