@@ -1,0 +1,237 @@
+"""Benchmark: exact minimal preloads of spatial grasps, batch-last kernels vs today's path vs HiGHS.
+
+One run, same grasps (contacts from random surface parameters of the shape, mu = 0.5, W = the box
+|f| <= 2 N, |tau| <= 0.05 N m, objective = the largest normal preload, float64):
+
+* ``spatial_preload_batch``: the batch-last kernels (robustgrasp._soa_spatial), timed from the
+  surface parameters (boundary points, normals, frames, G-bar, bound, LP);
+* today's path: ``min_preload_batch`` on the same contacts (vertex enumeration where it fits,
+  else the vmapped qpax interior point), or ``jax.vmap(min_preload)`` for exact cones;
+* a per-grasp reference loop: numpy bound maps + scipy HiGHS (pyramid LP), cvxpy + Clarabel
+  (exact Coulomb cones).
+
+Also the flops per candidate counted from the algorithm and the fraction of the machine's peak.
+Run: ``python benchmarks/bench_spatial.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import sys
+import time
+
+import numpy as np
+
+MU = 0.5
+LO = [-2.0, -2.0, -2.0, -0.05, -0.05, -0.05]
+HI = [2.0, 2.0, 2.0, 0.05, 0.05, 0.05]
+
+
+# ----------------------------------------------------------------------------- reference loop
+def _frames(n):
+    ref = np.eye(3)[np.argmin(np.abs(n) + np.array([0.0, 1e-9, 2e-9]), axis=-1)]
+    t1 = ref - np.sum(ref * n, -1, keepdims=True) * n
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    return np.stack([t1, np.cross(n, t1), n], -1)
+
+
+def _gbar(p, F):
+    return np.array([np.concatenate([F[i][:, c], np.cross(p[i], F[i][:, c])])
+                     for i in range(len(p)) for c in range(3)]).T
+
+
+def _maps(G, kappa):
+    D = G.shape[1]
+    out = []
+    if math.isinf(kappa):
+        for S in itertools.combinations(range(D), 6):
+            GS = G[:, S]
+            if abs(np.linalg.det(GS)) <= 2.2e-13 * np.prod(np.linalg.norm(GS, axis=0)):
+                continue
+            A = np.zeros((D, 6))
+            A[list(S)] = -np.linalg.inv(GS)
+            out.append(A)
+    else:
+        for bits in itertools.product((1.0, kappa), repeat=D):
+            s = np.array(bits)
+            out.append(-(s[:, None] * G.T) @ np.linalg.inv(G @ (s[:, None] * G.T)))
+    return np.array(out)
+
+
+def highs_one(p, n, kappa, V, facets=8):
+    from scipy.optimize import linprog
+
+    k = len(p)
+    D = 3 * k
+    F = _frames(n)
+    G = _gbar(p, F)
+    A = _maps(G, kappa)
+    C = []
+    for i in range(k):
+        for j in range(facets):
+            phi = 2 * math.pi * j / facets
+            r = np.zeros(D)
+            r[3 * i: 3 * i + 3] = [-math.cos(phi), -math.sin(phi), MU * math.cos(math.pi / facets)]
+            C.append(r)
+    C = np.array(C)
+    c = np.maximum(np.max(np.max(-np.einsum("ndr,ld->nlr", A, C) @ V.T, axis=-1), axis=0), 0)
+    rows = [np.concatenate([r, [0.0]]) for r in C]
+    rhs = list(c)
+    for i in range(k):
+        r = np.zeros(D + 1)
+        r[3 * i + 2], r[D] = -1.0, 1.0
+        rows.append(r)
+        rhs.append(0.0)
+    cost = np.zeros(D + 1)
+    cost[D] = 1.0
+    res = linprog(cost, A_ub=-np.array(rows), b_ub=-np.array(rhs),
+                  A_eq=np.concatenate([G, np.zeros((6, 1))], 1), b_eq=np.zeros(6),
+                  bounds=[(None, None)] * (D + 1), method="highs")
+    return res.fun if res.status == 0 else math.inf
+
+
+def clarabel_one(p, n, kappa, V):
+    import cvxpy as cp
+
+    k = len(p)
+    F = _frames(n)
+    G = _gbar(p, F)
+    pts = np.einsum("ndr,jr->njd", _maps(G, kappa), V).reshape(-1, 3 * k)
+    f = cp.Variable(3 * k)
+    cons = [G @ f == 0]
+    for i in range(k):
+        X = f[3 * i: 3 * i + 3][None, :] + pts[:, 3 * i: 3 * i + 3]
+        cons += [cp.norm(X[:, :2], axis=1) <= MU * X[:, 2],
+                 cp.norm(f[3 * i: 3 * i + 2]) <= MU * f[3 * i + 2]]
+    prob = cp.Problem(cp.Minimize(cp.max(f[2::3])), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return prob.value if prob.status == "optimal" else math.inf
+
+
+# ----------------------------------------------------------------------------- flops
+def flops_per_candidate(k, kappa, facets=8, pivots=20, cut_rounds=0):
+    """Floating-point operations of the kernels per grasp, counted from the algorithm."""
+    D = 3 * k
+    m = D - 6
+    L = k * facets
+    per_contact_rows = 3 * 17 + 7 + (facets // 2) * 60 + 2 * facets  # prep, normal, pairs, max
+    if math.isinf(kappa):
+        minors = sum(2 * j * math.comb(6, j) * math.comb(D, j) for j in range(2, 6))
+        pairs = D * math.comb(D - 1, 5) * 18 + math.comb(D, 6) * 12
+        bound = minors + pairs + math.comb(D, 6) * k * per_contact_rows
+    else:
+        corner = 21 * 2 * 6 + 144 + D * 72 + D * 6 + k * per_contact_rows
+        bound = 2 ** D * corner
+    lp = pivots * (2 * 2 * (L + k + m + 1) * (m + 1) + 6 * (m + 1) ** 2)
+    null = 6 * 6 * D * 2
+    return bound + lp + null
+
+
+# ----------------------------------------------------------------------------- timing
+def _best(fn, repeats):
+    import jax
+
+    out = fn()
+    jax.block_until_ready(out)
+    best = math.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        jax.block_until_ready(out)
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    quick = "--quick" in argv
+    import jax
+    import jax.numpy as jnp
+
+    jax.config.update("jax_enable_x64", True)
+    import robustgrasp as rg
+    from robustgrasp import shapes
+    from robustgrasp._soa_spatial import spatial_preload_batch
+
+    W = rg.WrenchSet.box(LO, HI)
+    V = np.asarray(W.vertices, float)
+    peak = 2 * 2.6e9 * 32  # 2 cores x 2.6 GHz x 2 AVX-512 FMA units x 8 doubles x 2 flops
+    cases = [
+        ("box k=4, kappa=inf, pyramid", shapes.Box([0.04, 0.03, 0.02]), 4, math.inf, "pyramid",
+         (2048, 64, 10) if not quick else (256, 8, 3), 2e3),
+        ("box k=4, kappa=10, pyramid", shapes.Box([0.04, 0.03, 0.02]), 4, 10.0, "pyramid",
+         (512, 16, 2) if not quick else (64, 4, 1), 5e2),
+        ("sphere k=3, kappa=inf, pyramid", shapes.Sphere(0.04), 3, math.inf, "pyramid",
+         (8192, 512, 20) if not quick else (512, 64, 4), 2e4),
+        ("sphere k=3, kappa=10, pyramid", shapes.Sphere(0.04), 3, 10.0, "pyramid",
+         (4096, 256, 10) if not quick else (512, 32, 2), 5e3),
+        ("box k=4, kappa=inf, exact cones", shapes.Box([0.04, 0.03, 0.02]), 4, math.inf, "exact",
+         (512, 8, 2) if not quick else (32, 2, 1), 1e3),
+    ]
+    rows = ["| case | ours cand./s | today cand./s | ours / today | reference loop cand./s "
+            "| ours / reference | max rel. diff vs reference | status mismatches | compile s "
+            "| MFLOP / cand. | % of peak | target |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, shape, k, kappa, cone, (B, B_today, B_ref), target in cases:
+        u = jax.random.uniform(jax.random.PRNGKey(0), (B, k, 2))
+        bnd = jax.jit(jax.vmap(jax.vmap(shape.boundary)))
+
+        def ours(u=u, kappa=kappa, cone=cone):
+            p, n = bnd(u)
+            return spatial_preload_batch(p, n, None, MU, W, kappa, "max", cone=cone)
+
+        t0 = time.perf_counter()
+        jax.block_until_ready(ours())
+        t_first = time.perf_counter() - t0
+        res, t_ours = _best(ours, 2 if not quick else 1)
+        rate = B / t_ours
+        compile_s = max(t_first - t_ours, 0.0)
+        # today's path, same grasps (the first B_today)
+        p_all, n_all = (np.asarray(x) for x in bnd(u))
+        pt, nt = jnp.asarray(p_all[:B_today]), jnp.asarray(n_all[:B_today])
+        if cone == "pyramid":
+            C = jax.vmap(lambda a, b: rg.Contacts.spatial(a, b, mu=MU))(pt, nt)
+
+            def today(C=C, kappa=kappa):
+                return rg.min_preload_batch(C, W, kappa, "max", cone="pyramid", facets=8).value
+        else:
+            f_ex = jax.jit(jax.vmap(lambda a, b: rg.min_preload(
+                rg.Contacts.spatial(a, b, mu=MU), W, kappa, "max", cone="exact").value))
+
+            def today(f_ex=f_ex, pt=pt, nt=nt):
+                return f_ex(pt, nt)
+        _, t_today = _best(today, 1)
+        rate_today = B_today / t_today
+        # reference loop
+        t0 = time.perf_counter()
+        ref = [(highs_one if cone == "pyramid" else clarabel_one)(p_all[i], n_all[i], kappa, V)
+               for i in range(B_ref)]
+        t_ref = time.perf_counter() - t0
+        rate_ref = B_ref / t_ref
+        ref = np.array(ref)
+        got = np.asarray(res.value[:B_ref])
+        st = np.asarray(res.status[:B_ref])
+        both = np.isfinite(ref) & (st == 0)
+        err = (np.max(np.abs(got[both] - ref[both]) / np.abs(ref[both])) if both.any()
+               else float("nan"))
+        mism = int(np.sum(np.isfinite(ref) != (st == 0)))
+        piv = 20
+        fl = flops_per_candidate(k, kappa, pivots=piv)
+        if cone == "exact":
+            r_mean = float(np.mean(np.asarray(res.rounds)))
+            # per round: the exact check (2^6 vertices x 3 coordinates x ~10 flops per map and
+            # contact), the cut offsets and an LP
+            n_maps = math.comb(3 * k, 6)
+            fl += r_mean * n_maps * k * (64 * 14 + 60)
+        rows.append(
+            f"| {name} | {rate:.3g} | {rate_today:.3g} | {rate / rate_today:.0f}x | "
+            f"{rate_ref:.3g} | {rate / rate_ref:.0f}x | {err:.1e} | {mism} / {B_ref} | "
+            f"{compile_s:.0f} | {fl / 1e6:.2f} | {100 * fl * rate / peak:.2f} | "
+            f">= {target:.0e} {'met' if rate >= target else 'MISSED'} |")
+        print(rows[-1], flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    print("\n".join(main()))
