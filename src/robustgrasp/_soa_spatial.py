@@ -614,7 +614,7 @@ def _map_pass(fun, init, G, cfg, inf_maps):
     return out
 
 
-def _worst_points(f, mu, W, cfg, inf_maps, G):
+def _worst_points(f, mu, W, cfg, inf_maps, G, unloaded=True, maps=None):
     """Per contact, max over bound points b of ||f_t + b_t|| - mu (f_n + b_n) (and, where mu may
     vanish, -(f_n + b_n)), with the tangential force at the maximiser. Exact: the maximum of a
     convex function of w over W is attained at a vertex of W (box: all 2^6 sign patterns,
@@ -685,14 +685,111 @@ def _worst_points(f, mu, W, cfg, inf_maps, G):
 
     init = (jnp.full((k, Bsz), -jnp.inf, dtype), jnp.zeros((k, Bsz), dtype),
             jnp.zeros((k, Bsz), dtype))
-    val, x, y = _map_pass(fun, init, G, cfg, inf_maps)
-    if cfg.include_unloaded:  # the preload alone (w = 0 is not a bound point unless 0 in W)
-        f1, f2, fn_ = f[0::3], f[1::3], f[2::3]
-        v0 = score(f1, f2, fn_, mu)
-        better = v0 > val
-        val, x, y = (jnp.where(better, v0, val), jnp.where(better, f1, x),
-                     jnp.where(better, f2, y))
+    if maps is not None:  # one contact (k = 1) with its own maps P[c][q]
+        P, okm = maps
+        val, x, y = fun(init, P, okm)
+    else:
+        val, x, y = _map_pass(fun, init, G, cfg, inf_maps)
+    if unloaded:  # the preload alone (w = 0 is not a bound point unless 0 in W)
+        val, x, y = _with_unloaded(val, x, y, f, mu, cfg)
     return val, x, y
+
+
+_TOPK = 32  # supports per contact checked exactly in a round, the rest bounded (kappa = inf)
+
+
+def _screen_tables(inf_maps, W, cfg):
+    """Per contact, f0-independent pieces of an upper bound on each support's worst violation.
+
+    For the bound points b = -P w, w in W (P the contact's three maps), with centre w_c and
+    half-widths r (box) or vertex radius (polytope):
+    max_w ||f_t + b_t|| - mu (f_n + b_n) <= ||f_t + b_t(w_c)|| + rho - mu (f_n + b_n(w_c)) + mu s
+    with rho = sum_q r_q ||P_t[:, q]|| and s = sum_q r_q |P_n[q]| (triangle inequality).
+    """
+    Y, ok = inf_maps
+    if cfg.wkind == "box":
+        cW, rW = W
+    else:
+        V = W
+        cW = jnp.mean(V, axis=0)
+        rW = jnp.max(jnp.abs(V - cW[None]), axis=0)  # the bounding box of the vertices
+    tabs = []
+    for i in range(cfg.k):
+        Pc = [Y[3 * i + c] for c in range(3)]  # (6, N, B)
+        q0 = [-jnp.sum(cW[:, None, None] * X, axis=0) for X in Pc]
+        rho = jnp.sum(rW[:, None, None] * jnp.sqrt(Pc[0] ** 2 + Pc[1] ** 2), axis=0)
+        sn = jnp.sum(rW[:, None, None] * jnp.abs(Pc[2]), axis=0)
+        tabs.append((q0, rho, sn))
+    return tabs
+
+
+def _worst_points_pruned(f, mu, W, cfg, inf_maps, G, tabs):
+    """:func:`_worst_points` for kappa = inf: the exact maximum over the ``_TOPK`` supports of
+    largest upper bound per contact, certified when the next bound is below it; blocks where
+    any grasp is not certified fall back to every support (so the result is always exact)."""
+    Y, ok = inf_maps
+    k = cfg.k
+    N = ok.shape[0]
+    K = min(_TOPK, N)
+    ub_all, idx_all = [], []
+    for i in range(k):
+        q0, rho, sn = tabs[i]
+        x = f[3 * i][None] + q0[0]
+        y = f[3 * i + 1][None] + q0[1]
+        ub = (jnp.sqrt(x * x + y * y) + rho - mu[i][None] * (f[3 * i + 2][None] + q0[2])
+              + mu[i][None] * sn)
+        if cfg.normal_rows:
+            ub = jnp.maximum(ub, -(f[3 * i + 2][None] + q0[2]) + sn)
+        ub = jnp.where(ok, ub, -jnp.inf)
+        top, idx = jax.lax.top_k(ub.T, K + 1 if K < N else K)  # (B, K + 1)
+        ub_all.append(top)
+        idx_all.append(idx[:, :K])
+    sub_Y = []
+    # maps restricted to each contact's selected supports: (6, K, B) per coordinate
+    for i in range(k):
+        ii = idx_all[i].T  # (K, B)
+        for c in range(3):
+            sub_Y.append(jnp.take_along_axis(Y[3 * i + c], ii[None], axis=1))
+    okk = jnp.stack([jnp.take_along_axis(ok, idx_all[i].T, axis=0) for i in range(k)])
+    val, x, y = _worst_points_contactwise(f, mu, W, cfg, sub_Y, okk)
+    nxt = jnp.stack([u[:, K] if K < N else jnp.full(u.shape[:1], -jnp.inf, u.dtype)
+                     for u in ub_all])  # (k, B)
+    certified = jnp.all(nxt <= val, axis=0)  # (B,)
+
+    def full(_):
+        return _worst_points(f, mu, W, cfg, inf_maps, G, unloaded=False)
+
+    val, x, y = jax.lax.cond(jnp.all(certified), lambda _: (val, x, y), full, None)
+    return _with_unloaded(val, x, y, f, mu, cfg)
+
+
+def _worst_points_contactwise(f, mu, W, cfg, sub_Y, okk):
+    """Exact worst points when contact i has its own maps sub_Y[3 i + c] (6, K, B), okk[i]."""
+    k = cfg.k
+    vals, xs, ys = [], [], []
+    for i in range(k):
+        P = [[sub_Y[3 * i + c][q] for q in range(6)] for c in range(3)]
+        fi = f[3 * i: 3 * i + 3]
+        sub_cfg = dataclasses.replace(cfg, k=1)
+        v, x, y = _worst_points(fi, mu[i:i + 1], W, sub_cfg, None, None, unloaded=False,
+                                maps=(P, okk[i]))
+        vals.append(v[0])
+        xs.append(x[0])
+        ys.append(y[0])
+    return jnp.stack(vals), jnp.stack(xs), jnp.stack(ys)
+
+
+def _with_unloaded(val, x, y, f, mu, cfg):
+    if not cfg.include_unloaded:
+        return val, x, y
+    f1, f2, fn_ = f[0::3], f[1::3], f[2::3]
+    sq = f1 * f1 + f2 * f2
+    pos = sq > 0
+    v0 = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0) - mu * fn_
+    if cfg.normal_rows:
+        v0 = jnp.maximum(v0, -fn_)
+    better = v0 > val
+    return (jnp.where(better, v0, val), jnp.where(better, f1, x), jnp.where(better, f2, y))
 
 
 def _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G):
@@ -743,6 +840,7 @@ def _solve_block_exact(P, F, mu, W, cfg):
     owner, a1, a2, an = _pyramid_coeffs(cfg, mu, inscribed=False)
     c0, rank_ok, inf_maps = _offsets(G, mu, W, cfg, inscribed=False)
     E = _null_basis_soa(G)
+    tabs = _screen_tables(inf_maps, W, cfg) if inf_maps is not None else None
     scale = jnp.maximum(jnp.max(jnp.abs(c0), axis=0), jnp.finfo(dtype).tiny)  # (B,) [N]
     m = E.shape[1]
     n_slots = k * R
@@ -766,7 +864,10 @@ def _solve_block_exact(P, F, mu, W, cfg):
         sol, f = lp(st["d1"], st["d2"], st["c"], st["live"])
         ok = sol.status == OPTIMAL
         fz = jnp.where(ok[None], f, 0.0)
-        val, x, y = _worst_points(fz, mu, W, cfg, inf_maps, G)
+        if inf_maps is not None:
+            val, x, y = _worst_points_pruned(fz, mu, W, cfg, inf_maps, G, tabs)
+        else:
+            val, x, y = _worst_points(fz, mu, W, cfg, inf_maps, G)
         vmax = jnp.max(val, axis=0) / scale
         conv = ok & (vmax <= cfg.cut_tol)
         stop = conv | ~ok | (st["rnd"] >= R)
@@ -868,7 +969,7 @@ def spatial_preload_batch(
     block=None,
     chunk=None,
     cut_tol=None,
-    max_rounds=40,
+    max_rounds=24,
 ) -> SpatialPreload:
     """The exact minimal robust preload of B spatial grasps with point contacts (Lemma 5.1, exact).
 
