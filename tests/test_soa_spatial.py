@@ -338,3 +338,21 @@ def test_bad_input_raises(rng):
     with pytest.raises(ValueError, match="ellipsoid"):
         spatial_preload_batch(p, n, F, 0.5, rg.WrenchSet.ellipsoid(np.zeros(6), np.eye(6)),
                               cone="exact")
+
+
+def test_row_offsets_match_enumeration(rng):
+    """The robust offsets themselves: c_l = max over bound points of -C_l b (numpy, here)."""
+    from robustgrasp._soa_spatial import spatial_row_offsets
+
+    k = 3
+    p, n, F = grasps(rng, 4, k)
+    mu = np.full((4, k), 0.7)
+    c, ok = spatial_row_offsets(p, F, mu, W6, math.inf)
+    assert np.all(np.asarray(ok))
+    V = np.asarray(W6.vertices, float)
+    for b in range(4):
+        A = np_bound_maps(np_gbar(p[b], F[b]), math.inf)
+        pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, 3 * k)
+        C = np_pyramid(mu[b], 8, False)
+        ref = np.maximum(np.max(-pts @ C.T, axis=0), 0.0)
+        np.testing.assert_allclose(np.asarray(c[b]), ref, rtol=1e-9, atol=1e-9 * ref.max())

@@ -1002,6 +1002,18 @@ def spatial_preload_batch(
     Raises:
         ValueError: for shapes, options or a wrench set that do not fit.
     """
+    pts, frm, mu_a, Wd, cfg = _prepare(points, normals, frames, mu, wrenches, stiffness_ratio,
+                                       objective, cone, facets, include_unloaded, block, chunk,
+                                       cut_tol, max_rounds)
+    fn = _batch_nested if is_traced(pts, frm, mu_a, Wd) else _batch_jit
+    value, feasible, forces, status, viol, rounds = fn(pts, frm, mu_a, Wd, cfg)
+    return SpatialPreload(value=value, feasible=feasible, forces=forces, status=status,
+                          violation=viol, rounds=rounds)
+
+
+def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, cone, facets,
+             include_unloaded, block, chunk, cut_tol, max_rounds):
+    """Validate and normalise the arguments: (points, frames, mu (B, k), W data, cfg)."""
     if wrenches is None or not isinstance(wrenches, WrenchSet):
         raise ValueError(f"wrenches: expected a robustgrasp.WrenchSet, got "
                          f"{type(wrenches).__name__}")
@@ -1093,13 +1105,46 @@ def spatial_preload_batch(
     cfg = _Cfg(k, kappa, objective, cone, int(facets), bool(include_unloaded), normal_rows,
                wkind, int(min(block, max(B, 1)) if B < block else block), int(chunk),
                float(cut_tol), int(max_rounds))
-    fn = _batch_nested if is_traced(pts, frm, mu_a, Wd) else _batch_jit
-    value, feasible, forces, status, viol, rounds = fn(pts, frm, mu_a, Wd, cfg)
-    return SpatialPreload(value=value, feasible=feasible, forces=forces, status=status,
-                          violation=viol, rounds=rounds)
+    return pts, frm, mu_a, Wd, cfg
+
+
+def _offsets_batch(points, frames, mu, W, cfg):
+    B = points.shape[0]
+    nb = -(-B // cfg.block)
+    pad = nb * cfg.block - B
+
+    def blocked(x):
+        if pad:
+            x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])])
+        return jnp.moveaxis(x.reshape((nb, cfg.block) + x.shape[1:]), 1, -1)
+
+    def run(blk):
+        P, F, m_ = blk
+        G = _grasp_matrix_soa(P, F)
+        c, ok, _ = _offsets(G, m_, W, cfg, cfg.cone == "pyramid")
+        return jnp.moveaxis(c, -1, 0), ok
+
+    c, ok = jax.lax.map(run, (blocked(points), blocked(frames), blocked(mu)))
+    return c.reshape((nb * cfg.block,) + c.shape[2:])[:B], ok.reshape(-1)[:B]
+
+
+_offsets_jit = soa_jit(_offsets_batch, static_argnames=("cfg",))
 
 
 def spatial_row_offsets(points, frames, mu, wrenches, stiffness_ratio=math.inf, facets=8,
-                        include_unloaded=True):
-    """The robust pyramid offsets c (B, L) and G-bar (B, 6, D) (for tests and the redesign)."""
-    raise NotImplementedError
+                        include_unloaded=True, inscribed=True):
+    """The robust offsets c_l = max_n h_W(-A_n^T C_l^T) of the pyramid rows, for a batch.
+
+    Row order: per contact i, facets j = 0..p-1 (outward normal at phi_j = 2 pi j / p,
+    row -cos(phi_j) f_t1 - sin(phi_j) f_t2 + mu_i cos(pi/p) f_n >= c, or mu_i f_n when
+    ``inscribed=False``), then f_n >= c if some mu may be 0. The same validation as
+    :func:`spatial_preload_batch`.
+
+    Returns:
+        (c (B, L) [N], rank_ok (B,) bool).
+    """
+    res = _prepare(points, None, frames, mu, wrenches, stiffness_ratio, "sum",
+                   "pyramid" if inscribed else "exact", facets, include_unloaded, None, None,
+                   None, 24)
+    pts, frm, mu_a, Wd, cfg = res
+    return _offsets_jit(pts, frm, mu_a, Wd, cfg)
