@@ -21,7 +21,7 @@ BENCHES = [
     ("Minimal preload and LP solvers (issue 3)", "bench_preload.py", [], ["--quick"]),
     ("Formula (18) vs the exact minimum (issue 3)", "bench_formula18.py", [], ["--quick"]),
     ("Synthesis (issue 4)", "bench_synthesis.py", [], ["--budget", "3", "--batch", "1024"]),
-    ("Spatial preload kernels, batch last (issue 11)", "bench_spatial.py", [], ["--quick"]),
+    ("Spatial preload kernels, batch last", "bench_spatial.py", [], ["--quick"]),
     ("Physics: MJX vs C MuJoCo (issue 5)", "bench_sim.py", [], ["16"]),
 ]
 

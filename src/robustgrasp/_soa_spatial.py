@@ -26,7 +26,22 @@ normal preloads:
   vertex polish + certificates).
 
 Everything runs in blocks of ``block`` grasps (``lax.map``) with every array batch-last, compiled
-with :func:`robustgrasp._numerics.soa_jit`.
+with :func:`robustgrasp._numerics.soa_jit`. Per-entry quantities are Python lists of
+(maps, grasps) arrays, never slices of stacked (n, n, ...) arrays: XLA:CPU fuses the former into
+tight loops and ran the latter 30-40x slower (benchmarks/README.md).
+
+* kappa = inf maps without inverses: row d of G_S^{-1} is c_T / (c_T . g_d), T = S - {d}, with
+  c_T the cofactor vector of five columns (all 5 x 5 minors of G-bar by the Laplace recursion).
+* finite kappa: G Sigma G^T from rank-one sums split into inner (vectorised) and outer (scanned)
+  corner bits; an unrolled LDL^T per corner. Accuracy degrades like kappa cond(G)^2 eps (the
+  Gram matrix); kappa = 1e6 still matches HiGHS to 1e-6 in the tests.
+
+Measured (benchmarks/bench_spatial.py, float64, shared 2-core machine): box k = 4, 8-facet pyramid,
+box W: 2.8e3 grasps/s at kappa = inf and ~4-5e2 at kappa = 10 (33x and 24x today's path); sphere
+k = 3: 2.1e4 and 5.4e3; exact cones k = 4: 30 grasps/s (6x).
+
+Entry points: :func:`spatial_preload_batch` (B grasps, leading axis) and, for a block already
+batch-last, ``_solve_block`` / ``_solve_block_exact`` (P (k, 3, B), F (k, 3, 3, B), mu (k, B)).
 """
 
 from __future__ import annotations
@@ -991,8 +1006,9 @@ def spatial_preload_batch(
             ``cut_tol`` times the load scale; ``NOT_CONVERGED`` after ``max_rounds`` rounds).
         facets: pyramid facets p >= 3 (for ``"exact"``: the initial circumscribed pyramid).
         include_unloaded: also require f0 alone in the cones.
-        block: grasps per batch-last block (static; default 16 for kappa = inf, 64 finite).
-        chunk: log2 of the corners per step (finite kappa, default 6).
+        block: grasps per batch-last block (static; default: ~16k support-grasps per block for
+            kappa = inf, 32 (D >= 12) or 64 grasps for finite kappa).
+        chunk: log2 of the corners per step (finite kappa; default 7 for D >= 12, else 6).
         cut_tol: relative tolerance of the exact-cone test (default 1e-7 float64, 1e-4 float32).
         max_rounds: cutting-plane rounds at most.
 
@@ -1097,9 +1113,12 @@ def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, 
     if block is None:
         # keep a block's (maps x grasps) arrays in cache: ~16k support-grasps (kappa = inf),
         # 64 grasps x 2^chunk corners (finite)
-        block = (int(np.clip(16384 // math.comb(D, 6), 16, 256)) if math.isinf(kappa) else 64)
+        # finite kappa: 64 grasps x 64 corners per step for D < 12; for D >= 12, 32 x 128 (half
+        # the scan steps: measured 1.5-2x faster for k = 4)
+        block = (int(np.clip(16384 // math.comb(D, 6), 16, 256)) if math.isinf(kappa)
+                 else (32 if D >= 12 else 64))
     if chunk is None:
-        chunk = 6
+        chunk = 7 if D >= 12 else 6
     if cut_tol is None:
         cut_tol = 1e-7 if dtype == jnp.float64 else 1e-4
     cfg = _Cfg(k, kappa, objective, cone, int(facets), bool(include_unloaded), normal_rows,
