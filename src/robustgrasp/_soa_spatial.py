@@ -642,7 +642,6 @@ def _worst_points(f, mu, W, cfg, inf_maps, G, unloaded=True, maps=None):
     Bsz = f.shape[-1]
     if cfg.wkind == "box":
         cW, rW = W
-        free = list(range(6))
         gray = [i ^ (i >> 1) for i in range(64)]
     else:
         V = W
@@ -674,16 +673,26 @@ def _worst_points(f, mu, W, cfg, inf_maps, G, unloaded=True, maps=None):
                         jnp.where(better, y, byy))
 
             if cfg.wkind == "box":
-                # b_c(w) = -P_c . w; start at w = c - r (all signs -1), flip one sign per step
+                # b_c(w) = -P_c . w; start at w = c - r (all signs -1), then flip one sign per
+                # step in Gray-code order (a fori_loop: 64 unrolled steps compiled ~10x longer)
+                Pst = [jnp.stack(Pc[c]) for c in range(3)]  # (6, n, B)
                 q = [-(sum(cW[j] * Pc[c][j] for j in range(6))
                        - sum(rW[j] * Pc[c][j] for j in range(6))) for c in range(3)]
-                best, bxx, byy = take(q[0], q[1], q[2], best, bxx, byy)
-                for t in range(1, 64):
-                    j = (gray[t] ^ gray[t - 1]).bit_length() - 1
-                    up = (gray[t] >> j) & 1  # sign of w_j goes -1 -> +1 (up) or back
-                    sgn = -2.0 if up else 2.0
-                    q = [q[c] + sgn * rW[free[j]] * Pc[c][free[j]] for c in range(3)]
-                    best, bxx, byy = take(q[0], q[1], q[2], best, bxx, byy)
+                best, bxx, byy = take(q[0], q[1], q[2], None, None, None)
+                flips = np.array([(gray[t] ^ gray[t - 1]).bit_length() - 1 for t in range(1, 64)])
+                ups = np.array([(gray[t] >> flips[t - 1]) & 1 for t in range(1, 64)])
+                fl, sg_ = jnp.asarray(flips), jnp.asarray(np.where(ups > 0, -2.0, 2.0), dtype)
+
+                def step(t, st, Pst=Pst, take=take):
+                    q0, q1, q2, bst, bx_, by_ = st
+                    j, sg2 = fl[t], sg_[t] * rW[fl[t]]
+                    q0 = q0 + sg2 * Pst[0][j]
+                    q1 = q1 + sg2 * Pst[1][j]
+                    q2 = q2 + sg2 * Pst[2][j]
+                    return (q0, q1, q2) + take(q0, q1, q2, bst, bx_, by_)
+
+                st = jax.lax.fori_loop(0, 63, step, (q[0], q[1], q[2], best, bxx, byy))
+                best, bxx, byy = st[3], st[4], st[5]
             else:
                 for j in range(V.shape[0]):
                     q = [-sum(V[j, t] * Pc[c][t] for t in range(6)) for c in range(3)]
