@@ -21,9 +21,12 @@ Method: the **dual simplex** from an artificial bounding box, then an **exact ve
   the *data* (rows of unit norm, max |b| = 1, ||c|| = 1), never to |x|: a far-out vertex whose
   residuals are rounding noise is not certified. All holding is an optimality certificate.
 
-Measured against a primal-dual interior point: the simplex needs ~m to 3m pivots of O(L m)
-work each, against 15-30 interior-point iterations of O(L m^2) each, and it ends on an exact basis
-without a crossover (benchmarks/bench_spatial.py).
+Why a simplex and not an interior point: it ends on an exact basis (no crossover, no
+degenerate-vertex guessing) and a pivot costs O(L m) against O(L m^2) for an interior-point
+iteration. Measured on random LPs with m = 7, L = 36: 14 pivots on average, 23 at most; a block
+stops when its slowest problem does. (No batch-last interior point was built to compare; the
+vmapped qpax interior point of :mod:`robustgrasp._lp` is today's path in
+benchmarks/bench_spatial.py.)
 
 Gradients: x* = A_B^{-1} b_B at the final basis (indices held constant), i.e. implicit
 differentiation of the KKT conditions at a nondegenerate optimal vertex.
