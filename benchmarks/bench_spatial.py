@@ -220,10 +220,12 @@ def main(argv=None):
         fl = flops_per_candidate(k, kappa, pivots=piv)
         if cone == "exact":
             r_mean = float(np.mean(np.asarray(res.rounds)))
-            # per round: the exact check (2^6 vertices x 3 coordinates x ~10 flops per map and
-            # contact), the cut offsets and an LP
+            # per round: the screening bound (~15 flops per map and contact), the exact check on
+            # the 32 screened supports per contact (2^6 vertices x ~14 flops), the cut offsets
+            # (~60 flops per map and contact) and an LP with up to k more rows per round
             n_maps = math.comb(3 * k, 6)
-            fl += r_mean * n_maps * k * (64 * 14 + 60)
+            lp = flops_per_candidate(k, kappa) - flops_per_candidate(k, kappa, pivots=0)
+            fl += r_mean * (n_maps * k * (15 + 60) + 32 * k * 64 * 14 + lp)
         rows.append(
             f"| {name} | {rate:.3g} | {rate_today:.3g} | {rate / rate_today:.0f}x | "
             f"{rate_ref:.3g} | {rate / rate_ref:.0f}x | {err:.1e} | {mism} / {B_ref} | "
