@@ -42,8 +42,18 @@ import numpy as np
 from ._bound import corner_patterns, support_indices
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
-from ._numerics import singular_tol, soa_jit
-from ._robust import PreloadResult, PreloadStatus, _check_wrenches, _cone_rows
+from ._numerics import contact_length, lp_rtol, singular_tol, soa_jit
+from ._robust import (
+    PreloadResult,
+    PreloadStatus,
+    _check_bool,
+    _check_facets,
+    _check_wrenches,
+    _cone_rows,
+    _float32_safety,
+    _singular_tol,
+    _unit_rows,
+)
 from ._wrenches import WrenchSet
 
 __all__ = ["min_preload_batch"]
@@ -148,21 +158,26 @@ def _hadamard(M, det, axis):
     return jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(norms, jnp.finfo(M.dtype).tiny)
 
 
-def _safe_inverse(M, norm_axis=0):
-    """(inv (n, n, ...), ok (...), hadamard (...)): double-where on singular M (zero inverse)."""
+def _safe_inverse(M, norm_axis=0, tol=None, ok=None):
+    """(inv (n, n, ...), ok (...), hadamard (...)): double-where on singular M (zero inverse).
+
+    Singular: Hadamard ratio <= ``tol`` (default singular_tol of the dtype), unless ``ok`` is
+    given (the stiffness corners: valid exactly when G-bar has full rank).
+    """
     n = M.shape[0]
+    tol = singular_tol(M.dtype) if tol is None else tol
     eye = jnp.eye(n, dtype=M.dtype).reshape((n, n) + (1,) * (M.ndim - 2))
     if n <= 4:
         # adj(M) is finite even for singular M, so one pass with a safe divisor is NaN-free
         adj, det = _adjugate_lists(M)
         had = _hadamard(M, det, norm_axis)
-        ok = had > singular_tol(M.dtype)
+        ok = had > tol if ok is None else ok
         dsafe = jnp.where(ok, det, 1.0)
         inv = jnp.stack([jnp.stack([jnp.where(ok, e / dsafe, 0.0) for e in row]) for row in adj])
         return inv, ok, had
     det = _gauss_det(M)
     had = _hadamard(M, det, norm_axis)
-    ok = had > singular_tol(M.dtype)
+    ok = had > tol if ok is None else ok
     Ms = jnp.where(ok, M, eye)
     inv = _gauss_solve(Ms, jnp.broadcast_to(eye, M.shape))
     return jnp.where(ok, inv, 0.0), ok, had
@@ -227,18 +242,15 @@ class _Config:
 
 def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, include_unloaded,
                  mu, method="auto") -> _Config:
+    from ._bound import _check_ratio
+
     if objective not in ("sum", "max"):
         raise ValueError(f"objective: expected 'sum' or 'max', got {objective!r}")
     if cone not in ("exact", "pyramid"):
         raise ValueError(f"cone: expected 'pyramid' or 'exact', got {cone!r}")
-    if not (isinstance(facets, int) and facets >= 3):
-        raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
-    try:
-        kappa = float(stiffness_ratio)
-    except (TypeError, jax.errors.ConcretizationTypeError) as e:
-        raise ValueError("stiffness_ratio: must be a concrete Python number (static)") from e
-    if not kappa >= 1.0:
-        raise ValueError(f"stiffness_ratio: must be >= 1 or math.inf, got {stiffness_ratio}")
+    facets = _check_facets(facets)
+    include_unloaded = _check_bool(include_unloaded, "include_unloaded")
+    kappa = _check_ratio(stiffness_ratio)
     dim = int(obj.dim)  # a shape or a Contacts
     if model not in (("point", "frictionless") if dim == 2 else ("point", "frictionless")):
         raise ValueError(f"model: expected 'point' or 'frictionless', got {model!r}")
@@ -329,55 +341,79 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
         contacts: a batch of grasps (leaves with one leading axis B).
 
     Returns:
-        (value (B,), feasible (B,), forces (B, D), status (B,) int32).
+        (value (B,), feasible (B,), forces (B, D), status (B,) int32, violation (B,) [N],
+        tol_newton (B,) [N], safety_factor (B,)); see :class:`robustgrasp.PreloadResult`.
     """
     dtype = contacts.points.dtype
     G = jax.vmap(grasp_matrix)(contacts)  # (B, r, D)
     C, _ = jax.vmap(lambda c: _cone_rows(c, "pyramid", cfg.facets, cfg.normal_rows))(contacts)
+    C = _unit_rows(C)  # unit rows: every slack is a distance in N (one force tolerance)
     G = jnp.moveaxis(G, 0, -1)  # (r, D, B)
     C = jnp.moveaxis(C, 0, -1)  # (L, D, B)
     r, D = G.shape[:2]
     ni = contacts.normal_index
+    nf = 2 if r == 3 else 3
+    stol = _singular_tol(contacts, dtype)
 
-    # --- supports: inverses of every G_S (basic solutions, F2; also the null basis)
+    # --- nondimensional G-hat = T G (torque rows / L, the largest contact distance from the
+    # origin): the singular test is unit-free, and G_S^-1 = G-hat_S^-1 T, so wrenches enter as
+    # T w.
+    sg = jax.lax.stop_gradient
+    Lc = contact_length(contacts.points)  # (B,)
+    T = jnp.concatenate([jnp.ones((nf,) + Lc.shape, dtype),
+                         jnp.broadcast_to(1.0 / Lc, (r - nf,) + Lc.shape)])  # (r, B)
+    Gh = G * T[:, None, :]
+
+    # --- supports: inverses of every G-hat_S (basic solutions, F2; also the null basis)
     S = support_indices(D, r)  # (N, r) static
-    GS = jnp.transpose(G[:, S], (0, 2, 1, 3))  # (r, r_cols, N, B): GS[i, j, n] = G[i, S[n, j]]
-    inv, ok, had = _safe_inverse(GS, norm_axis=0)  # inv (r, r, N, B)
+    GS = jnp.transpose(Gh[:, S], (0, 2, 1, 3))  # (r, r_cols, N, B): GS[i, j, n] = G[i, S[n, j]]
+    inv, ok, had = _safe_inverse(GS, norm_axis=0, tol=stol)  # inv (r, r, N, B)
     rank_ok = jnp.any(ok, axis=0)
 
     # --- robust right-hand sides c_l = max_n h_W(-A_n^T C_l) (F3, F4)
     if math.isinf(cfg.stiffness_ratio):
         CS = C[:, S]  # (L, N, r, B): C[l, S[n, s]]
-        # A_n = -scatter_S(inv_n)  =>  -A_n^T C_l = inv_n^T C_l[S_n]
-        dirs = _esum("sqnb,lnsb->nlqb", inv, CS)  # (N, L, r, B)
+        # A_n = -scatter_S(inv_n) T  =>  -A_n^T C_l = T inv_n^T C_l[S_n]
+        dirs = _esum("sqnb,lnsb->nlqb", inv, CS) * T[None, None]  # (N, L, r, B)
         valid = ok
+        # bound coordinates: row i of A_n is -T inv_n[i]
+        rows_A = jnp.transpose(inv, (2, 0, 1, 3)) * T[None, None]  # (N, r_i, r, B)
     else:
         Z = corner_patterns(D)
         sigma = jnp.asarray(np.where(Z.astype(bool), cfg.stiffness_ratio, 1.0), dtype)  # (N, D)
-        SGt = sigma[:, :, None, None] * jnp.transpose(G, (1, 0, 2))[None]  # (N, D, r, B)
-        Mc = _esum("idb,ndjb->ijnb", G, SGt)  # (r, r, N, B) = G Sigma G^T
-        Minv, okc, _ = _safe_inverse(Mc, norm_axis=0)
-        A = -_esum("ndrb,rqnb->ndqb", SGt, Minv)  # (N, D, r, B)
+        SGt = sigma[:, :, None, None] * jnp.transpose(Gh, (1, 0, 2))[None]  # (N, D, r, B)
+        Mc = _esum("idb,ndjb->ijnb", Gh, SGt)  # (r, r, N, B) = G-hat Sigma G-hat^T
+        # G Sigma G^T is positive definite for every corner exactly when G-bar has full rank
+        okc = jnp.broadcast_to(rank_ok[None], Mc.shape[2:])
+        Minv, _, _ = _safe_inverse(Mc, norm_axis=0, ok=okc)
+        A = -_esum("ndrb,rqnb->ndqb", SGt, Minv) * T[None, None]  # (N, D, r, B)
         dirs = -_esum("ndqb,ldb->nlqb", A, C)
-        valid = okc & rank_ok[None]
-        rank_ok = rank_ok & jnp.all(okc, axis=0)
-    if wrenches.is_polytope:
-        h = jnp.max(_esum("nlqb,jq->nljb", dirs, wrenches.vertices.astype(dtype)), axis=2)
-    else:
-        lin = _esum("nlqb,q->nlb", dirs, wrenches.center.astype(dtype))
-        u = _esum("nlqb,qp->nlpb", dirs, wrenches.shape.astype(dtype))
+        valid = okc
+        rows_A = A
+
+    def support(d):  # h_W(d) for directions (N, X, r, B) -> (N, X, B)
+        if wrenches.is_polytope:
+            return jnp.max(_esum("nlqb,jq->nljb", d, wrenches.vertices.astype(dtype)), axis=2)
+        lin = _esum("nlqb,q->nlb", d, wrenches.center.astype(dtype))
+        u = _esum("nlqb,qp->nlpb", d, wrenches.shape.astype(dtype))
         sq = jnp.sum(u * u, axis=2)
         pos = sq > 0
-        h = lin + jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-    h = jnp.where(valid[:, None], h, -jnp.inf)
+        return lin + jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+    h = jnp.where(valid[:, None], support(dirs), -jnp.inf)
     c = jnp.max(h, axis=0)  # (L, B)
     if cfg.include_unloaded:
         c = jnp.maximum(c, 0.0)
     c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank-deficient candidates: masked by rank_ok
+    # load scale max |Delta f| over the bound points, and the force tolerance (N)
+    ra = sg(rows_A)
+    hl = jnp.maximum(support(ra), support(-ra))  # (N, ., B)
+    load = jnp.max(jnp.where(valid[:, None], hl, 0.0), axis=(0, 1))  # (B,)
+    atol = lp_rtol(dtype) * jnp.maximum(load, jnp.finfo(dtype).tiny)
 
     # --- null basis E (D, m, B) off the best-conditioned support: E[S*] = -G_S*^-1 G_N*, E[N*] = I
     comp = np.array([[j for j in range(D) if j not in set(s)] for s in S], np.int32)  # (N, m)
-    GN = jnp.transpose(G[:, comp], (0, 2, 1, 3))  # (r, m, N, B)
+    GN = jnp.transpose(Gh[:, comp], (0, 2, 1, 3))  # (r, m, N, B)
     X = -_esum("ijnb,jqnb->iqnb", inv, GN)  # (r, m, N, B)
     best = jnp.argmax(jnp.where(ok, had, -1.0), axis=0)  # (B,)
     onehot = (jnp.arange(S.shape[0])[:, None] == best[None]).astype(dtype)  # (N, B)
@@ -403,24 +439,46 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
     bB = jnp.transpose(blp[bases], (1, 0, 2))  # (m, NB, B)
     x, okb = _safe_solve(AB, bB, norm_axis=1)  # (m, NB, B)
     res = c[:, None] - _esum("lqb,qnb->lnb", CE, x)  # (L, NB, B): only the cone rows constrain
-    xnorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(x) ** 2, axis=0))  # (NB, B)
-    anorm = jnp.sqrt(jnp.sum(jax.lax.stop_gradient(CE) ** 2, axis=1))  # (L, B)
+    res = sg(res)
+    # feasible: every residual within atol newtons (never relative to x: that accepts any point
+    # far enough out along a direction of near-feasibility); "near": relative to x only
+    feas = okb & jnp.all(res <= atol[None, None], axis=0)  # (NB, B)
+    xnorm = jnp.sqrt(jnp.sum(sg(x) ** 2, axis=0))  # (NB, B)
+    anorm = jnp.sqrt(jnp.sum(sg(CE) ** 2, axis=1))  # (L, B)
     scale = jnp.abs(c)[:, None] + anorm[:, None] * xnorm[None] + jnp.finfo(dtype).tiny
-    tol = singular_tol(dtype)
-    feas = okb & jnp.all(res <= tol * scale, axis=0)  # (NB, B)
+    near = okb & jnp.all(res <= singular_tol(dtype) * sg(scale), axis=0)
     fn = _esum("iqb,qnb->inb", Fn, x)  # (k, NB, B)
     obj = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
     vals = jnp.where(feas, obj, jnp.inf)
     ib = jnp.argmin(vals, axis=0)  # (B,)
     xb = jnp.take_along_axis(x, ib[None, None], axis=1)[:, 0]  # (m, B)
     feasible = jnp.any(feas, axis=0) & rank_ok
+    large = ~jnp.any(feas, axis=0) & jnp.any(near, axis=0) & rank_ok
     fnb = _esum("iqb,qb->ib", Fn, xb)
     value = jnp.max(fnb, axis=0) if cfg.objective == "max" else jnp.sum(fnb, axis=0)
     f = _esum("dqb,qb->bd", E, xb)  # (B, D)
+    viol = jnp.max(c - _esum("ldb,db->lb", C, f.T), axis=0)  # (B,) [N], unit rows
     status = jnp.where(~rank_ok, PreloadStatus.RANK_DEFICIENT,
-                       jnp.where(feasible, PreloadStatus.OPTIMAL, PreloadStatus.INFEASIBLE))
+                       jnp.where(feasible, PreloadStatus.OPTIMAL,
+                                 jnp.where(large, PreloadStatus.TOO_LARGE,
+                                           PreloadStatus.INFEASIBLE)))
+    if np.dtype(dtype) != np.float64:
+        # the float32 safety factor (see robustgrasp._robust._float32_safety): the bound maps'
+        # error scale max_n h_n / hadamard_n (kappa = inf) or load kappa / best^2 (finite)
+        hn = jnp.max(hl, axis=1)  # (N, B)
+        tiny = jnp.finfo(dtype).tiny
+        if math.isinf(cfg.stiffness_ratio):
+            merr = jnp.max(jnp.where(valid, hn / jnp.maximum(had, tiny), 0.0), axis=0)
+        else:
+            best_h = jnp.maximum(jnp.max(had, axis=0), tiny)
+            merr = load * cfg.stiffness_ratio / (best_h * best_h)
+        factor = jax.vmap(lambda cc, ff, vv, mm: _float32_safety(cc, ff, vv, mm, dtype))(
+            contacts, f, viol, merr)
+    else:
+        factor = jnp.ones_like(value)
     return (jnp.where(feasible, value, jnp.inf), feasible,
-            jnp.where(feasible[:, None], f, jnp.nan), status.astype(jnp.int32))
+            jnp.where(feasible[:, None], f, jnp.nan), status.astype(jnp.int32),
+            jnp.where(feasible, viol, jnp.inf), atol, factor)
 
 
 def _preload_ipm(contacts: Contacts, wrenches, cfg):
@@ -430,7 +488,8 @@ def _preload_ipm(contacts: Contacts, wrenches, cfg):
     def one(c):
         res = min_preload(c, wrenches, cfg.stiffness_ratio, cfg.objective, cfg.include_unloaded,
                           "pyramid", cfg.facets, method="ipm")
-        return res.value, res.feasible, res.forces, res.status
+        return (res.value, res.feasible, res.forces, res.status, res.violation, res.tol_newton,
+                res.safety_factor)
 
     return jax.vmap(one)(contacts)
 
@@ -439,7 +498,8 @@ _CHUNK = 256  # grasps per SoA block: intermediates stay in L2 (measured 3x over
 
 
 def evaluate_blocks(make_contacts, inputs, wrenches, cfg):
-    """(value, feasible, forces, status) for a batch, in blocks of ``_CHUNK``.
+    """(value, feasible, forces, status, violation, tol_newton, safety_factor) for a batch, in
+    blocks of ``_CHUNK``.
 
     ``make_contacts`` maps a block of ``inputs`` (a pytree with leading batch axis B) to a
     :class:`Contacts` batch: synthesis passes contact parameters and builds the contacts from the
@@ -470,9 +530,10 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg):
 
 @soa_jit(static_argnames=("cfg",))
 def _min_preload_batch_jit(contacts, wrenches, cfg):
-    value, feasible, forces, status = evaluate_blocks(lambda c: c, contacts, wrenches, cfg)
+    value, feasible, forces, status, viol, tol, factor = evaluate_blocks(
+        lambda c: c, contacts, wrenches, cfg)
     return PreloadResult(forces=forces, value=value, feasible=feasible, status=status,
-                         violation=jnp.where(feasible, 0.0, jnp.inf).astype(value.dtype))
+                         violation=viol, tol_newton=tol, safety_factor=factor)
 
 
 def min_preload_batch(
@@ -507,8 +568,13 @@ def min_preload_batch(
 
     Returns:
         :class:`robustgrasp.PreloadResult` with a leading batch axis: ``forces`` (B, D),
-        ``value`` (B,) (+inf where infeasible), ``feasible``, ``status`` and ``violation``
-        (0 where feasible, +inf where not).
+        ``value`` (B,) (+inf where infeasible), ``feasible``, ``status``, ``violation`` (the
+        worst row residual [N] where feasible, +inf where not), ``tol_newton`` (B,) and
+        ``safety_factor`` (B,). A batch of B = 0 grasps gives arrays with a leading axis 0.
+
+    Works under ``jax.jit``, ``jax.vmap`` and ``jax.grad`` (gradients through the optimal basis,
+    as :func:`robustgrasp.min_preload`); the batch-last compiler options then give way to the
+    outer transformation's.
 
     Raises:
         ValueError: for a non-batched or soft-finger ``contacts``, a wrench set of the wrong
@@ -524,7 +590,19 @@ def min_preload_batch(
     if contacts.model not in ("point", "frictionless"):
         raise ValueError(f"contacts: model {contacts.model!r} is not supported by the batched "
                          "LP; use jax.vmap(robustgrasp.min_preload)")
-    _check_wrenches(jax.tree.map(lambda x: x[0], contacts), wrenches)  # type and dimension
+    if not isinstance(wrenches, WrenchSet):
+        raise ValueError(f"wrenches: expected a robustgrasp.WrenchSet, got "
+                         f"{type(wrenches).__name__}")
+    if wrenches.dim != contacts.wrench_dim:
+        _check_wrenches(jax.tree.map(lambda x: x[0], contacts), wrenches)  # its message
     cfg = _make_config(contacts, contacts.points.shape[1], contacts.model, stiffness_ratio,
                        objective, cone, facets, include_unloaded, contacts.mu, method)
+    B = contacts.points.shape[0]
+    if B == 0:  # an empty batch: empty results (the kernels index the first grasp)
+        dt = contacts.points.dtype
+        return PreloadResult(
+            forces=jnp.zeros((0, contacts.n_coords), dt), value=jnp.zeros((0,), dt),
+            feasible=jnp.zeros((0,), bool), status=jnp.zeros((0,), jnp.int32),
+            violation=jnp.zeros((0,), dt), tol_newton=jnp.zeros((0,), dt),
+            safety_factor=jnp.zeros((0,), dt))
     return _min_preload_batch_jit(contacts, wrenches, cfg)

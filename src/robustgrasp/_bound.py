@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import singular_tol
+from ._numerics import is_traced, nondimensional, singular_tol
 
 __all__ = [
     "Bound",
@@ -150,7 +150,38 @@ def _check_gbar(Gbar):
         )
     if not jnp.issubdtype(Gbar.dtype, jnp.floating):
         Gbar = Gbar.astype(jnp.zeros(()).dtype)
+    if not is_traced(Gbar) and not bool(jnp.all(jnp.isfinite(Gbar))):
+        raise ValueError("Gbar: contains NaN or inf")
     return Gbar
+
+
+def _check_w(w, Gbar):
+    w = jnp.asarray(w, Gbar.dtype)
+    if w.shape[-1:] != (Gbar.shape[0],):
+        raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    if not is_traced(w) and not bool(jnp.all(jnp.isfinite(w))):
+        raise ValueError("w: contains NaN or inf")
+    return w
+
+
+def support_hadamard(Gbar, length_scale=None):
+    """(N,) Hadamard ratio of every support S of the nondimensional G-hat (unit-free, F6).
+
+    G-hat is G-bar with its torque rows divided by a characteristic length L [m]
+    (``length_scale``; default the largest moment arm of G-bar's force columns,
+    :func:`robustgrasp._numerics.torque_length`), so the ratio |det G-hat_S| / prod_j ||g-hat_j||
+    does not change with the length unit (the plain G-bar's would: its torque rows scale with
+    the unit while its force rows do not).
+    """
+    r, D = Gbar.shape
+    Ghat, _ = nondimensional(Gbar, length=length_scale)
+    S = support_indices(D, r)
+    return _hadamard_ratio(jnp.transpose(Ghat[:, S], (1, 0, 2)))
+
+
+def rank_ok(support_had, tol):
+    """G-bar has full rank r iff some support is nonsingular (scale-free: on G-hat)."""
+    return jnp.any(support_had > tol)
 
 
 def _hadamard_ratio(M):
@@ -175,48 +206,78 @@ def _inv(M):
     return jnp.linalg.inv(M)
 
 
-def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None):
+def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
     """The linear maps of the bound: point n of P_w is ``A[n] @ w``.
 
     Args:
         Gbar: (r, D) grasp matrix of one grasp.
         stiffness_ratio: kappa = sigma_max / sigma_min >= 1, or ``math.inf`` (the paper's bound).
-        tol: singularity threshold on the Hadamard ratio; default :func:`singular_tol` of the dtype.
+        tol: singularity threshold on the Hadamard ratio of the nondimensional supports
+            (:func:`support_hadamard`); default :func:`singular_tol` of the dtype.
+        length_scale: the length L [m] dividing the torque rows for that test; default the
+            largest moment arm of G-bar's force columns (the engine passes the largest contact
+            distance from the origin; pass it for frictionless grasps whose lines all meet the
+            origin, whose arms are round-off).
 
     Returns:
         ``(A, valid, hadamard, tol)``: A (N, D, r); valid (N,) bool; hadamard (N,); tol float.
-        Invalid maps are zero.
+        Invalid maps are zero. For kappa = inf, ``hadamard`` is that of each support; for finite
+        kappa, of each corner's nondimensional G Sigma G^T (for information: every corner is
+        valid exactly when G-bar has full rank, decided on the supports).
     """
+    A, valid, had, tol, _ = _maps(Gbar, stiffness_ratio, tol, length_scale)
+    return A, valid, had, tol
+
+
+def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
+    """:func:`vertex_maps` plus the supports' Hadamard ratios (the rank test, the null basis)."""
     Gbar = _check_gbar(Gbar)
     kappa = _check_ratio(stiffness_ratio)
     r, D = Gbar.shape
     tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
     eye = jnp.eye(r, dtype=Gbar.dtype)
+    sup_had = support_hadamard(Gbar, length_scale)
     if math.isinf(kappa):
         S = support_indices(D, r)  # (N, r)
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))  # (N, r, r): columns of the support
-        had = _hadamard_ratio(GS)
-        valid = had > tol
+        valid = sup_had > tol
         GS_safe = jnp.where(valid[:, None, None], GS, eye)  # double where: no NaN gradients
         ninv = jnp.where(valid[:, None, None], -_inv(GS_safe), 0.0)  # (N, r, r)
         # place row j of -G_S^{-1} at coordinate S[n, j] by a static gather (a one-hot einsum
         # here ran 5x slower under vmap on CPU)
         padded = jnp.concatenate([ninv, jnp.zeros((len(S), 1, r), ninv.dtype)], axis=1)
         A = padded[np.arange(len(S))[:, None], _position_map(D, r)]  # (N, D, r)
-        return A, valid, had, tol
+        return A, valid, sup_had, tol, sup_had
+    A, had, ok = _corner_maps(Gbar, kappa, rank_ok(sup_had, tol), length_scale)
+    return A, jnp.broadcast_to(ok, had.shape), had, tol, sup_had
+
+
+def _corner_maps(Gbar, kappa, full_rank, length_scale=None):
+    """(A (N, D, r), hadamard (N,), full_rank) of the 2^D - 1 stiffness corners (F1, F5).
+
+    A_Sigma = -Sigma G^T (G Sigma G^T)^{-1}, computed on G-hat = T G (T = diag(1, 1/L)):
+    A_Sigma = -Sigma G-hat^T (G-hat Sigma G-hat^T)^{-1} T. G Sigma G^T is positive definite for
+    every corner exactly when G-bar has full rank, so validity is that one rank test: a Hadamard
+    test on G Sigma G^T itself fails for large kappa (its ratio falls like 1 / kappa^2 although
+    the matrix is well defined), which reported every kappa >= 1e7 as rank deficient.
+    """
+    r, D = Gbar.shape
+    Ghat, L = nondimensional(Gbar, length=length_scale)
+    nf = 2 if r == 3 else 3
+    T = jnp.concatenate([jnp.ones(nf, Gbar.dtype), jnp.full(r - nf, 1.0, Gbar.dtype) / L])
     Z = corner_patterns(D)
     sigma = jnp.where(jnp.asarray(Z, bool), kappa, 1.0).astype(Gbar.dtype)  # (N, D)
-    SGt = sigma[:, :, None] * Gbar.T[None]  # (N, D, r) = Sigma G^T
-    M = jnp.einsum("rd,ndq->nrq", Gbar, SGt)  # G Sigma G^T, SPD when G has full rank
+    SGt = sigma[:, :, None] * Ghat.T[None]  # (N, D, r) = Sigma G-hat^T
+    M = jnp.einsum("rd,ndq->nrq", Ghat, SGt)  # G-hat Sigma G-hat^T, SPD when G has full rank
     had = _hadamard_ratio(M)
-    valid = had > tol
-    M_safe = jnp.where(valid[:, None, None], M, eye)
-    Minv = jnp.where(valid[:, None, None], _inv(M_safe), 0.0)
-    A = -jnp.einsum("ndr,nrq->ndq", SGt, Minv)
-    return A, valid, had, tol
+    eye = jnp.eye(r, dtype=Gbar.dtype)
+    M_safe = jnp.where(full_rank, M, eye)
+    Minv = jnp.where(full_rank, _inv(M_safe), 0.0)
+    A = -jnp.einsum("ndr,nrq->ndq", SGt, Minv) * T[None, None, :]
+    return A, had, full_rank
 
 
-def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
+def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=None) -> Bound:
     """The polyhedral bound P_w as its finite point set (Theorem 1 with F2 / F5).
 
     Args:
@@ -224,15 +285,24 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
         w: (..., r) external wrench(es) [N, N m], torque about the object origin; any batch axes.
         stiffness_ratio: kappa = inf for the paper's arbitrary stiffnesses (basic solutions over
             all C(D, r) supports), or a finite ratio >= 1 (2^D - 1 corner stiffness solutions).
-        tol: singularity threshold (F6); default from the dtype, see :func:`singular_tol`.
+        tol: singularity threshold (F6) on the Hadamard ratio of the nondimensional supports
+            (torque rows divided by ``length_scale``, so unit-free); default from the dtype, see
+            :func:`singular_tol`.
+        length_scale: that length L [m]; default the largest moment arm of G-bar's force
+            columns (for point contacts max_i ||p_i|| up to sqrt(2)). Pass the largest contact
+            distance from the origin for frictionless grasps whose lines all meet the origin.
 
     Returns:
         :class:`Bound` with ``points`` (..., N, D) and ``valid`` (..., N).
+
+    Raises:
+        ValueError: for NaN / inf in ``Gbar`` or ``w``, and for a rank-deficient G-bar (no
+            nonsingular support: the contacts cannot resist every wrench, and P_w is not the
+            bound of Theorem 1). Under ``jax.jit`` these cannot be checked: a rank-deficient
+            G-bar then gives ``valid`` all False and ``rank_deficient`` True.
     """
     Gbar = _check_gbar(Gbar)
-    w = jnp.asarray(w, Gbar.dtype)
-    if w.shape[-1:] != (Gbar.shape[0],):
-        raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    w = _check_w(w, Gbar)
     kappa = _check_ratio(stiffness_ratio)
     r, D = Gbar.shape
     batch = w.shape[:-1]
@@ -242,8 +312,9 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
         tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
         S = support_indices(D, r)
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))
-        had = _hadamard_ratio(GS)
+        had = support_hadamard(Gbar, length_scale)
         valid = had > tol
+        _refuse_rank_deficient(had, tol)
         GS_safe = jnp.where(valid[:, None, None], GS, jnp.eye(r, dtype=Gbar.dtype))
         # invalid slots repeat the first valid support (see below), substituted in the small
         # (N, r, r) and (N, D) arrays rather than in the large output
@@ -255,8 +326,10 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
         x = jnp.einsum("nij,...j->...ni", ninv, w)  # (..., N, r)
         xp = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (1,), x.dtype)], axis=-1)
         pts = xp[..., np.arange(len(S))[:, None], pos]
+        pts = jnp.where(jnp.any(valid), pts, 0.0)
     else:
-        A, valid, had, tol = vertex_maps(Gbar, kappa, tol)
+        A, valid, had, tol, sup_had = _maps(Gbar, kappa, tol, length_scale)
+        _refuse_rank_deficient(sup_had, tol)
         # Invalid slots repeat the first valid map: their points lie in P_w, so unmasked maxima
         # of convex functions stay exact and nothing outside P_w is ever reported. Substituted
         # in the small (N, D, r) maps, not in the large output.
@@ -280,6 +353,16 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
     )
 
 
+def _refuse_rank_deficient(support_had, tol):
+    if not is_traced(support_had) and not bool(rank_ok(support_had, tol)):
+        best = float(jnp.max(support_had))
+        raise ValueError(
+            "Gbar: rank deficient (every support is singular: largest nondimensional Hadamard "
+            f"ratio {best:.3g} <= tol {tol:.3g}); the contacts cannot resist every wrench "
+            "(e.g. all lines of action through one point), so there is no bound P_w"
+        )
+
+
 def stiffness_solution(Gbar, w, sigma) -> jax.Array:
     """Delta f_Sigma(w) = -Sigma G^T (G Sigma G^T)^{-1} w (F1; proof of Lemma 3.3).
 
@@ -296,6 +379,9 @@ def stiffness_solution(Gbar, w, sigma) -> jax.Array:
         )
     if w.shape[-1:] != (Gbar.shape[0],):
         raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    if not is_traced(sigma) and not (bool(jnp.all(jnp.isfinite(sigma))) and
+                                     bool(jnp.all(sigma > 0))):
+        raise ValueError("sigma: stiffnesses must be finite and > 0")
     batch = jnp.broadcast_shapes(w.shape[:-1], sigma.shape[:-1])
     w = jnp.broadcast_to(w, batch + w.shape[-1:])
     sigma = jnp.broadcast_to(sigma, batch + sigma.shape[-1:])

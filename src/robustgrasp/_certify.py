@@ -17,13 +17,21 @@ import math
 import numpy as np
 
 from ._contacts import Contacts
-from ._numerics import singular_tol
+from ._numerics import (
+    MU_MAX,
+    contact_length,
+    equilibrium_tol,
+    load_rtol,
+    lower_precision,
+    nondimensional,
+    singular_tol,
+)
 from ._wrenches import WrenchSet
 
 __all__ = ["Certificate", "certify", "numpy_bound_maps", "numpy_grasp_matrix"]
 
-_TOL = 1e-9  # relative slack tolerance of a float64 certificate (of the preload scale)
-_EQ_TOL = 1e-4  # relative equilibrium residual accepted from a float32 preload (then projected)
+#: round-off of a cone slack, in units of eps times the largest force entry (see ``certify``)
+_RESOLUTION = 4.0
 
 
 @dataclasses.dataclass
@@ -31,9 +39,18 @@ class Certificate:
     """A float64 verdict on a preload (plain numpy, not a pytree).
 
     Attributes:
-        robust: f0 + P_w stays in every friction cone for every w in W (Lemma 5.1, F3).
-        margin: worst cone slack / max_i f0_i^n (>= -tol iff robust).
-        tol: relative slack tolerance used (1e-9).
+        robust: f0 + P_w stays in every friction cone for every w in W (Lemma 5.1, F3), to the
+            force tolerance ``tol_newton``.
+        margin: worst cone slack (mu f^n - ||f^t||, or f^n) / max_i f0_i^n, for information
+            (the verdict is on ``slack_newton``).
+        slack_newton: the worst Euclidean distance of a force f0 + b inside its cone [N]
+            (negative: outside), (mu f^n - ||f^t||) / sqrt(1 + mu^2), or f^n.
+        tol: the relative tolerance ``rtol`` (of the load scale; default 1e-8).
+        tol_newton: the force tolerance [N]: robust iff slack_newton >= -tol_newton. It is
+            ``rtol * load_scale``, so it does not grow with the preload (a tolerance relative to
+            the preload certified any preload large enough; with W = {0}, where there is no load
+            scale, it is ``rtol`` times the largest normal preload).
+        load_scale: max |Delta f| over the bound points of W [N].
         worst_contact, worst_vertex, worst_support: where the worst slack is: contact index, index
             of the wrench vertex (-1 for the unloaded preload w = 0, -2 for an ellipsoid's boundary
             point), and the support S (kappa = inf, a tuple of coordinates) or the stiffness corner
@@ -44,8 +61,23 @@ class Certificate:
         dropped_supports: supports with Hadamard ratio <= ``singular_tol`` treated as singular.
         conditional: True when supports were dropped (kappa = inf): the verdict then assumes they
             are exactly singular (DESIGN.md F6); a finite stiffness_ratio removes the condition.
-        equilibrium_residual: ||G f0|| / ||f0|| of the given preload (it is projected onto ker G
-            before the check when this is below 1e-4, else the certificate fails).
+        singular_tol: the singular-support tolerance (of the contacts' input precision, on the
+            nondimensional grasp matrix).
+        stiffness_ratio: kappa.
+        equilibrium_residual: ||G-hat f0|| / ||f0|| of the given preload (G-hat: torque rows
+            divided by the largest moment arm). Up to ``equilibrium_tol`` (sqrt(eps) of the
+            preload's precision: 1.5e-8 float64, 3.5e-4 float32) the preload is projected onto
+            ker G-bar and the projection is what is certified; beyond it the certificate fails.
+        equilibrium_tol: that bound.
+        preload: (D,) the preload actually checked (the projection) [N].
+        projection: ||preload - given preload|| [N] (0 when nothing was projected).
+        too_large: the forces are so large against the load that float64 round-off
+            (4 eps max |f|) exceeds ``tol_newton``: nothing can be certified (not robust).
+        safety_factor: the smallest s >= 1 of the scaling rule such that s * preload is robust:
+            1 when robust; 1 + max violation / (smallest cone distance of the preload alone)
+            otherwise (s f0 + b = s (f0 + b / s) and the cone distance is concave and
+            homogeneous); inf when the preload alone is not strictly inside every cone or the
+            verdict is refused (equilibrium, too large).
         message: a readable summary.
     """
 
@@ -65,6 +97,14 @@ class Certificate:
     stiffness_ratio: float
     equilibrium_residual: float
     message: str
+    slack_newton: float = 0.0
+    tol_newton: float = 0.0
+    load_scale: float = 0.0
+    equilibrium_tol: float = 0.0
+    preload: np.ndarray | None = None
+    projection: float = 0.0
+    too_large: bool = False
+    safety_factor: float = 1.0
 
     @property
     def certified(self) -> bool:
@@ -79,6 +119,7 @@ class Certificate:
         d["worst_support"] = list(self.worst_support)
         d["dropped_supports"] = [list(s) for s in self.dropped_supports]
         d["stiffness_ratio"] = None if math.isinf(self.stiffness_ratio) else self.stiffness_ratio
+        d["safety_factor"] = None if math.isinf(self.safety_factor) else self.safety_factor
         return d
 
     def __str__(self):
@@ -89,6 +130,7 @@ def numpy_grasp_matrix(contacts: Contacts) -> np.ndarray:
     """G-bar in float64 from cross products (independent of the Ad^T construction)."""
     p = np.asarray(contacts.points, np.float64)
     n = np.asarray(contacts.normals, np.float64)
+    n = n / np.max(np.abs(n), axis=-1, keepdims=True)
     n = n / np.linalg.norm(n, axis=-1, keepdims=True)
     cols = []
     if contacts.dim == 2:
@@ -114,32 +156,60 @@ def numpy_grasp_matrix(contacts: Contacts) -> np.ndarray:
     return np.array(cols).T
 
 
-def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None):
-    """(A (N, D, r), keys (list of supports / corners), dropped (list)) in float64 numpy."""
+def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_scale=None):
+    """(A (N, D, r), keys (list of supports / corners), dropped (list)) in float64 numpy.
+
+    Supports are judged singular on the nondimensional G-hat (torque rows divided by
+    ``length_scale``; default the largest moment arm, :func:`robustgrasp._numerics.torque_length`;
+    :func:`certify` passes the largest contact distance from the origin), as the JAX engine
+    does. Finite kappa: every corner when G-bar has full rank (no corner otherwise).
+    """
     r, D = G.shape
     tol = singular_tol(np.float64) if tol is None else tol
+    Ghat, L = nondimensional(G, np, length_scale)
+    nf = 2 if r == 3 else 3
+    T = np.r_[np.ones(nf), np.full(r - nf, 1.0 / L)]
     maps, keys, dropped = [], [], []
-    if math.isinf(stiffness_ratio):
-        for S in itertools.combinations(range(D), r):
-            M = G[:, S]
-            had = abs(np.linalg.det(M)) / max(np.prod(np.linalg.norm(M, axis=0)), 1e-300)
-            if had <= tol:
-                dropped.append(S)
-                continue
+    full = False
+    for S in itertools.combinations(range(D), r):
+        M = Ghat[:, S]
+        had = abs(np.linalg.det(M)) / max(np.prod(np.linalg.norm(M, axis=0)), 1e-300)
+        if had <= tol:
+            dropped.append(S)
+            continue
+        full = True
+        if math.isinf(stiffness_ratio):
             A = np.zeros((D, r))
-            A[list(S)] = -np.linalg.inv(M)
+            A[list(S)] = -np.linalg.inv(M) * T[None, :]  # G_S^-1 = G-hat_S^-1 T
             maps.append(A)
             keys.append(S)
-    else:
-        for bits in itertools.product((0, 1), repeat=D):
-            if all(bits):
-                continue
-            sigma = np.where(np.array(bits, bool), stiffness_ratio, 1.0)
-            SGt = sigma[:, None] * G.T
-            maps.append(-SGt @ np.linalg.inv(G @ SGt))
-            keys.append(tuple(bits))
+    if not math.isinf(stiffness_ratio):
+        dropped = []
+        if full:
+            for bits in itertools.product((0, 1), repeat=D):
+                if all(bits):
+                    continue
+                sigma = np.where(np.array(bits, bool), stiffness_ratio, 1.0)
+                SGt = sigma[:, None] * Ghat.T
+                maps.append(-SGt @ np.linalg.solve(Ghat @ SGt, np.diag(T)))
+                keys.append(tuple(bits))
     A = np.array(maps) if maps else np.zeros((0, D, r))
     return A, keys, dropped
+
+
+def _cone_distance(contacts: Contacts, f: np.ndarray) -> np.ndarray:
+    """Distance of each contact force of f (..., D) inside its exact cone [N] (< 0 outside):
+    min((mu f^n - ||f^t||) / sqrt(1 + mu^2), f^n) (and (gamma f^n - |tau|) / sqrt(1 + gamma^2))."""
+    ni, ti, si = contacts.normal_index, contacts.tangent_index, contacts.torsion_index
+    fn = f[..., ni]
+    if ti.shape[1] == 0:
+        return fn
+    mu = np.minimum(np.asarray(contacts.mu, np.float64), MU_MAX)
+    s = np.minimum((mu * fn - np.linalg.norm(f[..., ti], axis=-1)) / np.hypot(1.0, mu), fn)
+    if si.shape[1]:
+        gam = np.asarray(contacts.torsion, np.float64)
+        s = np.minimum(s, (gam * fn - np.abs(f[..., si[:, 0]])) / np.hypot(1.0, gam))
+    return s
 
 
 def _slack(contacts: Contacts, f: np.ndarray) -> np.ndarray:
@@ -161,12 +231,19 @@ def _stiffness_solution(G, w, sigma):
     return -SGt @ np.linalg.solve(G @ SGt, w)
 
 
+def _input_dtype(x):
+    d = getattr(x, "dtype", None)
+    d = np.asarray(x).dtype if d is None else np.dtype(d)
+    return d if np.issubdtype(d, np.floating) else np.dtype(np.float64)
+
+
 def certify(
     contacts: Contacts,
     preload,
     wrenches: WrenchSet,
     stiffness_ratio=math.inf,
     include_unloaded: bool = True,
+    rtol: float | None = None,
 ) -> Certificate:
     """Re-check in float64 that the preload resists every wrench of W (Lemma 5.1 exactly, F3).
 
@@ -176,26 +253,56 @@ def certify(
         wrenches: W. A polytope is checked at its vertices (exact). For an ellipsoid, planar cones
             are checked exactly through the support function; spatial Coulomb cones through the
             inscribed 64-facet pyramid (conservative).
-        stiffness_ratio: kappa (math.inf: the paper's arbitrary stiffnesses).
+        stiffness_ratio: kappa >= 1 (math.inf: the paper's arbitrary stiffnesses).
         include_unloaded: also check the preload alone (w = 0).
+        rtol: the force tolerance as a fraction of the load scale; default
+            :func:`robustgrasp._numerics.load_rtol` (1e-8).
 
     Returns:
-        A :class:`Certificate`.
+        A :class:`Certificate`. Robust iff the preload balances (equilibrium residual within
+        ``equilibrium_tol``), every force f0 + b (b a bound point at a wrench of W) lies within
+        ``tol_newton`` = rtol * load_scale newtons of its friction cone, and those forces are not
+        so large that float64 cannot resolve that tolerance (``too_large``).
+
+    Raises:
+        ValueError: for a wrong type, shape or value of any argument (NaN / inf preload, kappa
+            < 1 or NaN, a non-bool ``include_unloaded``).
     """
-    kappa = float(stiffness_ratio)
+    from ._bound import _check_ratio
+
+    if not isinstance(contacts, Contacts) or contacts.points.ndim != 2:
+        raise ValueError(
+            "contacts: expected one grasp, a robustgrasp.Contacts with points (k, d); got "
+            f"{type(contacts).__name__}"
+            + (f" with points {contacts.points.shape}" if isinstance(contacts, Contacts) else ""))
+    kappa = _check_ratio(stiffness_ratio)
+    if not isinstance(include_unloaded, (bool, np.bool_)):
+        raise ValueError(f"include_unloaded: expected True or False, got {include_unloaded!r}")
+    if rtol is None:
+        rtol = load_rtol(np.float64)
+    elif not (isinstance(rtol, (int, float, np.floating)) and math.isfinite(rtol) and rtol >= 0):
+        raise ValueError(f"rtol: expected a finite number >= 0, got {rtol!r}")
     G = numpy_grasp_matrix(contacts)
     r, D = G.shape
-    f0 = np.asarray(preload, np.float64).reshape(-1)
-    if f0.shape != (D,):
-        raise ValueError(f"preload: expected shape ({D},), got {f0.shape}")
-    if not np.all(np.isfinite(f0)):
+    try:
+        f_in = np.asarray(preload, np.float64).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"preload: expected {D} numbers ({e})") from None
+    if f_in.shape != (D,):
+        raise ValueError(f"preload: expected shape ({D},), got {np.shape(preload)}")
+    if not np.all(np.isfinite(f_in)):
         raise ValueError("preload: contains NaN or inf (an infeasible preload cannot be certified)")
     if not isinstance(wrenches, WrenchSet) or wrenches.dim != r:
         raise ValueError(f"wrenches: expected a WrenchSet of dimension {r}")
-    eq = float(np.linalg.norm(G @ f0) / max(np.linalg.norm(f0), 1e-300))
-    f0 = f0 - G.T @ np.linalg.solve(G @ G.T, G @ f0)  # project onto ker G (float32 round-off)
-    A, keys, dropped = numpy_bound_maps(G, kappa)
-    stol = singular_tol(np.float64)
+    Lc = float(contact_length(np.asarray(contacts.points, np.float64), np))
+    Ghat, _ = nondimensional(G, np, Lc)
+    eq = float(np.linalg.norm(Ghat @ f_in) / max(np.linalg.norm(f_in), 1e-300))
+    eq_tol = equilibrium_tol(lower_precision(_input_dtype(preload), contacts.precision))
+    # project onto ker G (round-off of the preload's own precision)
+    f0 = f_in - Ghat.T @ np.linalg.solve(Ghat @ Ghat.T, Ghat @ f_in)
+    projection = float(np.linalg.norm(f0 - f_in))
+    stol = singular_tol(lower_precision(contacts.precision))
+    A, keys, dropped = numpy_bound_maps(G, kappa, stol, Lc)
     ni = contacts.normal_index
     scale = max(float(np.max(np.abs(f0[ni]))), 1e-300)
 
@@ -209,6 +316,7 @@ def certify(
                 cand_w.append(V[j])
                 cand_idx.append((j, n_))
                 cand_f.append(P[j, n_])
+        load = float(np.max(np.abs(P))) if P.size else 0.0
     else:
         c = np.asarray(wrenches.center, np.float64)
         L = np.asarray(wrenches.shape, np.float64)
@@ -221,25 +329,46 @@ def certify(
                 cand_w.append(w)
                 cand_idx.append((-2, n_))
                 cand_f.append(A[n_] @ w)
+        # max |A_n w| over the ellipsoid, per coordinate: |A_n[d] c| + ||L^T A_n[d]||
+        load = float(np.max(np.abs(A @ c) + np.linalg.norm(A @ L, axis=-1))) if A.size else 0.0
     if include_unloaded:
         cand_w.append(np.zeros(r))
         cand_idx.append((-1, -1))
         cand_f.append(np.zeros(D))
-    F = f0 + np.array(cand_f)  # (P, D)
+    tol_n = rtol * (load if load > 0 else scale)
+    F = f0 + np.array(cand_f).reshape(-1, D)  # (P, D)
     if wrenches.is_polytope or contacts.dim == 2 or contacts.model == "frictionless":
-        S = _slack(contacts, F)
+        S = _cone_distance(contacts, F)
+        S0 = _cone_distance(contacts, f0[None])
+        raw = _slack(contacts, F)
     else:
         S = _pyramid_slack(contacts, F, 64)
+        S0 = _pyramid_slack(contacts, f0[None], 64)
+        raw = _pyramid_slack(contacts, F, 64, unit=False)
+    if S.shape[0] == 0:  # nothing to check (no bound point, W = {0} excluded)
+        S = S0 = raw = np.zeros((1, contacts.k))
+        cand_idx, cand_w = [(-1, -1)], [np.zeros(r)]
     flat = int(np.argmin(S))
     pi, ci = divmod(flat, S.shape[1])
-    margin = float(S[pi, ci] / scale)
-    robust = bool(margin >= -_TOL) and eq <= _EQ_TOL
+    slack_n = float(S[pi, ci])
+    margin = float(np.min(raw) / scale)
+    resolution = _RESOLUTION * np.finfo(np.float64).eps * float(np.max(np.abs(F)))
+    too_large = bool(resolution > tol_n) and eq <= eq_tol
+    balanced = eq <= eq_tol
+    robust = bool(slack_n >= -tol_n) and balanced and not too_large and A.shape[0] > 0
     j, n_ = cand_idx[pi]
     key = tuple(keys[n_]) if n_ >= 0 else ()
     w_star = cand_w[pi]
+    d0 = float(np.min(S0))
+    if robust:
+        factor = 1.0
+    elif not balanced or too_large or d0 <= 0 or A.shape[0] == 0:
+        factor = math.inf
+    else:
+        factor = 1.0 + max(0.0, -slack_n) / d0 * (1 + 1e-9)
 
     witness_w = witness_sigma = witness_force = witness_slack = None
-    if not robust and eq <= _EQ_TOL:
+    if not robust and balanced and not too_large and A.shape[0] > 0:
         witness_w = np.asarray(w_star, np.float64)
         if n_ < 0:  # the preload alone is outside a cone: any stiffness is a witness
             witness_sigma = np.ones(D)
@@ -248,7 +377,7 @@ def certify(
                 sig = np.full(D, eps)
                 sig[list(key)] = 1.0
                 ff = f0 + _stiffness_solution(G, witness_w, sig)
-                if _slack(contacts, ff)[ci] < 0:
+                if _cone_distance(contacts, ff)[ci] < 0:
                     witness_sigma = sig
                     break
         else:
@@ -258,16 +387,26 @@ def certify(
             witness_slack = float(_slack(contacts, witness_force)[ci])
 
     conditional = bool(dropped) and math.isinf(kappa)
-    if eq > _EQ_TOL:
-        msg = f"NOT robust: the preload is not an equilibrium (||G f0||/||f0|| = {eq:.2e})"
+    tol_txt = f"float64, tol {tol_n:.3g} N = {rtol:g} x load scale {load:.3g} N"
+    if not balanced:
+        msg = (f"NOT robust: the preload is not an equilibrium (||G f0||/||f0|| = {eq:.2e} > "
+               f"{eq_tol:.1e})")
+    elif A.shape[0] == 0:
+        msg = "NOT robust: G-bar is rank deficient (every support is singular)"
+    elif too_large:
+        msg = (f"NOT robust: too large to certify: forces up to {np.max(np.abs(F)):.3g} N against "
+               f"a load scale of {load:.3g} N; their float64 round-off ({resolution:.2g} N) "
+               f"exceeds the tolerance ({tol_n:.2g} N). A preload astronomically larger than the "
+               "load means the grasp is at the edge of force closure")
     elif robust:
         msg = (
-            f"robust: margin {margin:.4g} (worst: contact {ci}, wrench vertex {j}, "
-            f"support {key}); float64, tol {_TOL:g}"
+            f"robust: worst cone distance {slack_n:.4g} N, margin {margin:.4g} (worst: contact "
+            f"{ci}, wrench vertex {j}, support {key}); {tol_txt}"
         )
     else:
         msg = (
-            f"NOT robust: margin {margin:.4g} at contact {ci}, wrench vertex {j}, support {key}; "
+            f"NOT robust: a force is {-slack_n:.4g} N outside the cone of contact {ci} (margin "
+            f"{margin:.4g}) at wrench vertex {j}, support {key}; {tol_txt}; "
             + (
                 f"witness w = {np.round(witness_w, 6).tolist()} with stiffnesses "
                 f"{np.round(witness_sigma, 12).tolist()} leaves the cone "
@@ -275,7 +414,11 @@ def certify(
                 if witness_sigma is not None
                 else "no finite-stiffness witness found"
             )
+            + ("" if math.isinf(factor) else f"; {factor:.9g} x the preload is robust")
         )
+    if projection > 0 and balanced:
+        msg += (f"; the preload was projected onto ker G-bar (residual {eq:.2e}, moved by "
+                f"{projection:.2e} N) and the projection is what was checked")
     if conditional:
         msg += (
             f"; conditional: {len(dropped)} support(s) with Hadamard ratio <= {stol:.1e} treated "
@@ -284,7 +427,7 @@ def certify(
     return Certificate(
         robust=robust,
         margin=margin,
-        tol=_TOL,
+        tol=float(rtol),
         worst_contact=int(ci),
         worst_vertex=int(j),
         worst_support=key,
@@ -298,6 +441,14 @@ def certify(
         stiffness_ratio=kappa,
         equilibrium_residual=eq,
         message=msg,
+        slack_newton=slack_n,
+        tol_newton=float(tol_n),
+        load_scale=load,
+        equilibrium_tol=eq_tol,
+        preload=f0,
+        projection=projection,
+        too_large=too_large,
+        safety_factor=float(factor),
     )
 
 
@@ -330,9 +481,13 @@ def _linear_rows(contacts: Contacts, facets: int = 64):
     return out
 
 
-def _pyramid_slack(contacts, F, facets):
+def _pyramid_slack(contacts, F, facets, unit=True):
+    """(P, k) worst row slack per contact; unit rows (a distance in N) unless ``unit=False``."""
     rows = _linear_rows(contacts, facets)
     S = np.full((F.shape[0], contacts.k), np.inf)
     for v, i in rows:
+        if unit:
+            v = v / np.max(np.abs(v))
+            v = v / np.linalg.norm(v)
         S[:, i] = np.minimum(S[:, i], F @ v)
     return S

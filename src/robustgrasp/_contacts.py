@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import default_float, is_traced
+from ._numerics import default_float, is_traced, lower_precision, safe_normalize
 
 __all__ = ["Contacts", "PLANAR_MODELS", "SPATIAL_MODELS"]
 
@@ -48,6 +48,17 @@ class Contacts:
         torsion: (k,) soft-finger torsion coefficients gamma [m] (|tau_n| <= gamma f_n); zeros for
             other models.
         model: "frictionless", "point" or (spatial only) "soft". Static.
+        precision: "float64" or "float32": the precision the geometry was *given* in (the lower
+            of the input arrays' and JAX's default dtype; float32 arrays passed in x64 mode give
+            "float32"). Static. It sets the singular-support tolerance (a support that is
+            exactly singular for the intended geometry is only known to be singular to the
+            input's precision): :func:`robustgrasp.singular_tol` of this dtype.
+
+    Value checks (finite points and normals, nonzero normals, mu >= 0) run on every argument
+    that is concrete when the constructor runs; under ``jax.jit`` / ``jax.vmap`` the traced
+    arguments cannot be checked, and a NaN point or a negative mu then reaches the solvers,
+    which report a non-optimal status (never a certified number). Build contacts outside the
+    trace, or pass mu as a number, to keep the checks.
     """
 
     points: jax.Array
@@ -56,6 +67,7 @@ class Contacts:
     mu: jax.Array
     torsion: jax.Array
     model: str = dataclasses.field(default="point", metadata=dict(static=True))
+    precision: str = dataclasses.field(default="float64", metadata=dict(static=True))
 
     # ---------------------------------------------------------------- constructors
     @classmethod
@@ -84,11 +96,11 @@ class Contacts:
                 f"model: unknown planar contact model {model!r}; expected one of "
                 f"{sorted(PLANAR_MODELS)}"
             )
-        points, normals, mu = _check_geometry(points, normals, mu, dim=2)
+        points, normals, mu, prec = _check_geometry(points, normals, mu, dim=2)
         t = jnp.stack([normals[:, 1], -normals[:, 0]], axis=-1)
         frames = jnp.stack([t, normals], axis=-1)
         torsion = jnp.zeros_like(mu)
-        c = cls(points, normals, frames, mu, torsion, model)
+        c = cls(points, normals, frames, mu, torsion, model, prec)
         if check_rank:
             _check_rank_count(c)
         return c
@@ -122,9 +134,12 @@ class Contacts:
                 f"model: unknown spatial contact model {model!r}; expected one of "
                 f"{sorted(SPATIAL_MODELS)}"
             )
-        points, normals, mu = _check_geometry(points, normals, mu, dim=3)
+        points, normals, mu, prec = _check_geometry(points, normals, mu, dim=3)
         k = points.shape[0]
-        torsion = jnp.broadcast_to(jnp.asarray(torsion, points.dtype), (k,))
+        torsion = _as_float_array(torsion, "torsion", points.dtype)
+        if torsion.ndim > 1 or (torsion.ndim == 1 and torsion.shape[0] != k):
+            raise ValueError(f"torsion: expected a scalar or shape ({k},), got {torsion.shape}")
+        torsion = jnp.broadcast_to(torsion, (k,))
         if not is_traced(torsion) and (
             not np.all(np.isfinite(np.asarray(torsion))) or np.any(np.asarray(torsion) < 0)
         ):
@@ -137,6 +152,9 @@ class Contacts:
             ref = jnp.asarray(tangents, points.dtype)
             if ref.shape != (k, 3):
                 raise ValueError(f"tangents: expected shape ({k}, 3), got {ref.shape}")
+            if not is_traced(ref) and not np.all(np.isfinite(np.asarray(ref))):
+                raise ValueError("tangents: contain NaN or inf")
+            ref = safe_normalize(ref)
         t1 = ref - jnp.sum(ref * normals, -1, keepdims=True) * normals
         n1 = jnp.linalg.norm(t1, axis=-1, keepdims=True)
         if tangents is not None and not is_traced(n1) and np.any(np.asarray(n1) < 1e-6):
@@ -144,7 +162,7 @@ class Contacts:
         t1 = t1 / n1
         t2 = jnp.cross(normals, t1)
         frames = jnp.stack([t1, t2, normals], axis=-1)
-        c = cls(points, normals, frames, mu, torsion, model)
+        c = cls(points, normals, frames, mu, torsion, model, prec)
         if check_rank:
             _check_rank_count(c)
         return c
@@ -208,14 +226,35 @@ class Contacts:
 jax.tree_util.register_dataclass(
     Contacts,
     data_fields=["points", "normals", "frames", "mu", "torsion"],
-    meta_fields=["model"],
+    meta_fields=["model", "precision"],
 )
+
+
+def _input_dtype(x):
+    """The floating dtype an argument was given in (Python numbers and lists: float64)."""
+    d = getattr(x, "dtype", None)
+    if d is None:
+        try:
+            d = np.asarray(x).dtype
+        except Exception:  # noqa: BLE001 -- ragged input: the shape check reports it
+            return np.dtype(np.float64)
+    d = np.dtype(d)
+    return d if np.issubdtype(d, np.floating) else np.dtype(np.float64)
+
+
+def _as_float_array(x, name, dtype):
+    try:
+        return jnp.asarray(x, dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected an array of numbers, got {type(x).__name__} ({e})"
+                         ) from None
 
 
 def _check_geometry(points, normals, mu, dim):
     dtype = default_float()
-    points = jnp.asarray(points, dtype)
-    normals = jnp.asarray(normals, dtype)
+    prec = lower_precision(_input_dtype(points), _input_dtype(normals), dtype)
+    points = _as_float_array(points, "points", dtype)
+    normals = _as_float_array(normals, "normals", dtype)
     if points.ndim != 2 or points.shape[-1] != dim:
         raise ValueError(f"points: expected shape (k, {dim}), got {points.shape}")
     if normals.shape != points.shape:
@@ -225,24 +264,36 @@ def _check_geometry(points, normals, mu, dim):
         raise ValueError("points: need at least one contact")
     # A mu given as numbers stays a numpy array (a constant even under jit / vmap): the robust LP
     # decides from it, statically, whether explicit f^n >= 0 rows are needed (mu = 0).
-    mu = jnp.asarray(mu, dtype) if is_traced(mu) else np.asarray(mu, np.dtype(dtype))
+    if is_traced(mu):
+        mu = jnp.asarray(mu, dtype)
+    else:
+        try:
+            mu = np.asarray(mu, np.dtype(dtype))
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"mu: expected a number or an array of numbers, got {mu!r} ({e})"
+                             ) from None
     if mu.ndim > 1 or (mu.ndim == 1 and mu.shape[0] != k):
         raise ValueError(f"mu: expected a scalar or shape ({k},), got {mu.shape}")
     mu = jnp.broadcast_to(mu, (k,)) if is_traced(mu) else np.broadcast_to(mu, (k,)).copy()
-    if not is_traced(points, normals, mu):
-        p, n, m = np.asarray(points), np.asarray(normals), np.asarray(mu)
-        if not np.all(np.isfinite(p)):
-            raise ValueError("points: contain NaN or inf")
+    # every argument that is concrete is checked, even when another one is traced
+    if not is_traced(points) and not np.all(np.isfinite(np.asarray(points))):
+        raise ValueError("points: contain NaN or inf")
+    if not is_traced(normals):
+        n = np.asarray(normals)
         if not np.all(np.isfinite(n)):
             raise ValueError("normals: contain NaN or inf")
-        if np.any(np.linalg.norm(n, axis=-1) < 1e-12):
+        if np.any(np.max(np.abs(n), axis=-1) == 0):
             raise ValueError("normals: a normal is zero; normals must be nonzero (unit) vectors")
+    if not is_traced(mu):
+        m = np.asarray(mu)
         if not np.all(np.isfinite(m)):
             raise ValueError("mu: contains NaN or inf")
         if np.any(m < 0):
             raise ValueError(f"mu: friction coefficients must be >= 0, got {m.min()}")
-    normals = normals / jnp.linalg.norm(normals, axis=-1, keepdims=True)
-    return points, normals, mu
+    # normalised without squaring the raw entries: normals of length 1e160 (or 1e-160) keep
+    # their direction instead of overflowing (underflowing) to a zero vector
+    normals = safe_normalize(normals)
+    return points, normals, mu, prec.name
 
 
 def _check_rank_count(c: Contacts):

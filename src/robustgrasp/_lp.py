@@ -37,16 +37,20 @@ __all__ = ["LPSolution", "solve_lp", "n_bases"]
 
 @dataclasses.dataclass(frozen=True)
 class LPSolution:
-    """x (n,), value (), feasible (), optimal () (certified by primal and dual feasibility)."""
+    """x (n,), value (), feasible (), optimal () (certified by primal and dual feasibility),
+    large (): no point meets the constraints to ``atol``, but one meets them to a tolerance
+    relative to its own size (the LP is then infeasible, or its solutions are so large that their
+    round-off exceeds ``atol``: either way, no answer can be certified)."""
 
     x: jax.Array
     value: jax.Array
     feasible: jax.Array
     optimal: jax.Array
+    large: jax.Array
 
 
 jax.tree_util.register_dataclass(
-    LPSolution, data_fields=["x", "value", "feasible", "optimal"], meta_fields=[]
+    LPSolution, data_fields=["x", "value", "feasible", "optimal", "large"], meta_fields=[]
 )
 
 
@@ -59,13 +63,13 @@ def _bases(L: int, n: int) -> np.ndarray:
     return np.array(list(itertools.combinations(range(L), n)), dtype=np.int32)
 
 
-def _feas_tol(dtype) -> float:
-    # relative violation accepted for a vertex: 1e3 eps (2e-13 in float64, 1e-4 in float32)
+def _rel_tol(dtype) -> float:
+    # relative violation of a "large" point: 1e3 eps (2e-13 in float64, 1e-4 in float32)
     return singular_tol(dtype)
 
 
 def _violation(A, b, x):
-    """max_l (b_l - A_l x) / (|b_l| + ||A_l|| ||x|| + 1e-30), the relative constraint violation."""
+    """max_l (b_l - A_l x) / (|b_l| + ||A_l|| ||x|| + tiny), the relative constraint violation."""
     res = b - A @ x
     scale = jnp.abs(b) + jnp.linalg.norm(A, axis=-1) * jnp.linalg.norm(x) + jnp.finfo(A.dtype).tiny
     return jnp.max(res / scale)
@@ -88,18 +92,21 @@ def _dual_tol(dtype) -> float:
     return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
 
 
-def _lp_vertex(c, A, b):
+def _lp_vertex(c, A, b, atol):
     L, n = A.shape
     S = _bases(L, n)  # (B, n)
     x, ok, inv = _solve_basis(A[S], b[S], return_inverse=True)  # (B, n)
-    tol = _feas_tol(A.dtype)
-    res = b[None, :] - x @ A.T  # (B, L)
-    scale = (
+    sg = jax.lax.stop_gradient
+    res = sg(b[None, :] - x @ A.T)  # (B, L)
+    scale = sg(
         jnp.abs(b)[None, :]
         + jnp.linalg.norm(A, axis=-1)[None, :] * jnp.linalg.norm(x, axis=-1, keepdims=True)
         + jnp.finfo(A.dtype).tiny
     )
-    feas = ok & jnp.all(res <= tol * scale, axis=-1)
+    # feasible: every residual within atol, in the units of b (not relative to x: a relative
+    # test accepts any point far enough out along a direction of near-feasibility)
+    feas = ok & jnp.all(res <= atol, axis=-1)
+    near = ok & jnp.all(res <= _rel_tol(A.dtype) * scale, axis=-1)
     vals = jnp.where(feas, x @ c, jnp.inf)
     vbest = jnp.min(vals)
     # Dual certificate: a basis with A_S^T y = c, y >= 0 proves optimality. At a degenerate
@@ -107,16 +114,17 @@ def _lp_vertex(c, A, b):
     # the optimum and prefer a dual-feasible one (its gradient is then a valid one-sided one).
     y = jnp.einsum("bji,j->bi", inv, c)  # (A_S^{-1})^T c
     dtol = _dual_tol(A.dtype) * (jnp.linalg.norm(c) + 1.0)
-    near = feas & (vals <= vbest + dtol * (jnp.abs(vbest) + 1.0))
-    dual_ok = near & jnp.all(y >= -dtol, axis=-1)
+    at_opt = feas & (vals <= vbest + dtol * (jnp.abs(vbest) + 1.0))
+    dual_ok = at_opt & jnp.all(y >= -dtol, axis=-1)
     best = jnp.where(jnp.any(dual_ok), jnp.argmax(dual_ok), jnp.argmin(vals))
     xb = x[best]
     feasible = feas[best]
     optimal = feasible & jnp.any(dual_ok)
-    return LPSolution(xb, jnp.where(feasible, xb @ c, jnp.inf), feasible, optimal)
+    large = ~jnp.any(feas) & jnp.any(near)
+    return LPSolution(xb, jnp.where(feasible, xb @ c, jnp.inf), feasible, optimal, large)
 
 
-def _lp_ipm(c, A, b, max_iter=60):
+def _lp_ipm(c, A, b, atol, max_iter=60):
     """The IPM on the equivalent LP with unit-norm rows and |b| <= 1 (x = sb x_scaled).
 
     (Zero rows, the trivial 0 >= -1 slots of the cutting planes, keep scale 1 and do not set sb.)
@@ -125,56 +133,77 @@ def _lp_ipm(c, A, b, max_iter=60):
     and lever arms of 0.05 m and whose optimum is ~1e3 N (planar k = 4, max objective: 2 of 64
     grasps reported infeasible though HiGHS solves them); scaled, it solves them. The scales are
     constants to autodiff: the polished vertex A_S^-1 b_S does not depend on them.
+
+    Every point returned is checked against the *unscaled* constraints with the absolute
+    tolerance ``atol`` (units of b): the IPM's own convergence tests are relative to |x| and pass
+    a huge x on a nearly feasible, infeasible problem.
     """
     sg = jax.lax.stop_gradient
     norm = sg(jnp.linalg.norm(A, axis=-1))
     live = norm > 0  # empty slots (0 >= -1, the cutting-plane reserve) keep their scale
     s = jnp.where(live, norm, 1.0)
     sb = sg(jnp.max(jnp.where(live, jnp.abs(b) / s, 0.0))) + 1.0
-    sol = _lp_ipm_scaled(c, A / s[:, None], b / (s * sb), max_iter)
-    x = sol.x * sb
-    return LPSolution(x, jnp.where(sol.feasible, x @ c, jnp.inf), sol.feasible, sol.optimal)
+    As, bs = A / s[:, None], b / (s * sb)
+    x_ipm, z = _qpax(c, As, bs, max_iter)
+    x_ipm = x_ipm * sb
+
+    def resid(x):
+        return sg(jnp.max(b - A @ x))
+
+    # certificate of the interior point itself: dual feasible (z >= 0, A^T z = c) and a small
+    # duality gap c.x - b.z (scaled problem)
+    gap_tol = 1e-7 if A.dtype == jnp.float64 else 1e-3
+    cnorm = jnp.linalg.norm(c) + 1.0
+    xs = x_ipm / sb
+    dual_ok = (
+        jnp.all(z >= -gap_tol * cnorm)
+        & (jnp.linalg.norm(As.T @ z - c) <= gap_tol * cnorm)
+        & (jnp.abs(c @ xs - bs @ z) <= gap_tol * (jnp.abs(c @ xs) + 1.0))
+    )
+    # polish: the n constraints with the smallest normalised slack form the candidate basis;
+    # a second candidate takes the next-smallest row in place of the n-th (degenerate optima,
+    # e.g. a repeated contact, tie several rows at the optimum)
+    slack = As @ xs - bs
+    order = jnp.argsort(slack)
+    n = A.shape[1]
+    cands = jnp.stack([order[:n], order[:n].at[n - 1].set(order[n])])
+    xc, okc = _solve_basis(A[cands], b[cands])  # (2, n)
+    yc, oky = _solve_basis(jnp.swapaxes(A[cands], -1, -2), jnp.broadcast_to(c, (2, n)))
+    feas_c = okc & (jax.vmap(resid)(xc) <= atol)
+    pol_c = feas_c & oky & jnp.all(yc >= -_dual_tol(A.dtype) * cnorm, axis=-1)
+    pick = jnp.where(pol_c[0], 0, jnp.where(pol_c[1], 1, jnp.where(feas_c[0], 0, 1)))
+    x_pol, polished, feas_pol = xc[pick], pol_c[pick], feas_c[pick]
+    ipm_feas = resid(x_ipm) <= atol
+    # The polished vertex carries exact gradients; otherwise the IPM point, when it meets the
+    # constraints to atol (gradients then flow only through the active rows' right-hand sides).
+    use_pol = polished | (feas_pol & ~ipm_feas)
+    x = jnp.where(use_pol, x_pol, x_ipm)
+    feasible = feas_pol | ipm_feas
+    optimal = polished | (ipm_feas & dual_ok & ~use_pol)
+    large = ~feasible & (_violation(A, b, x_ipm) <= 1e3 * _rel_tol(A.dtype))
+    return LPSolution(x, jnp.where(feasible, x @ c, jnp.inf), feasible, optimal, large)
 
 
-def _lp_ipm_scaled(c, A, b, max_iter):
+def _qpax(c, A, b, max_iter):
+    """qpax's primal-dual interior point on min c.x s.t. A x >= b (Q = 0): (x, z)."""
     import qpax
 
     L, n = A.shape
     sg = jax.lax.stop_gradient
     Q = jnp.zeros((n, n), A.dtype)
+    # QR, not qpax's default Cholesky: on degenerate preload LPs (several rows tied at the
+    # optimum, e.g. planar k = 5 with the max objective) the Cholesky factor of
+    # G^T diag(z / s) G broke down and every iterate was NaN, reporting feasible LPs infeasible
     with jax.numpy_rank_promotion("allow"):  # qpax broadcasts implicitly inside
         out = qpax.solve_qp(
             Q, sg(c), jnp.zeros((0, n), A.dtype), jnp.zeros((0,), A.dtype), -sg(A), -sg(b),
             solver_tol=1e-9 if A.dtype == jnp.float64 else 1e-5, max_iter=max_iter,
+            linear_solver=qpax.LinearSolver.QR,
         )
-    x_ipm, z = out[0], out[2]
-    tol = _feas_tol(A.dtype)
-    # certificate of the interior point itself: primal feasible, dual feasible (z >= 0,
-    # A^T z = c) and a small duality gap c.x - b.z
-    gap_tol = 1e-7 if A.dtype == jnp.float64 else 1e-3
-    cnorm = jnp.linalg.norm(c) + 1.0
-    ipm_ok = (
-        (_violation(A, b, x_ipm) <= 1e3 * tol)
-        & jnp.all(z >= -gap_tol * cnorm)
-        & (jnp.linalg.norm(A.T @ z - c) <= gap_tol * cnorm)
-        & (jnp.abs(c @ x_ipm - b @ z) <= gap_tol * (jnp.abs(c @ x_ipm) + 1.0))
-    )
-    # polish: the n constraints with the smallest normalised slack form the candidate basis
-    slack = (sg(A) @ x_ipm - sg(b)) / (jnp.linalg.norm(sg(A), axis=-1) + jnp.finfo(A.dtype).tiny)
-    act = jnp.argsort(slack)[:n]
-    x, ok = _solve_basis(A[act], b[act])
-    feasible = ok & (_violation(A, b, x) <= tol)
-    y, ok_y = _solve_basis(A[act].T, c)
-    polished = feasible & ok_y & jnp.all(y >= -_dual_tol(A.dtype) * cnorm)
-    # The polished vertex carries exact gradients; otherwise the certified IPM point is used
-    # (gradients then flow only through the active rows' right-hand sides, see below).
-    x = jnp.where(polished, x, x_ipm)
-    optimal = polished | ipm_ok
-    feasible = polished | (_violation(A, b, x_ipm) <= 1e3 * tol)
-    return LPSolution(x, jnp.where(feasible, x @ c, jnp.inf), feasible, optimal)
+    return sg(out[0]), sg(out[2])
 
 
-def solve_lp(c, A, b, method: str = "auto", max_bases: int = 6000) -> LPSolution:
+def solve_lp(c, A, b, method: str = "auto", max_bases: int = 6000, atol=None) -> LPSolution:
     """min c.x subject to A x >= b (x free), for a bounded-below LP whose feasible set has a vertex.
 
     Args:
@@ -183,12 +212,18 @@ def solve_lp(c, A, b, method: str = "auto", max_bases: int = 6000) -> LPSolution
         b: (L,) right-hand side.
         method: ``"vertex"``, ``"ipm"`` or ``"auto"`` (vertex enumeration when C(L, n) <=
             ``max_bases``, else interior point + polish).
+        atol: () feasibility tolerance on every residual b_l - A_l x, in the units of b (the
+            preload LPs pass :func:`robustgrasp._numerics.lp_rtol` times the load scale, in N);
+            default 1e3 eps (|b|_max + 1).
 
     Returns:
         :class:`LPSolution`. ``feasible`` is False when no vertex is feasible (the LP is then
         infeasible: with full column rank a nonempty polyhedron has a vertex); ``value`` is +inf.
     """
     L, n = A.shape
+    if atol is None:
+        atol = _rel_tol(A.dtype) * (jnp.max(jnp.abs(b)) + 1.0)
+    atol = jax.lax.stop_gradient(jnp.asarray(atol, A.dtype))
     if method == "auto":
         method = "vertex" if n_bases(L, n) <= max_bases else "ipm"
     if method == "vertex":
@@ -197,7 +232,7 @@ def solve_lp(c, A, b, method: str = "auto", max_bases: int = 6000) -> LPSolution
                 f"method: vertex enumeration over C({L}, {n}) = {n_bases(L, n)} bases is too "
                 "large; use method='ipm'"
             )
-        return _lp_vertex(c, A, b)
+        return _lp_vertex(c, A, b, atol)
     if method == "ipm":
-        return _lp_ipm(c, A, b)
+        return _lp_ipm(c, A, b, atol)
     raise ValueError(f"method: unknown LP method {method!r}; expected 'auto', 'vertex' or 'ipm'")

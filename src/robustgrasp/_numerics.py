@@ -1,8 +1,18 @@
 """Tolerances and safe operations, one place for every dtype-dependent number.
 
-Every tolerance in robustgrasp comes from :func:`singular_tol` or :func:`feas_tol` (the habit of
-jaxlie's ``get_epsilon``): a reader can find and change them here, and a certificate can report the
-exact value it used.
+Every tolerance in robustgrasp comes from this module (the habit of jaxlie's ``get_epsilon``): a
+reader can find and change them here, and results report the exact values they used.
+
+* :func:`singular_tol`: the singular-support threshold, on the Hadamard ratio of a support of the
+  *nondimensional* grasp matrix (torque rows divided by :func:`contact_length`, the largest
+  contact distance from the origin), so that the decision does not depend on the length unit.
+* :func:`load_rtol`: decisions in force units (LP feasibility, certificates) are made to
+  ``load_rtol * load scale`` newtons, where the load scale is the largest bound force change
+  max |Delta f| over W. A tolerance relative to the *preload* would let any astronomically large
+  preload pass (its round-off grows with it); this one cannot grow with the preload.
+* :func:`equilibrium_tol`: the largest relative equilibrium residual of a preload accepted (and
+  then projected onto ker G-bar).
+* :func:`feas_tol`: sqrt(eps), relative tolerances of scipy-based analysis (closure margins).
 """
 
 from __future__ import annotations
@@ -14,8 +24,10 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = [
-    "singular_tol", "feas_tol", "safe_norm", "is_traced", "default_float", "soa_jit",
-    "soa_compiler_options",
+    "singular_tol", "feas_tol", "load_rtol", "lp_rtol", "equilibrium_tol", "torque_length",
+    "contact_length",
+    "nondimensional", "lower_precision", "safe_norm", "safe_normalize", "is_traced",
+    "default_float", "soa_jit", "soa_compiler_options", "MU_MAX", "MAX_PRELOAD_RATIO",
 ]
 
 
@@ -47,6 +59,125 @@ def singular_tol(dtype) -> float:
 def feas_tol(dtype) -> float:
     """Relative slack tolerance for friction-cone checks: sqrt(eps) (3.5e-4 f32, 1.5e-8 f64)."""
     return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+
+
+def load_rtol(dtype) -> float:
+    """Tolerance of force-unit decisions, as a fraction of the load scale (certificates).
+
+    A force f + b is accepted in its friction cone when its Euclidean distance outside the cone
+    (mu f^n - ||f^t||) / sqrt(1 + mu^2) is at most ``load_rtol * load_scale`` newtons, with
+    ``load_scale`` = max |Delta f| over the bound points of W (see :func:`robustgrasp.certify`).
+
+    float64: 1e-8. The exact LP vertex of a preload 1e4 times the load has round-off residuals of
+    ~1e-11 of the load (measured on random planar and spatial grasps), so the tolerance leaves
+    three decades; a preload more than :data:`MAX_PRELOAD_RATIO` times the load cannot be resolved
+    at this tolerance and is refused as too large.
+    float32: 1e-3 (float32 round-off of a preload 100 times the load is ~1e-5 of the load).
+    """
+    return 1e-8 if np.dtype(dtype) == np.float64 else 1e-3
+
+
+def lp_rtol(dtype) -> float:
+    """The preload LP's feasibility tolerance (fraction of the load scale): load_rtol / 10.
+
+    Tighter than the certificate's, so that what the LP accepts passes :func:`certify` after the
+    float64 re-computation (the two differ by round-off).
+    """
+    return 0.1 * load_rtol(dtype)
+
+
+#: Preloads larger than this multiple of the load scale are refused (status TOO_LARGE): their
+#: round-off (eps times the preload) is not below the force tolerance load_rtol * load scale.
+#: float64: 1e-8 / (1e3 eps) ~ 4.5e4 would be the worst case; measured round-off is ~100 eps,
+#: so the LP's own residual test decides, and this is the documented order of magnitude.
+MAX_PRELOAD_RATIO = {np.dtype(np.float64): 1e6, np.dtype(np.float32): 1e2}
+
+#: Friction coefficients above this are treated as this value by the preload LPs (the cone is
+#: then the half-space f^n >= 0 to within 1e-8 relative); larger values overflow squares.
+MU_MAX = 1e8
+
+
+def equilibrium_tol(dtype) -> float:
+    """Largest relative equilibrium residual ||G-hat f|| / ||f|| accepted for a preload.
+
+    sqrt(eps) of the preload's own precision (1.5e-8 float64, 3.5e-4 float32): the round-off of
+    a preload computed in that precision. G-hat is the nondimensional grasp matrix
+    (:func:`nondimensional`). Larger residuals are refused: such a preload does not balance.
+    """
+    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+
+
+def lower_precision(*dtypes):
+    """The least precise floating dtype among ``dtypes`` (non-floating ones are ignored)."""
+    out = np.dtype(np.float64)
+    for d in dtypes:
+        d = np.dtype(d)
+        if np.issubdtype(d, np.floating) and np.finfo(d).eps > np.finfo(out).eps:
+            out = d
+    return out
+
+
+def contact_length(points, xp=jnp):
+    """The characteristic length L [m] of a grasp: the largest contact distance from the object
+    origin, max_i ||p_i|| (1 when every contact is at the origin).
+
+    G-bar's torque rows are divided by L for every singular-support and rank decision (F6), so
+    that they do not depend on the length unit: scaling every length by s scales L by s. (The
+    closure margin and rank of :func:`robustgrasp.force_closure` use the same length.) No
+    gradient: a decision only. ``points`` (..., k, d); returns (...).
+    """
+    if xp is jnp:
+        points = jax.lax.stop_gradient(points)
+    L = xp.max(xp.sqrt(xp.sum(points * points, axis=-1)), axis=-1)
+    return xp.where(L > 0, L, 1.0)
+
+
+def torque_length(G, xp=jnp):
+    """L [m] from a bare G-bar: the largest moment arm ||tau_j|| / ||f_j|| of its force columns.
+
+    Column j = (f_j, tau_j) (rows (f_x, f_y, tau) planar, (f, tau) spatial); pure torque columns
+    (soft-finger torsion, f_j = 0) do not count. For point contacts this is max_i ||p_i|| up to
+    a factor sqrt(2) (the tangent and normal arms of one contact); frictionless contacts whose
+    normals pass through the origin have zero arms, so for those pass the contacts' length
+    (:func:`contact_length`) explicitly. 1 when every arm is zero.
+    """
+    r = G.shape[0]
+    nf = 2 if r == 3 else 3
+    if xp is jnp:
+        G = jax.lax.stop_gradient(G)
+    f = xp.sqrt(xp.sum(G[:nf] ** 2, axis=0))
+    t = xp.sqrt(xp.sum(G[nf:] ** 2, axis=0))
+    arm = xp.where(f > 0, t / xp.where(f > 0, f, 1.0), 0.0)
+    L = xp.max(arm)
+    return xp.where(L > 0, L, 1.0)
+
+
+def nondimensional(G, xp=jnp, length=None):
+    """(G-hat, L): G-bar with its torque rows divided by L (unit-free).
+
+    ``length``: L [m], default :func:`torque_length` of G; the engine passes the contacts'
+    :func:`contact_length`.
+    """
+    r = G.shape[0]
+    nf = 2 if r == 3 else 3
+    L = torque_length(G, xp) if length is None else length
+    if xp is jnp:
+        L = jax.lax.stop_gradient(jnp.asarray(L, G.dtype))
+    scale = xp.concatenate([xp.ones(nf, G.dtype), xp.ones(r - nf, G.dtype) / L])
+    return G * scale[:, None], L
+
+
+def safe_normalize(x, axis=-1):
+    """x / ||x|| without overflow or underflow (the norm is taken of x / max|x|).
+
+    ``jnp.linalg.norm`` squares the entries: vectors longer than ~1e154 overflow to inf and come
+    out zero, vectors shorter than ~1e-154 underflow. Zero vectors stay zero.
+    """
+    m = jnp.max(jnp.abs(x), axis=axis, keepdims=True)
+    pos = m > 0
+    y = x / jnp.where(pos, m, 1.0)
+    n = jnp.sqrt(jnp.sum(y * y, axis=axis, keepdims=True))
+    return jnp.where(pos, y / jnp.where(pos, n, 1.0), 0.0)
 
 
 def safe_norm(x, axis=-1, keepdims=False):
@@ -92,19 +223,29 @@ def soa_jit(fun=None, **jit_kwargs):
 
     The probe needs a JAX backend, which must not start at import (a user may still set
     ``jax_enable_x64`` or the device count), hence the lazy construction. The wrapper exposes
-    ``_cache_size()`` like a jitted function.
+    ``_cache_size()`` like a jitted function. Called inside another transformation (an outer
+    ``jax.jit``, ``jax.grad``, ``jax.vmap``: any argument is a tracer) it uses a plain
+    ``jax.jit``, since XLA accepts compiler options only on a top-level jit; the outer
+    computation's options then apply.
     """
     if fun is None:
         return functools.partial(soa_jit, **jit_kwargs)
-    cell: list = []
+    cell: dict = {}
 
     def jitted():
-        if not cell:
-            cell.append(jax.jit(fun, compiler_options=soa_compiler_options(), **jit_kwargs))
-        return cell[0]
+        if "soa" not in cell:
+            cell["soa"] = jax.jit(fun, compiler_options=soa_compiler_options(), **jit_kwargs)
+        return cell["soa"]
+
+    def nested():
+        if "plain" not in cell:
+            cell["plain"] = jax.jit(fun, **jit_kwargs)
+        return cell["plain"]
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
+        if is_traced(args, kwargs):
+            return nested()(*args, **kwargs)
         return jitted()(*args, **kwargs)
 
     call._cache_size = lambda: jitted()._cache_size()

@@ -26,11 +26,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._bound import _check_ratio, support_indices, vertex_maps
+from ._bound import _check_ratio, _maps, rank_ok, support_indices
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
 from ._lp import solve_lp
-from ._numerics import is_traced
+from ._numerics import (
+    MU_MAX,
+    contact_length,
+    equilibrium_tol,
+    is_traced,
+    load_rtol,
+    lower_precision,
+    lp_rtol,
+    nondimensional,
+    safe_normalize,
+    singular_tol,
+)
 from ._wrenches import WrenchSet
 
 __all__ = [
@@ -53,6 +64,7 @@ class PreloadStatus(enum.IntEnum):
     INFEASIBLE = 1
     NOT_CONVERGED = 2
     RANK_DEFICIENT = 3
+    TOO_LARGE = 4
 
 
 _REASONS = {
@@ -61,9 +73,18 @@ _REASONS = {
         "infeasible: no equilibrium preload keeps f0 + P_w inside the friction cones for all w in "
         "W (the grasp is not force closure for these loads, e.g. mu = 0 with tangential load)"
     ),
-    PreloadStatus.NOT_CONVERGED: "not converged: the solver did not certify optimality",
+    PreloadStatus.NOT_CONVERGED: (
+        "not converged: the solver did not certify optimality (or, for exact spatial cones, the "
+        "cutting planes did not reach the tolerance within cut_rounds)"
+    ),
     PreloadStatus.RANK_DEFICIENT: (
         "rank deficient: G-bar does not have full rank, the contacts cannot resist every wrench"
+    ),
+    PreloadStatus.TOO_LARGE: (
+        "too large: no preload meets the cones to the force tolerance (tol_newton); points that "
+        "meet them only relative to their own size exist, so any robust preload would be "
+        "astronomically large against the load (the grasp is at the edge of force closure, "
+        "e.g. a contact with mu = 0 under a tangential load), and it cannot be certified"
     ),
 }
 
@@ -78,8 +99,18 @@ class PreloadResult:
             ``direction``; +inf when not ``feasible``.
         feasible: () bool.
         status: () int, a :class:`PreloadStatus`.
-        violation: () the worst relative cone violation of ``forces`` against the exact cone
-            (<= 0 up to rounding when feasible; for the cutting-plane SOCP, what is left).
+        violation: () the worst cone violation of ``forces`` + a bound point, against the exact
+            cone: the Euclidean distance outside it, (||f^t|| - mu f^n) / sqrt(1 + mu^2) [N]
+            (<= ``tol_newton`` when feasible; for the cutting-plane SOCP, what is left).
+        tol_newton: () the force tolerance used [N]: ``lp_rtol`` (1e-9 float64, 1e-4 float32)
+            times the load scale max |Delta f| over the bound points of W. It does not grow
+            with the preload; :func:`robustgrasp.certify` accepts 10x this.
+        safety_factor: () the factor s that makes ``s * forces`` pass the float64 certificate:
+            1 in float64 (``forces`` certify as they are); in float32 the raw ``forces`` do NOT
+            certify in float64 in general (they lie on the robust set's boundary in float32
+            arithmetic) and s = 1 + rho is a round-off estimate, up to ~1e-3 for well-conditioned
+            grasps (see :func:`min_preload`). An estimate, not a proof:
+            ``certify(...).safety_factor`` is the exact float64 factor.
     """
 
     forces: jax.Array
@@ -87,6 +118,8 @@ class PreloadResult:
     feasible: jax.Array
     status: jax.Array
     violation: jax.Array
+    tol_newton: jax.Array
+    safety_factor: jax.Array
 
     @property
     def reason(self) -> str:
@@ -96,7 +129,8 @@ class PreloadResult:
 
 jax.tree_util.register_dataclass(
     PreloadResult,
-    data_fields=["forces", "value", "feasible", "status", "violation"],
+    data_fields=["forces", "value", "feasible", "status", "violation", "tol_newton",
+                 "safety_factor"],
     meta_fields=[],
 )
 
@@ -143,6 +177,15 @@ def _cone_rows(contacts: Contacts, cone: str, facets: int, include_normal: bool)
     return jnp.stack(rows), np.array(owner)
 
 
+def _unit_rows(C):
+    """Rows scaled to unit norm, without overflow for mu up to 1e300 (zero rows stay zero).
+
+    The LP then measures every row's slack as a distance in N, so one force tolerance serves
+    every row whatever mu is.
+    """
+    return safe_normalize(C, axis=-1)
+
+
 def _needs_normal_rows(contacts: Contacts) -> bool:
     # mu > 0 makes f^n >= 0 implied by the two Coulomb rows (their sum is 2 mu f^n); keep the
     # explicit row only when mu may be zero. A traced mu keeps it: safe, but the vertex LP then
@@ -155,10 +198,38 @@ def _needs_normal_rows(contacts: Contacts) -> bool:
     return bool(np.any(np.asarray(contacts.mu) <= 0))
 
 
+def _singular_tol(contacts: Contacts, dtype) -> float:
+    """The singular-support tolerance for these contacts: of the input's precision (F6).
+
+    Contacts given as float32 arrays are only known to float32 precision even in x64 mode: a
+    support that is exactly singular for the intended geometry computes at a Hadamard ratio of
+    ~1e-8 there, which the float64 tolerance would keep as a huge genuine vertex.
+    """
+    return singular_tol(lower_precision(getattr(contacts, "precision", "float64"), dtype))
+
+
 def _bound_maps(contacts, stiffness_ratio):
+    """(G-bar, A, valid, support Hadamard ratios, tol) for one grasp."""
     Gbar = grasp_matrix(contacts)
-    A, valid, had, tol = vertex_maps(Gbar, stiffness_ratio)
-    return Gbar, A, valid, had
+    tol = _singular_tol(contacts, Gbar.dtype)
+    A, valid, _, tol, sup_had = _maps(Gbar, stiffness_ratio, tol,
+                                      contact_length(contacts.points))
+    return Gbar, A, valid, sup_had, tol
+
+
+def _load_scale(A, valid, W: WrenchSet):
+    """max |Delta f| over the valid bound points of W [N] (the scale of force tolerances).
+
+    = max over maps n and coordinates d of h_W(+-A_n[d]); exact for polytopes and ellipsoids.
+    """
+    A = jax.lax.stop_gradient(A)
+    h = W.support(jnp.concatenate([A, -A], axis=1))  # (N, 2D)
+    return jnp.max(jnp.where(valid[:, None], h, 0.0))
+
+
+def _force_tol(load_scale, dtype):
+    """The LP's force tolerance [N]: lp_rtol * load scale (tiny when W = {0})."""
+    return lp_rtol(dtype) * jnp.maximum(load_scale, jnp.finfo(dtype).tiny)
 
 
 def _row_offsets(A, valid, C, W: WrenchSet, include_unloaded: bool):
@@ -185,10 +256,37 @@ def robust_constraints(
     Returns ``(C (L, D), c (L,), row_contact (L,))``. For spatial contacts the Coulomb cone is
     replaced by the inscribed pyramid with ``facets`` faces (conservative).
     """
+    _check_contacts(contacts)
     _check_wrenches(contacts, wrenches)
-    _, A, valid, _ = _bound_maps(contacts, stiffness_ratio)
+    facets = _check_facets(facets)
+    _, A, valid, _, _ = _bound_maps(contacts, _check_ratio(stiffness_ratio))
     C, owner = _cone_rows(contacts, "pyramid", facets, _needs_normal_rows(contacts))
-    return C, _row_offsets(A, valid, C, wrenches, include_unloaded), owner
+    return C, _row_offsets(A, valid, C, wrenches, _check_bool(include_unloaded,
+                                                              "include_unloaded")), owner
+
+
+def _check_contacts(contacts, batched=False):
+    if not isinstance(contacts, Contacts):
+        raise ValueError(
+            f"contacts: expected a robustgrasp.Contacts, got {type(contacts).__name__}")
+    if not batched and contacts.points.ndim != 2:
+        raise ValueError(
+            f"contacts: one grasp expected (points (k, d)), got points {contacts.points.shape}; "
+            "batch with jax.vmap or use min_preload_batch")
+    return contacts
+
+
+def _check_bool(x, name):
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    raise ValueError(f"{name}: expected True or False, got {x!r}")
+
+
+def _check_facets(facets, name="facets"):
+    if isinstance(facets, (bool, np.bool_)) or not isinstance(facets, (int, np.integer)) \
+            or facets < 3:
+        raise ValueError(f"{name}: expected an int >= 3, got {facets!r}")
+    return int(facets)
 
 
 def _check_wrenches(contacts: Contacts, W):
@@ -213,8 +311,9 @@ def force_bounds(contacts: Contacts, wrenches: WrenchSet, stiffness_ratio=math.i
     Returns:
         (m (k,), M (k,)) in N. M is 0 for frictionless contacts.
     """
+    _check_contacts(contacts)
     _check_wrenches(contacts, wrenches)
-    _, A, valid, _ = _bound_maps(contacts, stiffness_ratio)
+    _, A, valid, _, _ = _bound_maps(contacts, _check_ratio(stiffness_ratio))
     ni, ti = contacts.normal_index, contacts.tangent_index
     neg_inf = -jnp.inf
 
@@ -304,14 +403,16 @@ def _check_direction(contacts: Contacts, direction):
 
 
 # ----------------------------------------------------------------------------- min preload
-def _null_basis(Gbar, had):
+def _null_basis(Gbar, support_had):
     """E (D, m) with f = E nu: nu are the coordinates off the best-conditioned support S*.
 
-    E[S*] = -G_S*^{-1} G_N, E[N] = I. Differentiable (no SVD) and exact.
+    E[S*] = -G_S*^{-1} G_N, E[N] = I. Differentiable (no SVD) and exact. ``support_had`` (C(D, r),)
+    are the supports' Hadamard ratios (:func:`robustgrasp._bound.support_hadamard`); for finite
+    kappa too (the bound's own ratios then index stiffness corners, not supports).
     """
     r, D = Gbar.shape
     S_all = support_indices(D, r)
-    best = jnp.argmax(had)
+    best = jnp.argmax(support_had)
     S = jnp.asarray(S_all)[best]  # (r,)
     mask = jnp.zeros(D, bool).at[S].set(True)
     N = jnp.argsort(mask, stable=True)[: D - r]  # complement, in increasing order
@@ -335,7 +436,7 @@ def min_preload(
     facets=8,
     direction=None,
     method="auto",
-    cut_rounds=12,
+    cut_rounds=40,
 ) -> PreloadResult:
     """The exact minimal robust preload (F3, F4): min objective(f0) s.t. G-bar f0 = 0 and
     f0 + b in FC for every bound point b at every wrench of W.
@@ -343,18 +444,41 @@ def min_preload(
     Args:
         contacts: one grasp (vmap for many).
         wrenches: the wrench set W (dimension 3 planar / 6 spatial).
-        stiffness_ratio: kappa (math.inf: the paper's bound).
+        stiffness_ratio: kappa >= 1 (math.inf: the paper's bound). Finite kappa up to ~1e8 is
+            exact (the 2^D - 1 corners) and never needs more preload than kappa = inf.
         objective: ``"sum"`` (sum_i f0_i^n) or ``"max"`` (max_i f0_i^n). Ignored with ``direction``.
         include_unloaded: also require f0 alone (w = 0) in the cones (the safe default).
         cone: spatial only: ``"exact"`` (Coulomb cones, SOCP by cutting planes) or ``"pyramid"``
-            (inscribed pyramid with ``facets`` faces: an LP, conservative).
+            (inscribed pyramid with ``facets`` faces: an LP, conservative). The pyramid has its
+            outward facet normals at angles 2 pi j / p in the (t1, t2) plane,
+            cos(phi_j) f_t1 + sin(phi_j) f_t2 <= mu cos(pi / p) f_n, and its edges at
+            2 pi (j + 1/2) / p on the Coulomb cone (the one convention of the library).
         direction: optional (D,) equilibrium direction: minimal scale lambda of lambda * d.
         method: LP method, see :func:`robustgrasp._lp.solve_lp`.
-        cut_rounds: cutting-plane rounds for the exact spatial cone.
+        cut_rounds: the most cutting-plane rounds for the exact spatial cone (each adds one
+            supporting plane per contact at its worst bound force). The loop stops as soon as
+            the worst cone violation is below ``tol_newton``; NOT_CONVERGED if it never is.
 
     Returns:
         :class:`PreloadResult`. Infeasible instances have ``feasible=False``, ``value=inf``,
-        NaN ``forces`` and a status saying why, never a number.
+        NaN ``forces`` and a status saying why, never a number: INFEASIBLE, RANK_DEFICIENT
+        (decided on the nondimensional G-bar, so independent of the length unit), TOO_LARGE
+        (robust preloads, if any, are astronomically large against the load: no preload meets
+        the cones to ``tol_newton``) or NOT_CONVERGED.
+
+    Tolerances: every residual is checked in newtons against ``tol_newton`` = ``lp_rtol`` times
+    the load scale (the largest bound force change over W), never relative to the preload
+    itself; the returned forces pass :func:`robustgrasp.certify` at its default tolerance.
+    float32: the raw forces are a float32 optimum and in general fail the float64 certificate by
+    round-off; ``safety_factor * forces`` certifies (``safety_factor`` = 1 + rho, rho a float32
+    round-off estimate, typically 1e-5-1e-3; an estimate, not a proof: ``certify`` reports the
+    exact factor). float64 forces certify as they are (``safety_factor`` = 1).
+
+    Gradients (through the optimal basis) are exact where the value is smooth. At kappa = inf
+    the value is *discontinuous* at degenerate geometry (F5: a support that is exactly singular,
+    e.g. three concurrent lines of action, gets a huge vertex when perturbed by 1e-9), and a
+    gradient there is finite but meaningless; use a finite ``stiffness_ratio`` for a continuous
+    objective.
 
     Many grasps: :func:`robustgrasp.min_preload_batch` solves the same LP for a whole batch with
     the batch axis last (planar k = 3: ~2.5e5 grasps/s, 2-3x ``jax.vmap`` of this function).
@@ -363,13 +487,19 @@ def min_preload(
     interior point instead of vertex enumeration). Build the contacts inside the vmapped
     function with a numeric mu, or use ``min_preload_batch``, which reads mu concretely.
     """
+    _check_contacts(contacts)
     _check_wrenches(contacts, wrenches)
     if objective not in ("sum", "max"):
         raise ValueError(f"objective: expected 'sum' or 'max', got {objective!r}")
     if cone not in ("exact", "pyramid"):
         raise ValueError(f"cone: expected 'exact' or 'pyramid', got {cone!r}")
-    if not (isinstance(facets, int) and facets >= 3):
-        raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
+    facets = _check_facets(facets)
+    include_unloaded = _check_bool(include_unloaded, "include_unloaded")
+    if method not in ("auto", "vertex", "ipm"):
+        raise ValueError(f"method: expected 'auto', 'vertex' or 'ipm', got {method!r}")
+    if isinstance(cut_rounds, (bool, np.bool_)) or not isinstance(cut_rounds, (int, np.integer)) \
+            or cut_rounds < 0:
+        raise ValueError(f"cut_rounds: expected an int >= 0, got {cut_rounds!r}")
     spatial_exact = contacts.dim == 3 and cone == "exact" and contacts.model != "frictionless"
     kappa = _check_ratio(stiffness_ratio)
     if direction is not None:
@@ -380,6 +510,11 @@ def min_preload(
             )
         return _scale_along_jit(
             contacts, wrenches, d, kappa, include_unloaded, facets, _needs_normal_rows(contacts)
+        )
+    if spatial_exact and not wrenches.is_polytope:
+        raise ValueError(
+            "wrenches: exact spatial Coulomb cones need a polytope W (cutting planes at its "
+            "vertices); use cone='pyramid' for an ellipsoid"
         )
     # decided here, outside the jit boundary, where a mu given as a number is still concrete
     normal_rows = _needs_normal_rows(contacts)
@@ -394,47 +529,71 @@ def _min_preload_jit(
     contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
     cut_rounds, normal_rows,
 ):
-    Gbar, A, valid, had = _bound_maps(contacts, kappa)
-    rank_ok = jnp.any(valid) if math.isinf(kappa) else jnp.all(valid)
-    C, owner = _cone_rows(contacts, "exact" if spatial_exact else "pyramid", facets, normal_rows)
-    c = _row_offsets(A, valid, C, wrenches, include_unloaded)
-    ni = contacts.normal_index
+    Gbar, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
+    full = rank_ok(sup_had, tol)
     dtype = Gbar.dtype
-    E = _null_basis(Gbar, had)
+    C, owner = _cone_rows(contacts, "exact" if spatial_exact else "pyramid", facets, normal_rows)
+    C = _unit_rows(C)
+    c = _row_offsets(A, valid, C, wrenches, include_unloaded)
+    c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank deficient: no valid map (masked by `full`)
+    atol = _force_tol(_load_scale(A, valid, wrenches), dtype)
+    ni = contacts.normal_index
+    E = _null_basis(Gbar, sup_had)
     if spatial_exact:
         # Cutting planes, static shapes: start from the circumscribed square |t1|, |t2| <= mu f^n
         # (valid cuts of the Coulomb cone); each round adds, per contact, the supporting plane of
-        # the cone at the worst bound force. Empty slots hold the trivial row 0 >= -1.
+        # the cone at the worst bound force, until the worst violation is below atol (a
+        # convergence test: the rounds needed vary from a few to ~30). Empty slots hold the
+        # trivial row 0 >= -1.
         C0, c0 = _cuts_initial(contacts, A, valid, wrenches, include_unloaded)
         k, D = contacts.k, contacts.n_coords
         n_base = C.shape[0] + C0.shape[0]
         C = jnp.concatenate([C, C0, jnp.zeros((k * cut_rounds, D), dtype)])
         c = jnp.concatenate([c, c0, -jnp.ones(k * cut_rounds, dtype)])
-        def one_round(rnd, Cc):
-            C, c = Cc
-            sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype)
-            f = jnp.where(sol.feasible, f, 0.0)
+
+        def violation(sol, f):
+            v = _exact_violation(contacts, A, valid, wrenches, include_unloaded, f)
+            return jnp.where(sol.feasible, v, jnp.inf)
+
+        sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol)
+        state = (0, C, c, sol, f, violation(sol, f))
+
+        def more(st):
+            rnd, _, _, sol, _, viol = st
+            return (rnd < cut_rounds) & sol.feasible & (viol > atol)
+
+        def one_round(st):
+            rnd, C, c, _, f, _ = st
             Cn, cn = _cuts_at(contacts, A, valid, wrenches, include_unloaded, f)
             start = n_base + rnd * k
             C = jax.lax.dynamic_update_slice(C, Cn, (start, 0))
             c = jax.lax.dynamic_update_slice(c, cn, (start,))
-            return C, c
+            sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol)
+            return rnd + 1, C, c, sol, f, violation(sol, f)
 
-        C, c = jax.lax.fori_loop(0, cut_rounds, one_round, (C, c))
-    sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype)
-    viol = _exact_violation(contacts, A, valid, wrenches, include_unloaded, f, C, c, spatial_exact)
-    tol_viol = 1e-6 if dtype == jnp.float64 else 1e-3
-    converged = sol.optimal & (viol <= tol_viol)
-    feasible = sol.feasible & rank_ok & (viol <= tol_viol)
+        _, C, c, sol, f, viol = jax.lax.while_loop(more, one_round, state)
+        viol = jnp.maximum(viol, jnp.max(c - C @ f))
+    else:
+        sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol)
+        viol = jnp.max(c - C @ f)
+    # f = E nu re-evaluated against the rows: round-off of the product, hence 2 atol
+    viol_ok = viol <= 2.0 * atol
+    feasible = sol.feasible & full & viol_ok
     status = jnp.where(
-        ~rank_ok,
+        ~full,
         PreloadStatus.RANK_DEFICIENT,
         jnp.where(
-            ~sol.feasible,
-            PreloadStatus.INFEASIBLE,
-            jnp.where(converged, PreloadStatus.OPTIMAL, PreloadStatus.NOT_CONVERGED),
+            feasible & sol.optimal,
+            PreloadStatus.OPTIMAL,
+            jnp.where(
+                sol.feasible,
+                PreloadStatus.NOT_CONVERGED,
+                jnp.where(sol.large, PreloadStatus.TOO_LARGE, PreloadStatus.INFEASIBLE),
+            ),
         ),
     ).astype(jnp.int32)
+    factor = _float32_safety(contacts, f, viol, _map_error(A, valid, sup_had, kappa, wrenches),
+                             dtype)
     value = f[ni].sum() if objective == "sum" else jnp.max(f[ni])
     return PreloadResult(
         forces=jnp.where(feasible, f, jnp.nan),
@@ -442,15 +601,76 @@ def _min_preload_jit(
         feasible=feasible,
         status=status,
         violation=viol,
+        tol_newton=atol,
+        safety_factor=factor,
     )
 
 
-def _solve_preload_lp(C, c, E, ni, objective, method, dtype):
+def _float32_safety(contacts, f, viol, map_err, dtype):
+    """The float32 safety factor s = 1 + rho: s f0 (not f0 itself) certifies in float64.
+
+    Raw float32 minimal preloads sit on the boundary of the robust set *in float32*; re-checked
+    in float64 most fail by round-off (1e-8 to 4e-4 of the preload). s f0 is robust whenever f0
+    is and f0 alone lies in the cones (convexity: s f0 + b = s (f0 + b / s), a convex
+    combination of f0 and f0 + b), and scaling gains (s - 1) delta0 of cone distance at every
+    bound force, delta0 the smallest cone distance of f0 alone. rho is a float32 error estimate
+    over delta0: the residual the float32 LP left (``viol``, N) plus eps (4 max |f0| +
+    ``map_err``) (:func:`_map_error`, the bound maps' conditioning). An estimate, not a proof
+    (measured: all of ~150 random planar and spatial float32 preloads, kappa = inf, 10, 1e3,
+    certified in float64 once scaled, with rho ~1e-5-1e-3 typically, up to 0.4 for grasps with
+    near-singular supports); :func:`robustgrasp.certify` gives the exact factor. float64: 1.
+    """
+    one = jnp.ones((), dtype)
+    if np.dtype(dtype) == np.float64:
+        return one
+    sg = jax.lax.stop_gradient
+    d0 = sg(jnp.min(_cone_distance(contacts, f[None])))
+    eps = jnp.finfo(dtype).eps
+    err = jnp.maximum(sg(viol), 0.0) + eps * (4.0 * jnp.max(jnp.abs(sg(f))) + map_err)
+    rho = jnp.where(d0 > 0, err / jnp.where(d0 > 0, d0, 1.0), jnp.inf)
+    return one + jnp.where(jnp.isnan(rho), jnp.inf, rho)
+
+
+def _map_error(A, valid, sup_had, kappa, W):
+    """load / h: the bound maps' float32 error scale [N] for the safety estimate.
+
+    kappa = inf: max over supports in use of (largest bound force of the support) / (its
+    Hadamard ratio), the error of an inverse growing like its condition number. Finite kappa:
+    load scale * kappa / (best support ratio)^2 (G Sigma G^T has condition ~ kappa cond(G)^2).
+    """
+    A = jax.lax.stop_gradient(A)
+    tiny = jnp.finfo(A.dtype).tiny
+    h = jnp.max(W.support(jnp.concatenate([A, -A], axis=1)), axis=1)  # (N,) per map
+    if math.isinf(kappa):
+        return jnp.max(jnp.where(valid, h / jnp.maximum(sup_had, tiny), 0.0))
+    best = jnp.maximum(jnp.max(sup_had), tiny)
+    return jnp.max(jnp.where(valid, h, 0.0)) * kappa / (best * best)
+
+
+def _cone_distance(contacts, F):
+    """(P, k) Euclidean distance of each contact force of F (P, D) inside its exact cone [N]:
+    min((mu f^n - ||f^t||) / sqrt(1 + mu^2), f^n) (and the torsion limit); < 0 outside."""
+    ni, ti, si = contacts.normal_index, contacts.tangent_index, contacts.torsion_index
+    fn = F[:, ni]
+    if ti.shape[1] == 0:
+        return fn
+    mu = jnp.minimum(jnp.asarray(contacts.mu, F.dtype), MU_MAX)
+    hyp = jnp.sqrt(1.0 + mu * mu)
+    ft = F[:, ti]
+    s = (mu[None] * fn - jnp.sqrt(jnp.sum(ft * ft, axis=-1))) / hyp[None]
+    s = jnp.minimum(s, fn)
+    if si.shape[1]:
+        g = jnp.asarray(contacts.torsion, F.dtype)
+        s = jnp.minimum(s, (g[None] * fn - jnp.abs(F[:, si[:, 0]])) / jnp.sqrt(1 + g * g)[None])
+    return s
+
+
+def _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol):
     CE = C @ E  # (L, m)
     m = E.shape[1]
     if objective == "sum":
         obj = jnp.sum(E[ni], axis=0)
-        sol = solve_lp(obj, CE, c, method=method)
+        sol = solve_lp(obj, CE, c, method=method, atol=atol)
         return sol, E @ sol.x
     # max: variables (nu, t), min t s.t. CE nu >= c, t - f_i^n >= 0
     k = len(ni)
@@ -458,39 +678,48 @@ def _solve_preload_lp(C, c, E, ni, objective, method, dtype):
     A2 = jnp.concatenate([-E[ni], jnp.ones((k, 1), dtype)], axis=1)
     obj = jnp.zeros(m + 1, dtype).at[m].set(1.0)
     sol = solve_lp(obj, jnp.concatenate([A1, A2]), jnp.concatenate([c, jnp.zeros(k, dtype)]),
-                   method=method)
+                   method=method, atol=atol)
     return sol, E @ sol.x[:m]
 
 
 @functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
 def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_rows):
     """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over (C d)_l > 0."""
-    _, A, valid, _ = _bound_maps(contacts, kappa)
-    rank_ok = jnp.any(valid) if math.isinf(kappa) else jnp.all(valid)
+    _, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
+    full = rank_ok(sup_had, tol)
     C, _ = _cone_rows(contacts, "pyramid", facets, normal_rows)
+    C = _unit_rows(C)
     c = _row_offsets(A, valid, C, W, include_unloaded)
+    c = jnp.where(jnp.isfinite(c), c, 0.0)
+    atol = _force_tol(_load_scale(A, valid, W), d.dtype)
     Cd = C @ d
-    scale = jnp.abs(c) + jnp.linalg.norm(C, axis=-1) * jnp.linalg.norm(d)
-    pos = Cd > 1e-12 * scale
-    bad = (~pos) & (c > 1e-12 * scale)
+    pos = Cd > singular_tol(d.dtype) * jnp.linalg.norm(d)
+    bad = (~pos) & (c > atol)
     lam = jnp.max(jnp.where(pos, c / jnp.where(pos, Cd, 1.0), -jnp.inf))
     lam = jnp.maximum(lam, 0.0)
-    feasible = rank_ok & ~jnp.any(bad)
+    f = lam * d
+    viol = jnp.max(c - C @ f)
+    large = full & ~jnp.any(bad) & (viol > 2.0 * atol)
+    feasible = full & ~jnp.any(bad) & ~large
     status = jnp.where(
-        ~rank_ok, PreloadStatus.RANK_DEFICIENT,
-        jnp.where(feasible, PreloadStatus.OPTIMAL, PreloadStatus.INFEASIBLE),
+        ~full, PreloadStatus.RANK_DEFICIENT,
+        jnp.where(feasible, PreloadStatus.OPTIMAL,
+                  jnp.where(large, PreloadStatus.TOO_LARGE, PreloadStatus.INFEASIBLE)),
     ).astype(jnp.int32)
+    factor = _float32_safety(contacts, f, viol, _map_error(A, valid, sup_had, kappa, W), d.dtype)
     return PreloadResult(
-        forces=jnp.where(feasible, lam * d, jnp.nan),
+        forces=jnp.where(feasible, f, jnp.nan),
         value=jnp.where(feasible, lam, jnp.inf),
         feasible=feasible,
         status=status,
-        violation=jnp.where(feasible, 0.0, jnp.inf),
+        violation=jnp.where(feasible, viol, jnp.inf),
+        tol_newton=atol,
+        safety_factor=factor,
     )
 
 
 def _tangent_rows(contacts, dirs):
-    """Rows d . f^t - mu f^n (the cut d . f^t <= mu f^n written as row f >= ...): (k, P, D)."""
+    """Unit rows of the cuts d . f^t <= mu f^n, i.e. (mu f^n - d . f^t) / |.| >= c: (k, P, D)."""
     D = contacts.n_coords
     ti, ni = contacts.tangent_index, contacts.normal_index
     k, P = dirs.shape[:2]
@@ -499,7 +728,7 @@ def _tangent_rows(contacts, dirs):
         R = R.at[i, :, ti[i, 0]].set(-dirs[i, :, 0])
         R = R.at[i, :, ti[i, 1]].set(-dirs[i, :, 1])
         R = R.at[i, :, ni[i]].set(contacts.mu[i])
-    return R  # rows: mu f^n - d . f^t >= c
+    return _unit_rows(R)
 
 
 def _cuts_initial(contacts, A, valid, W, include_unloaded):
@@ -510,7 +739,8 @@ def _cuts_initial(contacts, A, valid, W, include_unloaded):
 
 
 def _worst_points(contacts, A, valid, W, include_unloaded, f):
-    """Per contact, the bound force f + b maximising ||f^t|| - mu f^n (polytope W)."""
+    """Per contact, the bound forces f + b and their cone violation (P, k) (polytope W):
+    (||f^t|| - mu f^n) / sqrt(1 + mu^2), the distance outside the cone [N] where positive."""
     V = W.require_vertices()
     pts = f[None, :] + jnp.einsum("ndr,jr->jnd", A, V).reshape(-1, contacts.n_coords)  # (mN, D)
     vmask = jnp.tile(valid, V.shape[0])
@@ -519,7 +749,8 @@ def _worst_points(contacts, A, valid, W, include_unloaded, f):
         vmask = jnp.concatenate([vmask, jnp.ones(1, bool)])
     ti, ni = contacts.tangent_index, contacts.normal_index
     ft = pts[:, ti]  # (P, k, 2)
-    g = jnp.linalg.norm(ft, axis=-1) - contacts.mu[None, :] * pts[:, ni]  # (P, k)
+    mu = jnp.minimum(jnp.asarray(contacts.mu, f.dtype), MU_MAX)
+    g = (jnp.linalg.norm(ft, axis=-1) - mu[None, :] * pts[:, ni]) / jnp.sqrt(1.0 + mu * mu)[None]
     g = jnp.where(vmask[:, None], g, -jnp.inf)
     return ft, g
 
@@ -535,31 +766,58 @@ def _cuts_at(contacts, A, valid, W, include_unloaded, f):
     return R, _row_offsets(A, valid, R, W, include_unloaded)
 
 
-def _exact_violation(contacts, A, valid, W, include_unloaded, f, C, c, spatial_exact):
-    """Worst relative violation of the exact cones by f + b (<= 0: robust)."""
-    scale = jnp.max(jnp.abs(f[contacts.normal_index])) + jnp.finfo(f.dtype).tiny
-    lin = jnp.max(c - C @ f) / scale
-    if not spatial_exact:
-        return lin
+def _exact_violation(contacts, A, valid, W, include_unloaded, f):
+    """Worst distance [N] outside the exact Coulomb cones of f + b (<= 0: robust)."""
     _, g = _worst_points(contacts, A, valid, W, include_unloaded, f)
-    return jnp.maximum(lin, jnp.max(g) / scale)
+    return jnp.max(g)
 
 
 # ----------------------------------------------------------------------------- margins
-def _slacks(contacts, preload, W, stiffness_ratio, include_unloaded, cone, facets):
-    """All cone slacks of f0 + b (flat array) and the preload scale max_i f0_i^n."""
-    _check_wrenches(contacts, W)
-    f0 = jnp.asarray(preload, contacts.points.dtype)
+def _preload_dtype(preload):
+    d = getattr(preload, "dtype", None)
+    d = np.asarray(preload).dtype if d is None else np.dtype(d)
+    return d if np.issubdtype(d, np.floating) else np.dtype(np.float64)
+
+
+def _check_preload(contacts, preload):
+    try:
+        f0 = jnp.asarray(preload, contacts.points.dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"preload: expected an array of {contacts.n_coords} numbers ({e})"
+                         ) from None
     if f0.shape != (contacts.n_coords,):
         raise ValueError(f"preload: expected shape ({contacts.n_coords},), got {f0.shape}")
-    _, A, valid, _ = _bound_maps(contacts, stiffness_ratio)
+    if not is_traced(f0) and not bool(jnp.all(jnp.isfinite(f0))):
+        raise ValueError("preload: contains NaN or inf")
+    return f0
+
+
+def _equilibrium_residual(Gbar, f0, length):
+    """||G-hat f0|| / ||f0||, G-hat the nondimensional grasp matrix (unit-free)."""
+    Ghat, _ = nondimensional(Gbar, length=length)
+    nf = jnp.maximum(jnp.linalg.norm(f0), jnp.finfo(f0.dtype).tiny)
+    return jnp.linalg.norm(Ghat @ f0) / nf
+
+
+def _slacks(contacts, f0, W, stiffness_ratio, include_unloaded, cone, facets):
+    """(raw slacks (P,), cone distances [N] (P,), preload scale, load scale, eq. residual).
+
+    Raw slack of contact i at force f: mu f^n - |f^t| (planar; spatial exact: mu f^n - ||f^t||,
+    also gamma f^n - |tau| for soft fingers; pyramid: the facet rows), and f^n itself. The cone
+    distance divides each by the norm of its row (sqrt(1 + mu^2)): newtons outside the cone.
+    """
+    Gbar, A, valid, _, _ = _bound_maps(contacts, stiffness_ratio)
     scale = jnp.max(jnp.abs(f0[contacts.normal_index])) + jnp.finfo(f0.dtype).tiny
+    load = _load_scale(A, valid, W)
+    eq = _equilibrium_residual(Gbar, f0, contact_length(contacts.points))
     exact_soc = contacts.dim == 3 and cone == "exact" and contacts.model != "frictionless"
     if not exact_soc or not W.is_polytope:
         # exact cones with an ellipsoid W: the inscribed 64-facet pyramid (conservative)
         C, _ = _cone_rows(contacts, "pyramid", 64 if exact_soc else facets, True)
-        c = _row_offsets(A, valid, C, W, include_unloaded)
-        return C @ f0 - c, scale
+        raw = C @ f0 - _row_offsets(A, valid, C, W, include_unloaded)
+        Cu = _unit_rows(C)
+        dist = Cu @ f0 - _row_offsets(A, valid, Cu, W, include_unloaded)
+        return raw, dist, scale, load, eq
     V = W.vertices
     pts = f0[None, :] + jnp.einsum("ndr,jr->jnd", A, V).reshape(-1, contacts.n_coords)
     vmask = jnp.tile(valid, V.shape[0])
@@ -568,13 +826,28 @@ def _slacks(contacts, preload, W, stiffness_ratio, include_unloaded, cone, facet
         vmask = jnp.concatenate([vmask, jnp.ones(1, bool)])
     ti, ni = contacts.tangent_index, contacts.normal_index
     fn = pts[:, ni]
-    s = contacts.mu[None, :] * fn - jnp.linalg.norm(pts[:, ti], axis=-1)
-    s = jnp.minimum(s, fn)
+    raw = contacts.mu[None, :] * fn - jnp.linalg.norm(pts[:, ti], axis=-1)
+    raw = jnp.minimum(raw, fn)
     if contacts.model == "soft":
         tau = pts[:, contacts.torsion_index[:, 0]]
-        s = jnp.minimum(s, contacts.torsion[None, :] * fn - jnp.abs(tau))
-    s = jnp.where(vmask[:, None], s, jnp.inf)
-    return s.reshape(-1), scale
+        raw = jnp.minimum(raw, contacts.torsion[None, :] * fn - jnp.abs(tau))
+    dist = _cone_distance(contacts, pts)
+    raw = jnp.where(vmask[:, None], raw, jnp.inf)
+    dist = jnp.where(vmask[:, None], dist, jnp.inf)
+    return raw.reshape(-1), dist.reshape(-1), scale, load, eq
+
+
+def _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone, facets):
+    _check_contacts(contacts)
+    _check_wrenches(contacts, wrenches)
+    kappa = _check_ratio(stiffness_ratio)
+    if cone not in ("exact", "pyramid"):
+        raise ValueError(f"cone: expected 'exact' or 'pyramid', got {cone!r}")
+    f0 = _check_preload(contacts, preload)
+    eq_tol = equilibrium_tol(lower_precision(_preload_dtype(preload), contacts.precision,
+                                             contacts.points.dtype))
+    return (contacts, f0, wrenches, kappa, _check_bool(include_unloaded, "include_unloaded"),
+            cone, _check_facets(facets), eq_tol)
 
 
 def robust_margin(
@@ -592,21 +865,22 @@ def robust_margin(
     Slack of contact i at force f: mu_i f^n - |f^t| (planar; spatial exact: mu f^n - ||f^t||, also
     gamma f^n - |tau| for soft fingers; pyramid: the facet rows), and f^n itself. For an ellipsoid
     W with exact spatial cones, a 64-facet inscribed pyramid is used (conservative).
+
+    The preload must be an equilibrium: when ||G-hat f0|| / ||f0|| (G-hat: G-bar with torque rows
+    divided by the largest moment arm) exceeds :func:`robustgrasp._numerics.equilibrium_tol` of
+    the preload's precision (1.5e-8 float64, 3.5e-4 float32), the margin is -inf.
     """
-    _check_wrenches(contacts, wrenches)
-    try:
-        kappa = float(stiffness_ratio)
-    except (TypeError, jax.errors.ConcretizationTypeError) as e:
-        raise ValueError("stiffness_ratio: must be a concrete Python number (static)") from e
+    args = _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone,
+                        facets)
     # one compiled function (an eager call would otherwise compile ~60 small ops, ~3 s cold)
-    return _margin_jit(contacts, preload, wrenches, kappa, bool(include_unloaded), cone,
-                       int(facets))
+    return _margin_jit(*args)
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
-def _margin_jit(contacts, preload, wrenches, kappa, include_unloaded, cone, facets):
-    s, scale = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone, facets)
-    return jnp.min(s) / scale
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7))
+def _margin_jit(contacts, preload, wrenches, kappa, include_unloaded, cone, facets, eq_tol):
+    raw, _, scale, _, eq = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone,
+                                   facets)
+    return jnp.where(eq <= eq_tol, jnp.min(raw) / scale, -jnp.inf)
 
 
 def smooth_robust_margin(
@@ -622,18 +896,59 @@ def smooth_robust_margin(
     """A smooth lower bound of :func:`robust_margin`: -T log sum exp(-slack / (T scale)) * T.
 
     Always <= the exact margin (a soft minimum), and within T log(#slacks) of it; for gradients.
+    -inf for a preload that is not an equilibrium (as :func:`robust_margin`).
     """
-    s, scale = _slacks(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone, facets)
-    z = s / scale
+    args = _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone,
+                        facets)
+    try:
+        T = float(temperature)
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        T = temperature
+    else:
+        if not (math.isfinite(T) and T > 0):
+            raise ValueError(f"temperature: expected a positive finite number, got {temperature}")
+    contacts, f0, wrenches, kappa, include_unloaded, cone, facets, eq_tol = args
+    raw, _, scale, _, eq = _slacks(contacts, f0, wrenches, kappa, include_unloaded, cone, facets)
+    z = raw / scale
     fin = jnp.isfinite(z)
     z = jnp.where(fin, z, 0.0)
-    T = temperature
-    return -T * jax.scipy.special.logsumexp(-z / T, b=fin.astype(z.dtype))
+    m = -T * jax.scipy.special.logsumexp(-z / T, b=fin.astype(z.dtype))
+    return jnp.where(eq <= eq_tol, m, -jnp.inf)
 
 
 def is_robust(contacts, preload, wrenches, stiffness_ratio=math.inf, tol=None, **kw):
-    """robust_margin >= -tol (tol defaults to 1e-9 in float64, 1e-4 in float32)."""
-    m = robust_margin(contacts, preload, wrenches, stiffness_ratio, **kw)
+    """Is f0 robust for W (Lemma 5.1 with F3)? A bool array (traceable).
+
+    True iff f0 is an equilibrium (as :func:`robust_margin`) and every force f0 + b, b a bound
+    point at a wrench of W, lies within ``tol * load_scale`` newtons of its friction cone
+    (Euclidean distance; load_scale = max |Delta f| over the bound points, so the tolerance
+    does not grow with the preload). ``tol`` defaults to
+    :func:`robustgrasp._numerics.load_rtol` (1e-8 float64, 1e-3 float32), the tolerance of
+    :func:`robustgrasp.certify`. Keywords as :func:`robust_margin`.
+    """
+    unknown = set(kw) - {"include_unloaded", "cone", "facets"}
+    if unknown:
+        raise ValueError(f"is_robust: unknown keyword(s) {sorted(unknown)}")
+    args = _margin_args(contacts, preload, wrenches, stiffness_ratio,
+                        kw.get("include_unloaded", True), kw.get("cone", "exact"),
+                        kw.get("facets", 8))
+    dtype = args[1].dtype
     if tol is None:
-        tol = 1e-9 if m.dtype == jnp.float64 else 1e-4
-    return m >= -tol
+        tol = load_rtol(dtype)
+    else:
+        try:
+            tol = float(tol)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"tol: expected a number >= 0, got {tol!r}") from e
+        if not (tol >= 0 and math.isfinite(tol)):
+            raise ValueError(f"tol: expected a finite number >= 0, got {tol!r}")
+    return _is_robust_jit(*args, tol)
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
+def _is_robust_jit(contacts, preload, wrenches, kappa, include_unloaded, cone, facets, eq_tol,
+                   tol):
+    _, dist, scale, load, eq = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone,
+                                       facets)
+    tol_n = tol * jnp.where(load > 0, load, scale)
+    return (eq <= eq_tol) & (jnp.min(dist) >= -tol_n)

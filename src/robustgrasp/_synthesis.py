@@ -72,7 +72,8 @@ def _contacts_batch(shape, params, mu, model):
 
 
 def _evaluate(params, shape, mu, wrenches, cfg):
-    """(value, feasible, forces, status) for a batch of contact parameters (B, k[, 2])."""
+    """(value, feasible, forces, status, violation, tol_newton, safety_factor) for a batch of
+    contact parameters (B, k[, 2])."""
     return evaluate_blocks(lambda q: _contacts_batch(shape, q, mu, cfg.model), params, wrenches,
                            cfg)
 
@@ -116,9 +117,10 @@ def grasp_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objecti
     p = _check_params(params, shape)
     cfg = _make_config(shape, p.shape[0], model, stiffness_ratio, objective, cone, facets,
                        include_unloaded, mu, method)
-    value, feasible, forces, status = _evaluate(p[None], shape, mu, wrenches, cfg)
-    return PreloadResult(forces=forces[0], value=value[0], feasible=feasible[0], status=status[0],
-                         violation=jnp.where(feasible[0], 0.0, jnp.inf).astype(value.dtype))
+    out = _evaluate(p[None], shape, mu, wrenches, cfg)
+    value, feasible, forces, status, viol, tol, factor = (o[0] for o in out)
+    return PreloadResult(forces=forces, value=value, feasible=feasible, status=status,
+                         violation=viol, tol_newton=tol, safety_factor=factor)
 
 
 def required_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objective="max",
@@ -329,7 +331,7 @@ def _spacing_ok(params, space: _Space, shape):
 
 def _score(z, shape, mu, W, cfg, space):
     params = _latent_to_params(z, space, shape)
-    value, feasible, forces, status = _evaluate(params, shape, mu, W, cfg)
+    value, feasible = _evaluate(params, shape, mu, W, cfg)[:2]
     ok = feasible & _spacing_ok(params, space, shape)
     return jnp.where(ok, value, jnp.inf), ok
 
