@@ -158,11 +158,10 @@ def _hadamard(M, det, axis):
     return jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(norms, jnp.finfo(M.dtype).tiny)
 
 
-def _safe_inverse(M, norm_axis=0, tol=None, ok=None):
+def _safe_inverse(M, norm_axis=0, tol=None):
     """(inv (n, n, ...), ok (...), hadamard (...)): double-where on singular M (zero inverse).
 
-    Singular: Hadamard ratio <= ``tol`` (default singular_tol of the dtype), unless ``ok`` is
-    given (the stiffness corners: valid exactly when G-bar has full rank).
+    Singular: Hadamard ratio <= ``tol`` (default singular_tol of the dtype).
     """
     n = M.shape[0]
     tol = singular_tol(M.dtype) if tol is None else tol
@@ -171,13 +170,13 @@ def _safe_inverse(M, norm_axis=0, tol=None, ok=None):
         # adj(M) is finite even for singular M, so one pass with a safe divisor is NaN-free
         adj, det = _adjugate_lists(M)
         had = _hadamard(M, det, norm_axis)
-        ok = had > tol if ok is None else ok
+        ok = had > tol
         dsafe = jnp.where(ok, det, 1.0)
         inv = jnp.stack([jnp.stack([jnp.where(ok, e / dsafe, 0.0) for e in row]) for row in adj])
         return inv, ok, had
     det = _gauss_det(M)
     had = _hadamard(M, det, norm_axis)
-    ok = had > tol if ok is None else ok
+    ok = had > tol
     Ms = jnp.where(ok, M, eye)
     inv = _gauss_solve(Ms, jnp.broadcast_to(eye, M.shape))
     return jnp.where(ok, inv, 0.0), ok, had
@@ -198,6 +197,48 @@ def _safe_solve(M, b, norm_axis=1):
     ok = _hadamard(M, det, norm_axis) > singular_tol(M.dtype)
     x = _gauss_solve(jnp.where(ok, M, eye), b[:, None])[:, 0]
     return jnp.where(ok, x, 0.0), ok
+
+
+def _corner_maps_soa(Gh, T, kappa):
+    """Corner stiffness maps A (N, D, r, B) = -Sigma^{1/2} Q R^{-T} T, batch last.
+
+    Sigma^{1/2} G-hat^T = Q R by Gram-Schmidt with reorthogonalisation, unrolled over the r
+    columns (as
+    :func:`robustgrasp._bound._corner_maps`, whose jnp.linalg.qr has no batch-last form): the
+    condition number is sqrt(kappa) cond(G), where inverting G Sigma G^T would square it (an
+    error of eps kappa: 2e-8 relative at kappa = 1e8). Rank-deficient grasps get finite garbage
+    (masked by the caller), with NaN-free gradients (double where on each pivot).
+    """
+    r, D = Gh.shape[:2]
+    dtype = Gh.dtype
+    Z = corner_patterns(D)
+    sroot = jnp.asarray(np.where(Z.astype(bool), math.sqrt(kappa), 1.0), dtype)  # (N, D)
+    cols = [sroot[:, :, None] * Gh[j][None] for j in range(r)]  # column j of B: (N, D, B)
+    Q, R = [], [[None] * r for _ in range(r)]
+    for j in range(r):
+        v = cols[j]
+        for i in range(j):
+            R[i][j] = 0.0
+        for _ in range(2):  # twice is enough: Q orthonormal to eps whatever the conditioning
+            for i in range(j):
+                rij = jnp.sum(Q[i] * v, axis=1)  # (N, B)
+                v = v - rij[:, None] * Q[i]
+                R[i][j] = R[i][j] + rij
+        sq = jnp.sum(v * v, axis=1)
+        pos = sq > 0
+        R[j][j] = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 1.0)
+        Q.append(v / R[j][j][:, None])
+    # X = R^{-T} diag(T), lower triangular: X[i][q] = (T_q [i = q] - sum_m R[m][i] X[m][q]) / R_ii
+    X = [[None] * r for _ in range(r)]
+    for q in range(r):
+        for i in range(q, r):
+            acc = T[q][None] if i == q else 0.0
+            for m in range(q, i):
+                acc = acc - R[m][i] * X[m][q]
+            X[i][q] = acc / R[i][i]
+    return jnp.stack(
+        [-sroot[:, :, None] * sum(Q[i] * X[i][q][:, None] for i in range(q, r)) for q in range(r)],
+        axis=2)
 
 
 def _esum(spec: str, x, y):
@@ -379,14 +420,10 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
         # bound coordinates: row i of A_n is -T inv_n[i]
         rows_A = jnp.transpose(inv, (2, 0, 1, 3)) * T[None, None]  # (N, r_i, r, B)
     else:
-        Z = corner_patterns(D)
-        sigma = jnp.asarray(np.where(Z.astype(bool), cfg.stiffness_ratio, 1.0), dtype)  # (N, D)
-        SGt = sigma[:, :, None, None] * jnp.transpose(Gh, (1, 0, 2))[None]  # (N, D, r, B)
-        Mc = _esum("idb,ndjb->ijnb", Gh, SGt)  # (r, r, N, B) = G-hat Sigma G-hat^T
+        A = _corner_maps_soa(Gh, T, cfg.stiffness_ratio)  # (N, D, r, B)
         # G Sigma G^T is positive definite for every corner exactly when G-bar has full rank
-        okc = jnp.broadcast_to(rank_ok[None], Mc.shape[2:])
-        Minv, _, _ = _safe_inverse(Mc, norm_axis=0, ok=okc)
-        A = -_esum("ndrb,rqnb->ndqb", SGt, Minv) * T[None, None]  # (N, D, r, B)
+        okc = jnp.broadcast_to(rank_ok[None], A.shape[:1] + rank_ok.shape)
+        A = jnp.where(okc[:, None, None], A, 0.0)
         dirs = -_esum("ndqb,ldb->nlqb", A, C)
         valid = okc
         rows_A = A

@@ -126,10 +126,10 @@ jax.tree_util.register_dataclass(
 def _check_ratio(stiffness_ratio) -> float:
     try:
         kappa = float(stiffness_ratio)
-    except (TypeError, jax.errors.ConcretizationTypeError) as e:
+    except (TypeError, ValueError, jax.errors.ConcretizationTypeError) as e:
         raise ValueError(
-            "stiffness_ratio: must be a concrete Python number (it fixes the number of bound "
-            "points); mark it static under jit"
+            "stiffness_ratio: must be a concrete Python number >= 1 or math.inf (it fixes the "
+            f"number of bound points; mark it static under jit), got {stiffness_ratio!r}"
         ) from e
     if not (kappa >= 1.0):
         raise ValueError(f"stiffness_ratio: must be >= 1 (or math.inf), got {stiffness_ratio}")
@@ -137,7 +137,10 @@ def _check_ratio(stiffness_ratio) -> float:
 
 
 def _check_gbar(Gbar):
-    Gbar = jnp.asarray(Gbar)
+    try:
+        Gbar = jnp.asarray(Gbar)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"Gbar: expected an array of numbers ({e})") from None
     if Gbar.ndim != 2 or Gbar.shape[0] not in (3, 6):
         raise ValueError(
             f"Gbar: expected shape (3, D) or (6, D) for one grasp, got {Gbar.shape} "
@@ -150,16 +153,29 @@ def _check_gbar(Gbar):
         )
     if not jnp.issubdtype(Gbar.dtype, jnp.floating):
         Gbar = Gbar.astype(jnp.zeros(()).dtype)
-    if not is_traced(Gbar) and not bool(jnp.all(jnp.isfinite(Gbar))):
+    if not is_traced(Gbar) and not np.all(np.isfinite(np.asarray(Gbar))):
         raise ValueError("Gbar: contains NaN or inf")
     return Gbar
 
 
+def _check_tol(tol):
+    try:
+        t = float(tol)
+    except (TypeError, ValueError):
+        raise ValueError(f"tol: expected a number in [0, 1), got {tol!r}") from None
+    if not (0 <= t < 1):
+        raise ValueError(f"tol: expected a number in [0, 1), got {tol!r}")
+    return t
+
+
 def _check_w(w, Gbar):
-    w = jnp.asarray(w, Gbar.dtype)
+    try:
+        w = jnp.asarray(w, Gbar.dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"w: expected an array of numbers ({e})") from None
     if w.shape[-1:] != (Gbar.shape[0],):
         raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
-    if not is_traced(w) and not bool(jnp.all(jnp.isfinite(w))):
+    if not is_traced(w) and not np.all(np.isfinite(np.asarray(w))):
         raise ValueError("w: contains NaN or inf")
     return w
 
@@ -234,7 +250,7 @@ def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
     Gbar = _check_gbar(Gbar)
     kappa = _check_ratio(stiffness_ratio)
     r, D = Gbar.shape
-    tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
+    tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
     eye = jnp.eye(r, dtype=Gbar.dtype)
     sup_had = support_hadamard(Gbar, length_scale)
     if math.isinf(kappa):
@@ -255,25 +271,32 @@ def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
 def _corner_maps(Gbar, kappa, full_rank, length_scale=None):
     """(A (N, D, r), hadamard (N,), full_rank) of the 2^D - 1 stiffness corners (F1, F5).
 
-    A_Sigma = -Sigma G^T (G Sigma G^T)^{-1}, computed on G-hat = T G (T = diag(1, 1/L)):
-    A_Sigma = -Sigma G-hat^T (G-hat Sigma G-hat^T)^{-1} T. G Sigma G^T is positive definite for
-    every corner exactly when G-bar has full rank, so validity is that one rank test: a Hadamard
-    test on G Sigma G^T itself fails for large kappa (its ratio falls like 1 / kappa^2 although
-    the matrix is well defined), which reported every kappa >= 1e7 as rank deficient.
+    A_Sigma = -Sigma G^T (G Sigma G^T)^{-1}, computed on G-hat = T G (T = diag(1, 1/L)) through
+    the QR factorisation Sigma^{1/2} G-hat^T = Q R: G-hat Sigma G-hat^T = R^T R, so
+    A_Sigma = -Sigma^{1/2} Q R^{-T} T. Inverting G Sigma G^T directly loses eps * kappa cond(G)^2
+    (2e-7 relative at kappa = 1e9, enough to push corner points outside the kappa = inf bound);
+    the QR route loses eps sqrt(kappa) cond(G). G Sigma G^T is positive definite for every corner
+    exactly when G-bar has full rank, so validity is that one rank test: a Hadamard test on
+    G Sigma G^T itself fails for large kappa (its ratio falls like 1 / kappa^2 although the
+    matrix is well defined), which reported every kappa >= 1e7 as rank deficient.
     """
     r, D = Gbar.shape
     Ghat, L = nondimensional(Gbar, length=length_scale)
     nf = 2 if r == 3 else 3
     T = jnp.concatenate([jnp.ones(nf, Gbar.dtype), jnp.full(r - nf, 1.0, Gbar.dtype) / L])
     Z = corner_patterns(D)
-    sigma = jnp.where(jnp.asarray(Z, bool), kappa, 1.0).astype(Gbar.dtype)  # (N, D)
-    SGt = sigma[:, :, None] * Ghat.T[None]  # (N, D, r) = Sigma G-hat^T
-    M = jnp.einsum("rd,ndq->nrq", Ghat, SGt)  # G-hat Sigma G-hat^T, SPD when G has full rank
-    had = _hadamard_ratio(M)
+    sroot = jnp.where(jnp.asarray(Z, bool), math.sqrt(kappa), 1.0).astype(Gbar.dtype)  # (N, D)
+    B = sroot[:, :, None] * Ghat.T[None]  # (N, D, r) = Sigma^{1/2} G-hat^T
     eye = jnp.eye(r, dtype=Gbar.dtype)
-    M_safe = jnp.where(full_rank, M, eye)
-    Minv = jnp.where(full_rank, _inv(M_safe), 0.0)
-    A = -jnp.einsum("ndr,nrq->ndq", SGt, Minv) * T[None, None, :]
+    # double where: a rank-deficient G-bar gets a harmless stand-in (its maps are masked)
+    B = jnp.where(full_rank, B, jnp.concatenate([eye, jnp.zeros((D - r, r), B.dtype)])[None])
+    Q, R = jnp.linalg.qr(B)  # (N, D, r), (N, r, r)
+    had = _hadamard_ratio(jnp.einsum("nji,njk->nik", R, R))
+    # R^{-T} T: solve R^T X = diag(T) (lower triangular)
+    X = jax.scipy.linalg.solve_triangular(R, jnp.broadcast_to(jnp.diag(T), R.shape), trans=1,
+                                          lower=False)
+    A = -sroot[:, :, None] * jnp.einsum("ndi,niq->ndq", Q, X)
+    A = jnp.where(full_rank, A, 0.0)
     return A, had, full_rank
 
 
@@ -309,7 +332,7 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=N
     if math.isinf(kappa) and math.comb(D, r) * D > 256:
         # Large supports sets (planar k >= 5, spatial): solve for the r support coordinates only
         # and place them with a gather; materialising the (N, D, r) maps cost 1.4-2x here.
-        tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
+        tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
         S = support_indices(D, r)
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))
         had = support_hadamard(Gbar, length_scale)
@@ -371,16 +394,19 @@ def stiffness_solution(Gbar, w, sigma) -> jax.Array:
     and ``sigma`` (..., D) broadcast against each other. Returns (..., D).
     """
     Gbar = _check_gbar(Gbar)
-    w = jnp.asarray(w, Gbar.dtype)
-    sigma = jnp.asarray(sigma, Gbar.dtype)
+    w = _check_w(w, Gbar)
+    try:
+        sigma = jnp.asarray(sigma, Gbar.dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"sigma: expected an array of numbers ({e})") from None
     if sigma.shape[-1:] != (Gbar.shape[1],):
         raise ValueError(
             f"sigma: expected trailing axis of size {Gbar.shape[1]}, got {sigma.shape}"
         )
     if w.shape[-1:] != (Gbar.shape[0],):
         raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
-    if not is_traced(sigma) and not (bool(jnp.all(jnp.isfinite(sigma))) and
-                                     bool(jnp.all(sigma > 0))):
+    if not is_traced(sigma) and not (np.all(np.isfinite(np.asarray(sigma))) and
+                                     np.all(np.asarray(sigma) > 0)):
         raise ValueError("sigma: stiffnesses must be finite and > 0")
     batch = jnp.broadcast_shapes(w.shape[:-1], sigma.shape[:-1])
     w = jnp.broadcast_to(w, batch + w.shape[-1:])

@@ -189,9 +189,11 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
             for bits in itertools.product((0, 1), repeat=D):
                 if all(bits):
                     continue
-                sigma = np.where(np.array(bits, bool), stiffness_ratio, 1.0)
-                SGt = sigma[:, None] * Ghat.T
-                maps.append(-SGt @ np.linalg.solve(Ghat @ SGt, np.diag(T)))
+                # Sigma^{1/2} G-hat^T = Q R: A = -Sigma^{1/2} Q R^{-T} T (cond sqrt(kappa), not
+                # the kappa of G Sigma G^T; accurate to ~1e-12 at kappa = 1e9)
+                sroot = np.where(np.array(bits, bool), math.sqrt(stiffness_ratio), 1.0)
+                Q, R = np.linalg.qr(sroot[:, None] * Ghat.T)
+                maps.append(-(sroot[:, None] * Q) @ np.linalg.solve(R.T, np.diag(T)))
                 keys.append(tuple(bits))
     A = np.array(maps) if maps else np.zeros((0, D, r))
     return A, keys, dropped

@@ -10,10 +10,13 @@ tau in N m unchanged.
 
 Friction cones. Planar point contacts are exact: the cone {|f_t| <= mu f_n} has the two edges
 n +- mu t. Spatial Coulomb cones are not polyhedral; the polyhedral routes use the *inscribed*
-pyramid with ``n_facets`` = p edges (n + mu (cos th_j t1 + sin th_j t2), th_j = 2 pi j / p), which
-is conservative (a closure it certifies is real). :func:`force_closure` with ``cone="coulomb"`` is
-exact: it brackets the Coulomb margin between the inscribed pyramid and the circumscribed one
-(facet offset mu instead of mu cos(pi / p)) and refines p until the sign is decided. Soft fingers
+pyramid with ``n_facets`` = p facets, the one convention of the whole library (closure, preload
+LP, certificate): outward facet normals at angles phi_j = 2 pi j / p in the (t1, t2) plane,
+cos(phi_j) f_t1 + sin(phi_j) f_t2 <= mu cos(pi / p) f_n, and edges (rays) on the Coulomb cone at
+th_j = 2 pi (j + 1/2) / p, n + mu (cos th_j t1 + sin th_j t2). It is conservative (a closure it
+certifies is real). :func:`force_closure` with ``cone="coulomb"`` is exact: it brackets the
+Coulomb margin between the inscribed pyramid and the circumscribed one (the same facet normals,
+offset mu instead of mu cos(pi / p)) and refines p until the sign is decided. Soft fingers
 add the torsion edges +- gamma (torque about n, limit |tau_n| <= gamma f_n).
 
 The closure margin (Lemma 5.1's premise: "the grasping forces lie in the interior of the friction
@@ -46,7 +49,7 @@ import scipy.spatial
 from . import cones
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
-from ._numerics import feas_tol
+from ._numerics import contact_length, feas_tol
 
 __all__ = [
     "ClosureResult",
@@ -79,6 +82,9 @@ def contact_screws(contacts: Contacts) -> jax.Array:
     Returns:
         (k, 3) planar (n_x, n_y, p x n) or (k, 6) spatial (n, p x n); torque about the origin.
     """
+    if not isinstance(contacts, Contacts):
+        raise ValueError(f"contacts: expected a robustgrasp.Contacts, got "
+                         f"{type(contacts).__name__}")
     p, n = contacts.points, contacts.normals
     if contacts.dim == 2:
         tau = p[..., 0] * n[..., 1] - p[..., 1] * n[..., 0]
@@ -99,12 +105,13 @@ def friction_edges(contacts: Contacts, n_facets: int = 8) -> np.ndarray:
 
     In each contact's own force coordinates (``contacts.coords``): planar point (t, n):
     (-mu, 1), (mu, 1) (exact); frictionless: (1,); spatial point (t1, t2, n): the inscribed
-    pyramid (mu cos th_j, mu sin th_j, 1), th_j = 2 pi j / p; soft finger: each pyramid edge with
-    tau = +- gamma.
+    pyramid's edges (mu cos th_j, mu sin th_j, 1), th_j = 2 pi (j + 1/2) / p (its facet normals
+    are at 2 pi j / p, module docstring); soft finger: each pyramid edge with tau = +- gamma.
 
     Returns:
         (k, m, c) numpy array, m edges per contact, c coordinates, every edge with f_n = 1.
     """
+    contacts = _check_contacts(contacts)
     mu = np.asarray(contacts.mu, dtype=np.float64)
     k = contacts.k
     if contacts.model == "frictionless":
@@ -113,7 +120,7 @@ def friction_edges(contacts: Contacts, n_facets: int = 8) -> np.ndarray:
         e = np.stack([np.stack([-mu, np.ones(k)], -1), np.stack([mu, np.ones(k)], -1)], axis=1)
         return e
     p = _check_facets(n_facets)
-    th = 2 * np.pi * np.arange(p) / p
+    th = 2 * np.pi * (np.arange(p) + 0.5) / p  # edges between the facets at 2 pi j / p
     d = np.stack([np.cos(th), np.sin(th)], -1)  # (p, 2)
     ft = mu[:, None, None] * d[None]  # (k, p, 2)
     e = np.concatenate([ft, np.ones((k, p, 1))], axis=-1)
@@ -137,10 +144,16 @@ def _gbar_blocks(contacts: Contacts) -> np.ndarray:
 
 
 def _scale_rows(r: int, length_scale: float) -> np.ndarray:
+    """Row scales dividing the torque rows (tau planar, tau_x..tau_z spatial) by length_scale."""
+    try:
+        length_scale = float(length_scale)
+    except (TypeError, ValueError):
+        raise ValueError(f"length_scale: expected a positive length [m], got {length_scale!r}"
+                         ) from None
     if not (np.isfinite(length_scale) and length_scale > 0):
         raise ValueError(f"length_scale: expected a positive length [m], got {length_scale}")
     s = np.ones(r)
-    s[r // 2 :] = 1.0 / length_scale
+    s[2 if r == 3 else 3 :] = 1.0 / length_scale  # planar (f_x, f_y, tau): only tau
     return s
 
 
@@ -214,7 +227,7 @@ def _cone_rows(contacts: Contacts, n_facets: int, outer: bool) -> list[np.ndarra
             rows.append(np.array([[0.0, 1.0], [-1.0, mu[i]], [1.0, mu[i]]]))
         else:
             p = _check_facets(n_facets)
-            ph = 2 * np.pi * (np.arange(p) + 0.5) / p  # facet mid-angles of the pyramid
+            ph = 2 * np.pi * np.arange(p) / p  # outward facet normals (module docstring)
             off = mu[i] if outer else mu[i] * math.cos(math.pi / p)
             h = np.concatenate(
                 [
@@ -272,9 +285,21 @@ def _rank(w: np.ndarray, tol: float) -> int:
 
 
 def _char_length(contacts: Contacts) -> float:
-    """Largest contact distance from the origin [m] (1 if all are at the origin)."""
-    ell = float(np.max(np.linalg.norm(np.asarray(contacts.points), axis=-1)))
-    return ell if ell > 0 else 1.0
+    """Largest contact distance from the origin [m] (1 if all are at the origin): the length
+    that nondimensionalises torques everywhere (:func:`robustgrasp._numerics.contact_length`)."""
+    return float(contact_length(np.asarray(contacts.points, np.float64), np))
+
+
+def _check_tol(tol):
+    if tol is None:
+        return feas_tol(np.float64)
+    try:
+        t = float(tol)
+    except (TypeError, ValueError):
+        raise ValueError(f"tol: expected a small positive number, got {tol!r}") from None
+    if not (math.isfinite(t) and 0 < t < 1):
+        raise ValueError(f"tol: expected a number in (0, 1), got {tol!r}")
+    return t
 
 
 def _check_contacts(contacts) -> Contacts:
@@ -313,7 +338,7 @@ def force_closure(
         :class:`ClosureResult`.
     """
     contacts = _check_contacts(contacts)
-    tol = feas_tol(np.float64) if tol is None else float(tol)
+    tol = _check_tol(tol)
     if cone not in ("pyramid", "coulomb"):
         raise ValueError(f"cone: expected 'pyramid' or 'coulomb', got {cone!r}")
     gbar = np.asarray(grasp_matrix(contacts), dtype=np.float64)
@@ -353,7 +378,7 @@ def form_closure(contacts: Contacts, *, tol: float | None = None) -> ClosureResu
     every contact can lose, per unit mean normal preload.
     """
     contacts = _check_contacts(contacts)
-    tol = feas_tol(np.float64) if tol is None else float(tol)
+    tol = _check_tol(tol)
     w = np.asarray(contact_screws(contacts), dtype=np.float64)  # (k, r)
     r, k = contacts.wrench_dim, contacts.k
     rank = _rank(w * _scale_rows(r, _char_length(contacts)), tol)
@@ -453,7 +478,11 @@ def task_wrench_quality(
     if norm not in ("linf", "l1"):
         raise ValueError(f"norm: expected 'linf' or 'l1', got {norm!r}")
     r = contacts.wrench_dim
-    wv = np.asarray(wrench_vertices, dtype=np.float64)
+    try:
+        wv = np.asarray(wrench_vertices, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"wrench_vertices: expected an (m, {r}) array of numbers ({e})"
+                         ) from None
     if wv.ndim == 1:
         wv = wv[None]
     if wv.ndim != 2 or wv.shape[1] != r:

@@ -45,6 +45,11 @@ def grasp_matrix(contacts: Contacts) -> jax.Array:
     A force coordinate along direction d at p has column (d, p x d); a soft-finger torsion
     coordinate has column (0, n).
     """
+    if not isinstance(contacts, Contacts):
+        raise ValueError(
+            f"contacts: expected a robustgrasp.Contacts, got {type(contacts).__name__} (build one "
+            "with Contacts.planar / Contacts.spatial)"
+        )
     if contacts.points.ndim != 2:
         raise ValueError(
             f"contacts: grasp_matrix takes one grasp (points of shape (k, d)); got points of "
@@ -57,13 +62,29 @@ def grasp_matrix(contacts: Contacts) -> jax.Array:
     return jnp.transpose(blocks, (1, 0, 2)).reshape(r, k * c)
 
 
+def _as_array(x, name, dtype=None):
+    try:
+        return jnp.asarray(x, dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected an array of numbers ({e})") from None
+
+
+def _as_gbar(Gbar):
+    G = _as_array(Gbar, "Gbar")
+    if G.ndim != 2:
+        raise ValueError(f"Gbar: expected a 2-D (r, D) matrix, got shape {G.shape}")
+    if not jnp.issubdtype(G.dtype, jnp.floating):
+        G = G.astype(jnp.zeros(()).dtype)
+    return G
+
+
 def null_space(Gbar, rank=None) -> jax.Array:
     """An orthonormal basis E (D, D - r) of ker G-bar (via SVD), so U_w = {E nu - G^+ w}.
 
     Any basis parametrises U; the paper's Example 3 uses a non-orthonormal one. ``rank`` defaults
     to the number of rows of G-bar (full rank).
     """
-    Gbar = jnp.asarray(Gbar)
+    Gbar = _as_gbar(Gbar)
     r = Gbar.shape[0] if rank is None else rank
     _, _, Vt = jnp.linalg.svd(Gbar, full_matrices=True)
     return Vt[r:].T
@@ -74,8 +95,10 @@ def particular_solution(Gbar, w) -> jax.Array:
 
     ``w`` may carry leading batch axes (..., r); the result is (..., D).
     """
-    Gbar = jnp.asarray(Gbar)
-    w = jnp.asarray(w, Gbar.dtype)
+    Gbar = _as_gbar(Gbar)
+    w = _as_array(w, "w", Gbar.dtype)
+    if w.shape[-1:] != (Gbar.shape[0],):
+        raise ValueError(f"w: expected a trailing axis of size {Gbar.shape[0]}, got {w.shape}")
     y = jnp.linalg.solve(Gbar @ Gbar.T, jnp.moveaxis(w, -1, 0).reshape(Gbar.shape[0], -1))
     out = -(Gbar.T @ y)
     return jnp.moveaxis(out.reshape((Gbar.shape[1],) + w.shape[:-1]), 0, -1)
@@ -94,7 +117,10 @@ def plucker_lines(contacts: Contacts):
 
 def equilibrium_residual(Gbar, forces) -> jax.Array:
     """||G-bar f|| / ||f||: zero for an equilibrium (internal) preload, f in ker G-bar."""
-    Gbar = jnp.asarray(Gbar)
-    f = jnp.asarray(forces, Gbar.dtype)
+    Gbar = _as_gbar(Gbar)
+    f = _as_array(forces, "forces", Gbar.dtype)
+    if f.shape[-1:] != (Gbar.shape[1],):
+        raise ValueError(f"forces: expected a trailing axis of size {Gbar.shape[1]}, got "
+                         f"{f.shape}")
     nf = jnp.maximum(jnp.linalg.norm(f, axis=-1), jnp.finfo(f.dtype).tiny)
     return jnp.linalg.norm(f @ Gbar.T, axis=-1) / nf

@@ -25,7 +25,7 @@ import itertools
 import jax
 import numpy as np
 
-from ._numerics import singular_tol
+from ._numerics import nondimensional, singular_tol, torque_length
 
 __all__ = ["Piece", "Pieces", "occupied_quadrants", "bound_pieces"]
 
@@ -48,7 +48,14 @@ _VERTEX_TOL = 1e-9
 
 
 def _as_gbar(Gbar) -> np.ndarray:
-    G = np.asarray(Gbar, dtype=np.float64)
+    """G-bar validated and *nondimensional*: torque rows divided by the largest moment arm
+    (:func:`robustgrasp._numerics.torque_length`). ker G and the pieces do not change, and every
+    concurrency / rank test below is then independent of the length unit; a wrench w must be
+    scaled the same way (:func:`_scale_w`)."""
+    try:
+        G = np.asarray(Gbar, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"Gbar: expected an array of numbers ({e})") from None
     if G.ndim != 2 or G.shape[0] not in (3, 6):
         raise ValueError(f"Gbar: expected shape (3, D) or (6, D) for one grasp, got {G.shape}")
     if G.shape[1] < G.shape[0]:
@@ -58,6 +65,7 @@ def _as_gbar(Gbar) -> np.ndarray:
         )
     if not np.all(np.isfinite(G)):
         raise ValueError("Gbar: contains NaN or inf")
+    G, _ = nondimensional(G, np)
     return G
 
 
@@ -470,13 +478,23 @@ def bound_pieces(Gbar, w, quadrants=None, tol: float | None = None) -> Pieces:
     Returns:
         :class:`Pieces`.
     """
-    G = _as_gbar(Gbar)
+    try:
+        G0 = np.asarray(Gbar, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"Gbar: expected an array of numbers ({e})") from None
+    G = _as_gbar(G0)
     r, D = G.shape
-    w = np.asarray(w, dtype=np.float64)
+    try:
+        w = np.asarray(w, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"w: expected {r} numbers ({e})") from None
     if w.shape != (r,):
         raise ValueError(f"w: expected shape ({r},) (one wrench), got {w.shape}")
     if not np.all(np.isfinite(w)):
         raise ValueError("w: contains NaN or inf")
+    # the same rows scaled in w (G-hat df = -w-hat  <=>  G df = -w): df is unchanged
+    L = torque_length(G0, np)
+    w = w * np.r_[np.ones(2 if r == 3 else 3), np.full(r - (2 if r == 3 else 3), 1.0 / L)]
     sv = np.linalg.svd(G, compute_uv=False)
     if sv[-1] <= singular_tol(np.float64) * sv[0]:
         raise ValueError(f"Gbar: rank deficient (singular values {sv}); U_w is not an m-flat")

@@ -385,7 +385,10 @@ def lemma51_preload(
 
 
 def _check_direction(contacts: Contacts, direction):
-    d = jnp.asarray(direction, contacts.points.dtype)
+    try:
+        d = jnp.asarray(direction, contacts.points.dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"direction: expected {contacts.n_coords} numbers ({e})") from None
     if d.shape != (contacts.n_coords,):
         raise ValueError(f"direction: expected shape ({contacts.n_coords},), got {d.shape}")
     if not is_traced(d):
@@ -787,7 +790,7 @@ def _check_preload(contacts, preload):
                          ) from None
     if f0.shape != (contacts.n_coords,):
         raise ValueError(f"preload: expected shape ({contacts.n_coords},), got {f0.shape}")
-    if not is_traced(f0) and not bool(jnp.all(jnp.isfinite(f0))):
+    if not is_traced(f0) and not np.all(np.isfinite(np.asarray(f0))):
         raise ValueError("preload: contains NaN or inf")
     return f0
 

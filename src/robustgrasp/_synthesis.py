@@ -31,7 +31,10 @@ Search (:func:`synthesize`):
   at once. A random start is often infeasible (the LP value is +inf with zero gradient there),
   so starts are drawn from a screened batch of feasible placements, and a step that leaves the
   feasible set (or breaks a constraint) is rejected: the start returns to its best point with
-  its moments cleared and a halved step size.
+  its moments cleared and a halved step size. So is a step whose value jumps by more than
+  ``_JUMP`` = 10x the start's best: at kappa = inf the value is discontinuous at degenerate
+  placements (F5), where the gradient is finite but meaningless, and such a step lands on the
+  wrong side of a jump rather than down a slope.
 * ``"hybrid"``: sampling, then gradient refinement of the best elites.
 
 Every design ends with a float64 re-solve of the preload LP by scipy HiGHS (independent of the JAX
@@ -55,7 +58,7 @@ import optax
 
 from ._batched import _Config, _make_config, evaluate_blocks
 from ._contacts import Contacts
-from ._numerics import default_float, soa_jit
+from ._numerics import default_float, is_traced, soa_jit
 from ._robust import PreloadResult, _cone_rows
 from ._wrenches import WrenchSet
 
@@ -66,6 +69,11 @@ __all__ = [
     "grasp_preload",
     "synthesize",
 ]
+
+#: a gradient step whose value exceeds this multiple of the start's best is rejected (the kappa =
+#: inf value jumps by orders of magnitude at degenerate placements; smooth steps change it by %)
+_JUMP = 10.0
+
 
 def _contacts_batch(shape, params, mu, model):
     return jax.vmap(lambda u: shape.contacts(u, mu, model))(params)
@@ -79,7 +87,14 @@ def _evaluate(params, shape, mu, wrenches, cfg):
 
 
 def _check_params(params, shape, k=None):
-    p = jnp.asarray(params, default_float())
+    if not hasattr(shape, "boundary") or not hasattr(shape, "param_dim"):
+        raise ValueError(f"shape: expected a robustgrasp.shapes shape, got {type(shape).__name__}")
+    try:
+        p = jnp.asarray(params, default_float())
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"params: expected an array of numbers ({e})") from None
+    if not is_traced(p) and not np.all(np.isfinite(np.asarray(p))):
+        raise ValueError("params: contain NaN or inf")
     want = p.shape[:1] if shape.param_dim == 1 else p.shape[:1] + (2,)
     if p.ndim < 1 or p.shape != want or p.shape[0] < 1:
         raise ValueError(
@@ -115,6 +130,18 @@ def grasp_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objecti
         ``violation`` = 0 where feasible, +inf where not).
     """
     p = _check_params(params, shape)
+    if not is_traced(mu):
+        try:
+            m = np.asarray(mu, np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"mu: expected a number or (k,) numbers, got {mu!r}") from None
+        if m.ndim > 1 or (m.ndim == 1 and m.shape[0] != p.shape[0]):
+            raise ValueError(f"mu: expected a scalar or shape ({p.shape[0]},), got {m.shape}")
+        if not np.all(np.isfinite(m)) or np.any(m < 0):
+            raise ValueError(f"mu: friction coefficients must be finite and >= 0, got {mu}")
+    if not isinstance(wrenches, WrenchSet) or wrenches.dim != (3 if shape.dim == 2 else 6):
+        raise ValueError(f"wrenches: expected a WrenchSet of dimension "
+                         f"{3 if shape.dim == 2 else 6} for this shape")
     cfg = _make_config(shape, p.shape[0], model, stiffness_ratio, objective, cone, facets,
                        include_unloaded, mu, method)
     out = _evaluate(p[None], shape, mu, wrenches, cfg)
@@ -133,6 +160,14 @@ def required_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, obje
     gradient: an optimiser must start feasible or handle the flag; :func:`grasp_preload` returns
     the feasibility flag and the preload forces too. Pass e.g. ``infeasible_value=1e6`` for a
     finite penalty (still with zero gradient). Arguments as :func:`grasp_preload`.
+
+    Gradients: exact where the value is smooth (the optimal basis is locally constant). At
+    ``stiffness_ratio=math.inf`` the value is *discontinuous* at degenerate placements (F5: a
+    support exactly singular there, e.g. three concurrent lines of action, becomes a huge vertex
+    under any perturbation: Example 3's triangle goes from 8.85 N to ~1e10 N one 1e-9 step away),
+    and ``jax.grad`` there returns a finite number that says nothing about the jump. A finite
+    ``stiffness_ratio`` (e.g. 10 or 1000) makes the value continuous; :func:`synthesize`'s
+    gradient search rejects steps whose value jumps by more than 10x.
     """
     res = grasp_preload(params, shape, wrenches, mu, stiffness_ratio, objective, model, cone,
                         facets, include_unloaded, method)
@@ -172,7 +207,11 @@ def _planar_region_table(regions):
     """(lo (R,), length (R,)) in s, validated."""
     if regions is None:
         return np.array([0.0]), np.array([1.0])
-    iv = np.asarray(regions, np.float64)
+    try:
+        iv = np.asarray(regions, np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"regions: expected planar intervals (lo, hi), got {regions!r}"
+                         ) from None
     if iv.ndim == 1:
         iv = iv[None]
     if iv.ndim != 2 or iv.shape[1] != 2 or not np.all(np.isfinite(iv)):
@@ -189,7 +228,11 @@ def _spatial_region_table(regions):
     """(u1_lo, u1_len, u2_lo, u2_hi) each (R,)."""
     if regions is None:
         return None
-    bx = np.asarray(regions, np.float64)
+    try:
+        bx = np.asarray(regions, np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"regions: expected spatial boxes ((u1_lo, u1_hi), (u2_lo, u2_hi)), got "
+                         f"{regions!r}") from None
     if bx.ndim == 2:
         bx = bx[None]
     if bx.ndim != 3 or bx.shape[1:] != (2, 2) or not np.all(np.isfinite(bx)):
@@ -426,7 +469,8 @@ def _adam_chunk(z, best_z, best_v, opt_state, lrs, offset, lr0, lr1, total, shap
                 space, n_steps):
     """n_steps safeguarded Adam steps (optax) for every start (batch B) at once.
 
-    A step is kept only if the new point is feasible and meets the constraints; otherwise the
+    A step is kept only if the new point is feasible, meets the constraints and its value does
+    not jump above _JUMP x the best (a kappa = inf discontinuity); otherwise the
     start returns to its best point, its Adam moments are cleared and its step size halved (the
     LP value is +inf with zero gradient outside the feasible set, so plain Adam would wander
     there). The step size follows a cosine from lr0 to lr1 over ``total`` steps, times the
@@ -442,8 +486,9 @@ def _adam_chunk(z, best_z, best_v, opt_state, lrs, offset, lr0, lr1, total, shap
         improved = ok & (vals < best_v)
         best_z = jnp.where(improved.reshape(bshape), z, best_z)
         best_v = jnp.where(improved, vals, best_v)
-        # rejected: back to the best point, moments cleared, step halved
-        rej = ~ok
+        # rejected: back to the best point, moments cleared, step halved. A jump by more than
+        # _JUMP x is a discontinuity (kappa = inf, F5), not a slope: rejected too.
+        rej = ~ok | (vals > _JUMP * best_v)
         z = jnp.where(rej.reshape(bshape), best_z, z)
         opt_state = opt_state._replace(
             mu=jax.tree.map(lambda x: jnp.where(rej.reshape(bshape), 0.0, x), opt_state.mu),
@@ -624,7 +669,11 @@ def _check_problem(shape, n_contacts, wrenches, mu, model):
     if wrenches.dim != r:
         raise ValueError(f"wrenches: dimension {wrenches.dim}, but a "
                          f"{'planar' if r == 3 else 'spatial'} shape needs {r}")
-    mu_arr = np.broadcast_to(np.asarray(mu, np.float64), (n_contacts,)).copy()
+    try:
+        mu_arr = np.broadcast_to(np.asarray(mu, np.float64), (n_contacts,)).copy()
+    except (TypeError, ValueError):
+        raise ValueError(f"mu: expected a number or {n_contacts} numbers >= 0, got {mu!r}"
+                         ) from None
     if not np.all(np.isfinite(mu_arr)) or np.any(mu_arr < 0):
         raise ValueError(f"mu: friction coefficients must be finite and >= 0, got {mu}")
     per = 1 if model == "frictionless" else (2 if shape.dim == 2 else 3)
@@ -690,8 +739,25 @@ def synthesize(
         n_starts = 64 if method == "gradient" else 16
     for name, val in (("n_starts", n_starts), ("n_samples", n_samples), ("n_iters", n_iters),
                       ("steps", steps)):
-        if not isinstance(val, (int, np.integer)) or val < (0 if name == "steps" else 1):
+        if isinstance(val, (bool, np.bool_)) or not isinstance(val, (int, np.integer)) \
+                or val < (0 if name == "steps" else 1):
             raise ValueError(f"{name}: expected a positive int, got {val!r}")
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed: expected an int, got {seed!r}")
+    for name, val, lo, hi in (("lr", lr, 0.0, math.inf), ("elite_fraction", elite_fraction, 0.0,
+                                                             1.0)):
+        try:
+            v = float(val)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected a number, got {val!r}") from None
+        if not (math.isfinite(v) and lo < v <= hi):
+            raise ValueError(f"{name}: expected a finite number in ({lo:g}, {hi:g}], got {val!r}")
+    if objective not in ("max", "sum"):
+        raise ValueError(f"objective: expected 'max' or 'sum', got {objective!r}")
+    if model not in ("point", "frictionless"):
+        raise ValueError(f"model: expected 'point' or 'frictionless', got {model!r}")
+    if not isinstance(progress, (bool, np.bool_)):
+        raise ValueError(f"progress: expected True or False, got {progress!r}")
     dtype = default_float()
     mu_j = jnp.asarray(mu_arr, dtype)
     space = _build_space(shape, n_contacts, cons)

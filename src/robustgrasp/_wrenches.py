@@ -24,6 +24,27 @@ from ._numerics import default_float, is_traced
 
 __all__ = ["WrenchSet"]
 
+#: from_halfspaces refuses polytopes with more vertices than this (each one is a wrench the
+#: bound is evaluated at) and inputs whose upper-bound-theorem vertex count exceeds 100x this
+_MAX_VERTICES = 10_000
+
+
+def _as_float(x, name, dtype=np.float64):
+    try:
+        return np.asarray(x, dtype=dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected an array of numbers ({e})") from None
+
+
+def _max_vertices_ubt(n: int, d: int) -> int:
+    """McMullen's upper bound on the vertices of a d-polytope with n facets."""
+    import math
+
+    if n <= d:
+        return n
+    a, b = (d + 1) // 2, d // 2
+    return math.comb(n - a, b) + math.comb(n - b - 1, a - 1)
+
 
 @dataclasses.dataclass(frozen=True)
 class WrenchSet:
@@ -47,7 +68,10 @@ class WrenchSet:
         Repeated rows are kept (they are harmless); interior points are kept too (exactness does
         not need hull vertices, only speed does).
         """
-        V = jnp.asarray(vertices, default_float())
+        if is_traced(vertices):
+            V = jnp.asarray(vertices, default_float())
+        else:
+            V = jnp.asarray(_as_float(vertices, "vertices"), default_float())
         if V.ndim == 1:
             V = V[None, :]
         if V.ndim != 2 or V.shape[-1] not in (3, 6) or V.shape[0] == 0:
@@ -61,14 +85,19 @@ class WrenchSet:
 
     @classmethod
     def point(cls, w) -> WrenchSet:
-        """A single wrench."""
-        return cls.from_vertices(jnp.asarray(w)[None, :])
+        """A single wrench (r,)."""
+        if is_traced(w):
+            return cls.from_vertices(jnp.asarray(w)[None, :])
+        w = _as_float(w, "w")
+        if w.ndim != 1:
+            raise ValueError(f"w: expected one wrench of shape (3,) or (6,), got {w.shape}")
+        return cls.from_vertices(w[None, :])
 
     @classmethod
     def box(cls, lower, upper) -> WrenchSet:
         """The axis-aligned box lower <= w <= upper (componentwise); 2^(#nondegenerate) vertices."""
-        lo = np.asarray(lower, dtype=np.float64)
-        hi = np.asarray(upper, dtype=np.float64)
+        lo = _as_float(lower, "lower")
+        hi = _as_float(upper, "upper")
         if lo.shape != hi.shape or lo.ndim != 1 or lo.shape[0] not in (3, 6):
             raise ValueError(
                 f"lower/upper: expected two vectors of length 3 or 6, got {lo.shape} and {hi.shape}"
@@ -85,43 +114,27 @@ class WrenchSet:
 
     @classmethod
     def from_halfspaces(cls, A, b) -> WrenchSet:
-        """The polytope {w : A w <= b}, by exact vertex enumeration (every r-subset of facets).
+        """The polytope {w : A w <= b}, by exact vertex enumeration (qhull's half-space
+        intersection, scipy.spatial.HalfspaceIntersection).
 
-        Raises ValueError when the set is empty or unbounded. Lower-dimensional polytopes (written
-        with pairs of opposite inequalities, e.g. a torque interval with zero force) are fine.
+        Lower-dimensional polytopes (written with pairs of opposite inequalities, e.g. a torque
+        interval with zero force) are fine: the implicit equalities are found by LPs and the
+        intersection is taken in their affine hull.
+
+        Raises:
+            ValueError: when the set is empty or unbounded, for non-finite data, and when the
+                polytope is too large: more than 10 000 vertices (or an input whose
+                upper-bound-theorem vertex count exceeds 100x that). A smooth set is better
+                written as :meth:`ellipsoid`.
         """
-        A = np.asarray(A, np.float64)
-        b = np.asarray(b, np.float64)
-        if A.ndim != 2 or A.shape[1] not in (3, 6) or b.shape != (A.shape[0],):
-            raise ValueError(f"A, b: expected A (n, 3|6) and b (n,), got {A.shape} and {b.shape}")
+        A = _as_float(A, "A")
+        b = _as_float(b, "b")
+        if A.ndim != 2 or A.shape[1] not in (3, 6) or b.shape != (A.shape[0],) or A.shape[0] == 0:
+            raise ValueError(f"A, b: expected A (n, 3|6) and b (n,) with n >= 1, got {A.shape} "
+                             f"and {b.shape}")
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
             raise ValueError("A, b: must be finite")
-        from scipy.optimize import linprog
-
-        r = A.shape[1]
-        # bounded <=> max / min of every coordinate is finite; empty <=> LP infeasible
-        for j in range(r):
-            for s in (1.0, -1.0):
-                c = np.zeros(r)
-                c[j] = -s
-                res = linprog(c, A_ub=A, b_ub=b, bounds=[(None, None)] * r, method="highs")
-                if res.status == 2:
-                    raise ValueError("A, b: the polytope {w : A w <= b} is empty")
-                if res.status == 3:
-                    raise ValueError(
-                        "A, b: the set {w : A w <= b} is unbounded; a wrench set must be bounded"
-                    )
-        n = A.shape[0]
-        scale = max(1.0, np.abs(b).max())
-        verts = []
-        for S in itertools.combinations(range(n), r):
-            M = A[list(S)]
-            if abs(np.linalg.det(M)) < 1e-12 * np.prod(np.linalg.norm(M, axis=1)):
-                continue
-            x = np.linalg.solve(M, b[list(S)])
-            if np.all(A @ x <= b + 1e-9 * scale):
-                verts.append(x)
-        V = np.unique(np.round(np.array(verts), 12), axis=0)
+        V = _halfspace_vertices(A, b)
         return cls.from_vertices(V)
 
     @classmethod
@@ -131,8 +144,8 @@ class WrenchSet:
         (M = diag(a_j^2) gives semi-axes a_j; a singular PSD M gives a flat ellipsoid.) Stored as
         c + L u with L L^T = M, ||u|| <= 1.
         """
-        c = np.asarray(center, np.float64)
-        M = np.asarray(matrix, np.float64)
+        c = _as_float(center, "center")
+        M = _as_float(matrix, "matrix")
         if c.ndim != 1 or c.shape[0] not in (3, 6) or M.shape != (c.shape[0], c.shape[0]):
             raise ValueError(
                 f"center/matrix: expected (r,) and (r, r) with r in (3, 6), got {c.shape} and "
@@ -153,8 +166,10 @@ class WrenchSet:
     def force_at(cls, force, point) -> WrenchSet:
         """The single wrench of a force [N] acting at ``point`` (object frame), e.g. gravity at the
         centre of mass: (f, x x f)."""
-        f = np.asarray(force, np.float64)
-        x = np.asarray(point, np.float64)
+        f = _as_float(force, "force")
+        x = _as_float(point, "point")
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(x))):
+            raise ValueError("force/point: must be finite")
         if f.shape == (2,) and x.shape == (2,):
             w = np.array([f[0], f[1], x[0] * f[1] - x[1] * f[0]])
         elif f.shape == (3,) and x.shape == (3,):
@@ -187,6 +202,9 @@ class WrenchSet:
     def support(self, directions) -> jax.Array:
         """h_W(l) = max_{w in W} l . w for directions (..., r)."""
         l = jnp.asarray(directions)
+        if l.shape[-1:] != (self.dim,):
+            raise ValueError(f"directions: expected a trailing axis of size {self.dim}, got "
+                             f"shape {l.shape}")
         if self.kind == "polytope":
             return jnp.max(jnp.einsum("...r,mr->...m", l, self.vertices), axis=-1)
         lin = jnp.einsum("...r,r->...", l, self.center)
@@ -203,6 +221,8 @@ class WrenchSet:
 
     def sample(self, key, n) -> jax.Array:
         """n random wrenches in W (uniform mixture weights on vertices / uniform in the ball)."""
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"n: expected an int >= 0, got {n!r}")
         if self.kind == "polytope":
             lam = jax.random.dirichlet(key, jnp.ones(self.vertices.shape[0]), (n,))
             return lam.astype(self.vertices.dtype) @ self.vertices
@@ -214,7 +234,14 @@ class WrenchSet:
         return self.center[None, :] + (rad * g) @ self.shape.T
 
     def scale(self, s) -> WrenchSet:
-        """s W (about the origin of wrench space)."""
+        """s W (about the origin of wrench space); s a finite number (negative flips W)."""
+        if not is_traced(s):
+            try:
+                sv = np.asarray(s, np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"s: expected a finite number, got {s!r}") from None
+            if sv.shape != () or not np.isfinite(sv):
+                raise ValueError(f"s: expected a finite number (a scalar), got {s!r}")
         if self.kind == "polytope":
             return WrenchSet(self.vertices * s, None, None, "polytope")
         return WrenchSet(None, self.center * s, self.shape * s, "ellipsoid")
@@ -226,10 +253,19 @@ class WrenchSet:
         return self.scale(s)
 
     def translate(self, w0) -> WrenchSet:
-        """The Minkowski sum W + {w0}, e.g. a disturbance box plus gravity."""
-        w0 = jnp.asarray(w0)
+        """The Minkowski sum W + {w0}, e.g. a disturbance box plus gravity; w0 of shape (r,)."""
         if isinstance(w0, WrenchSet):  # pragma: no cover - handled in __add__
             raise TypeError
+        if not is_traced(w0):
+            w0 = _as_float(w0, "w0")
+            if w0.shape != (self.dim,):
+                raise ValueError(f"w0: expected a wrench of shape ({self.dim},), got {w0.shape}"
+                                 " (no broadcasting)")
+            if not np.all(np.isfinite(w0)):
+                raise ValueError("w0: contains NaN or inf")
+        w0 = jnp.asarray(w0)
+        if w0.shape != (self.dim,):
+            raise ValueError(f"w0: expected a wrench of shape ({self.dim},), got {w0.shape}")
         if self.kind == "polytope":
             return WrenchSet(self.vertices + w0[None, :], None, None, "polytope")
         return WrenchSet(None, self.center + w0, self.shape, "ellipsoid")
@@ -254,6 +290,92 @@ class WrenchSet:
         if self.kind == "polytope":
             return f"WrenchSet.polytope(dim={self.dim}, n_vertices={self.vertices.shape[0]})"
         return f"WrenchSet.ellipsoid(dim={self.dim})"
+
+
+def _halfspace_vertices(A, b, tol=1e-9):
+    """Vertices (m, r) of the bounded polytope {x : A x <= b} (ValueError if empty/unbounded)."""
+    import scipy.optimize
+    import scipy.spatial
+
+    n, r = A.shape
+    nrm = np.linalg.norm(A, axis=1)
+    zero = nrm == 0
+    if np.any(zero & (b < 0)):
+        raise ValueError("A, b: the polytope {w : A w <= b} is empty (a row 0 <= b_i < 0)")
+    A, b, nrm = A[~zero], b[~zero], nrm[~zero]
+    A, b = A / nrm[:, None], b / nrm  # unit rows: b_i is a distance
+    scale = max(1.0, float(np.abs(b).max()) if b.size else 1.0)
+    ubt = _max_vertices_ubt(A.shape[0], r)
+    if ubt > 100 * _MAX_VERTICES:
+        raise ValueError(
+            f"A, b: {A.shape[0]} half-spaces in {r}-D may have up to {ubt} vertices (more than "
+            f"{100 * _MAX_VERTICES}); too large for a vertex representation. Use fewer facets, "
+            "WrenchSet.ellipsoid, or a box that contains the set")
+
+    def lp(c, A_ub, b_ub, bounds=None):
+        return scipy.optimize.linprog(c, A_ub=A_ub, b_ub=b_ub, method="highs",
+                                      bounds=bounds or [(None, None)] * len(c))
+
+    # bounded <=> max / min of every coordinate is finite; empty <=> LP infeasible
+    for j in range(r):
+        for sgn in (1.0, -1.0):
+            c = np.zeros(r)
+            c[j] = -sgn
+            res = lp(c, A, b)
+            if res.status == 2:
+                raise ValueError("A, b: the polytope {w : A w <= b} is empty")
+            if res.status == 3:
+                raise ValueError(
+                    "A, b: the set {w : A w <= b} is unbounded; a wrench set must be bounded")
+    # implicit equalities: rows whose slack is zero on the whole set (max slack = 0)
+    eq = np.zeros(A.shape[0], bool)
+    # one Chebyshev LP first: a strictly interior point means no equalities
+    res = lp(np.r_[np.zeros(r), -1.0], np.hstack([A, np.ones((A.shape[0], 1))]), b,
+             [(None, None)] * r + [(None, scale)])
+    if res.x[-1] <= tol * scale:
+        for i in range(A.shape[0]):
+            res_i = lp(A[i], A, b)  # min a_i x: max slack b_i - a_i x
+            eq[i] = b[i] - res_i.fun <= tol * scale
+    if np.any(eq):
+        Ae, be = A[eq], b[eq]
+        x0 = np.linalg.lstsq(Ae, be, rcond=None)[0]
+        _, sv, vt = np.linalg.svd(Ae)
+        rank = int(np.sum(sv > tol * sv[0]))
+        N = vt[rank:].T  # (r, d) basis of the affine hull's direction space
+    else:
+        x0, N = np.zeros(r), np.eye(r)
+    d = N.shape[1]
+    if d == 0:
+        return x0[None]
+    Ai, bi = A[~eq] @ N, b[~eq] - A[~eq] @ x0
+    keep = np.linalg.norm(Ai, axis=1) > tol
+    Ai, bi = Ai[keep], bi[keep]
+    if d == 1:
+        ys = []
+        for sgn in (1.0, -1.0):
+            res = lp(np.array([-sgn]), Ai, bi)
+            ys.append(res.x[0])
+        Y = np.array(ys)[:, None]
+    else:
+        nr = np.linalg.norm(Ai, axis=1)
+        res = lp(np.r_[np.zeros(d), -1.0], np.hstack([Ai, nr[:, None]]), bi,
+                 [(None, None)] * d + [(None, scale)])
+        interior = res.x[:d]
+        try:
+            hs = scipy.spatial.HalfspaceIntersection(np.hstack([Ai, -bi[:, None]]), interior)
+        except scipy.spatial.QhullError as e:
+            raise ValueError(f"A, b: degenerate half-spaces, qhull failed: {e}") from None
+        # every intersection is a vertex (one per facet of the dual hull; a degenerate vertex
+        # repeats and is merged below). A ConvexHull pass to prune them cost 35x more in 6-D.
+        Y = hs.intersections
+    V = x0[None] + Y @ N.T
+    V = np.unique(np.round(V / scale, 12), axis=0) * scale
+    if V.shape[0] > _MAX_VERTICES:
+        raise ValueError(
+            f"A, b: the polytope has {V.shape[0]} vertices (more than {_MAX_VERTICES}); the bound "
+            "is evaluated at every vertex. Use fewer facets, WrenchSet.ellipsoid, or a box that "
+            "contains the set")
+    return V
 
 
 def _safe_norm(x):

@@ -86,19 +86,36 @@ def make_shape(spec: dict):
     return cls(**spec)
 
 
+def _read_text(path, what):
+    try:
+        with open(path) as fh:
+            return fh.read()
+    except OSError as e:
+        raise ValueError(f"{what}: cannot read {path!r} ({e.strerror or e})") from None
+
+
 def _wrench_set(args, dim):
     import robustgrasp as rg
 
     r = 3 if dim == 2 else 6
     if args.vertices:
-        with open(args.vertices) as fh:
-            text = fh.read()
+        text = _read_text(args.vertices, "--vertices")
         try:
-            V = np.asarray(json.loads(text), float)
+            data = json.loads(text)
         except json.JSONDecodeError:
-            V = np.loadtxt(args.vertices, ndmin=2)
-        if V.ndim != 2 or V.shape[1] != r:
-            raise ValueError(f"--vertices: expected an (m, {r}) array, got {V.shape}")
+            try:
+                data = np.loadtxt(args.vertices, ndmin=2)
+            except ValueError as e:
+                raise ValueError(f"--vertices: {args.vertices!r} is neither JSON nor a text "
+                                 f"table of numbers ({e})") from None
+        try:
+            V = np.asarray(data, float)
+        except (TypeError, ValueError):
+            raise ValueError(f"--vertices: expected an (m, {r}) array of numbers, got "
+                             f"{type(data).__name__}") from None
+        if V.ndim != 2 or V.shape[1] != r or V.shape[0] == 0:
+            raise ValueError(f"--vertices: expected an (m, {r}) array with m >= 1, got shape "
+                             f"{V.shape}")
         return rg.WrenchSet.from_vertices(V)
     if args.box:
         b = np.asarray(args.box, float)
@@ -106,6 +123,8 @@ def _wrench_set(args, dim):
             raise ValueError(f"--box: expected {2 * r} numbers (lower then upper), got {b.size}")
         return rg.WrenchSet.box(b[:r], b[r:])
     f, t = float(args.force), float(args.torque)
+    if not (math.isfinite(f) and math.isfinite(t) and f >= 0 and t >= 0):
+        raise ValueError(f"--force/--torque: expected finite half-widths >= 0, got {f}, {t}")
     half = np.array([f, f, t]) if dim == 2 else np.array([f] * 3 + [t] * 3)
     return rg.WrenchSet.box(-half, half)
 
@@ -113,7 +132,15 @@ def _wrench_set(args, dim):
 # ----------------------------------------------------------------------------- output
 def _kappa(x) -> float:
     x = str(x).strip().lower()
-    return math.inf if x in ("inf", "infinity", "none") else float(x)
+    if x in ("inf", "infinity", "none"):
+        return math.inf
+    try:
+        k = float(x)
+    except ValueError:
+        raise ValueError(f"--kappa: expected a number >= 1 or 'inf', got {x!r}") from None
+    if not k >= 1:
+        raise ValueError(f"--kappa: the stiffness ratio must be >= 1 (or inf), got {x!r}")
+    return k
 
 
 def design_json(design, spec) -> dict:
@@ -229,23 +256,47 @@ def cmd_synthesize(args) -> int:
 
 
 def load_grasp(path):
-    """(contacts, W, preload or None, kappa or None) from a design / grasp JSON file."""
+    """(contacts, W, preload or None, kappa or None) from a design / grasp JSON file.
+
+    Raises ValueError (the CLI's exit code 2) for a missing or unreadable file, invalid JSON,
+    and a file that is not an object with ``points`` (k, 2|3), ``normals`` and
+    ``wrench_vertices``.
+    """
     import robustgrasp as rg
 
-    with open(path) as fh:
-        d = json.load(fh)
+    text = _read_text(path, "grasp file")
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"grasp file: {path!r} is not valid JSON ({e})") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"grasp file: expected a JSON object with points, normals and "
+                         f"wrench_vertices, got {type(d).__name__}")
     for key in ("points", "normals", "wrench_vertices"):
-        if key not in d:
+        if key not in d or d[key] is None:
             raise ValueError(f"grasp file: missing field {key!r}")
-    P = np.asarray(d["points"], float)
+    try:
+        P = np.asarray(d["points"], float)
+    except (TypeError, ValueError):
+        raise ValueError("grasp file: points: expected a (k, 2) or (k, 3) array of numbers"
+                         ) from None
+    if P.ndim != 2 or P.shape[0] == 0 or P.shape[1] not in (2, 3):
+        raise ValueError(f"grasp file: points: expected a (k, 2) or (k, 3) array with k >= 1, "
+                         f"got shape {P.shape}")
     model = d.get("model", "point")
     mu = d.get("mu", 0.5)
-    if P.shape[1] == 2:
-        c = rg.Contacts.planar(P, d["normals"], mu=mu, model=model)
-    else:
-        c = rg.Contacts.spatial(P, d["normals"], mu=mu, model=model)
-    W = rg.WrenchSet.from_vertices(d["wrench_vertices"])
-    return c, W, d.get("preload"), d.get("stiffness_ratio")
+    try:
+        if P.shape[1] == 2:
+            c = rg.Contacts.planar(P, d["normals"], mu=mu, model=model)
+        else:
+            c = rg.Contacts.spatial(P, d["normals"], mu=mu, model=model)
+        W = rg.WrenchSet.from_vertices(d["wrench_vertices"])
+    except ValueError as e:
+        raise ValueError(f"grasp file: {e}") from None
+    kappa = d.get("stiffness_ratio")
+    if kappa is not None and not isinstance(kappa, (int, float)):
+        raise ValueError(f"grasp file: stiffness_ratio: expected a number or null, got {kappa!r}")
+    return c, W, d.get("preload"), kappa
 
 
 def cmd_bound(args) -> int:
@@ -285,7 +336,7 @@ def cmd_bound(args) -> int:
         out[f"min_preload_{obj}"] = val
         out[f"preload_{obj}"] = np.asarray(res.forces, float).tolist()
     if f0 is not None:
-        cert = rg.certify(c, np.asarray(f0, float), W, stiffness_ratio=kappa)
+        cert = rg.certify(c, f0, W, stiffness_ratio=kappa)
         print(f"file's preload: {cert.message}")
         out["certificate"] = cert.to_dict()
     if args.json:

@@ -70,7 +70,10 @@ _AMBIG = 1e3
 # ----------------------------------------------------------------------------- helpers
 def _as_vectors(x, name: str, dim: int | None) -> np.ndarray:
     """(m, n) float64 array of vectors; a single (n,) vector is one row. Validates."""
-    a = np.asarray(x, dtype=np.float64)
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected an array of numbers ({e})") from None
     if a.ndim == 1:
         if a.shape[0] == 0 and dim is not None:
             a = a.reshape(0, dim)
@@ -95,12 +98,19 @@ def _normalise(a: np.ndarray, tol: float) -> np.ndarray:
     """
     if a.shape[0] == 0:
         return a
-    nrm = np.linalg.norm(a, axis=1)
-    big = nrm.max()
-    if big == 0.0:
+    # norms of a / max|a| (no overflow for entries ~1e160, no underflow for ~1e-160), compared
+    # in log space: nrm_i = m_i * ||a_i / m_i||
+    m = np.max(np.abs(a), axis=1)
+    nz = m > 0
+    if not np.any(nz):
         return a[:0]
-    keep = nrm > tol * big
-    return a[keep] / nrm[keep, None]
+    u = np.zeros_like(a)
+    u[nz] = a[nz] / m[nz, None]
+    un = np.linalg.norm(u, axis=1)
+    lognrm = np.full(a.shape[0], -np.inf)
+    lognrm[nz] = np.log(m[nz]) + np.log(un[nz])
+    keep = lognrm > np.log(tol) + lognrm.max()
+    return u[keep] / un[keep, None]
 
 
 def _row_space(a: np.ndarray, n: int, tol: float, name: str):
@@ -450,6 +460,11 @@ class Cone:
         if x.shape[-1] != self.dim:
             raise ValueError(f"x: expected last dimension {self.dim}, got shape {x.shape}")
         tol = self.tol if tol is None else tol
+        if not np.all(np.isfinite(x)):
+            raise ValueError("x: contains NaN or inf")
+        # membership is scale-invariant: test x / max|x| (no overflow of |x| for huge entries)
+        mx = np.max(np.abs(x), axis=-1, keepdims=True)
+        x = np.where(mx > 0, x / np.where(mx > 0, mx, 1.0), 0.0)
         scale = np.linalg.norm(x, axis=-1)
         f = self.faces
         vals = x @ f.T

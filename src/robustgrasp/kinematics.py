@@ -100,6 +100,9 @@ def _check_group(group: str) -> str:
 
 
 def _default_group(contacts: Contacts, group: str | None) -> str:
+    if not isinstance(contacts, Contacts):
+        raise ValueError(f"contacts: expected a robustgrasp.Contacts, got "
+                         f"{type(contacts).__name__}")
     if group is None:
         return "SE2" if contacts.dim == 2 else "SE3"
     if _point_dim(group) != contacts.dim:

@@ -458,6 +458,9 @@ def verify(
                 f"sigmas: a draw has ratio {ratios.max():.4g} > stiffness_ratio {kappa:g}"
             )
     else:
+        if isinstance(n_stiffness, bool) or not isinstance(n_stiffness, (int, np.integer)) \
+                or n_stiffness < 1:
+            raise ValueError(f"n_stiffness: expected an int >= 1, got {n_stiffness!r}")
         if stiffness is None:
             L = max(float(np.max(np.linalg.norm(pts, axis=1))), 1e-3)
             fscale = max(float(np.max(np.abs(f0))), float(np.max(np.abs(ws[:, : c.dim]))))
