@@ -148,17 +148,20 @@ def test_gradients_finite_at_singular_supports():
 
     g = jax.grad(f)(c.points)
     assert np.all(np.isfinite(g))
-    # a rank-deficient grasp (all normals concurrent, frictionless): no valid support, no NaN
+    # a rank-deficient grasp (all normals concurrent, frictionless): eagerly a clear error;
+    # under jit (no value checks) no valid support and no NaN
     cf = rg.Contacts.planar(c.points, c.normals, model="frictionless")
-    B = rg.polyhedral_bound(rg.grasp_matrix(cf), w)
+    with pytest.raises(ValueError, match="rank deficient"):
+        rg.polyhedral_bound(rg.grasp_matrix(cf), w)
+    B = jax.jit(lambda G: rg.polyhedral_bound(G, w))(rg.grasp_matrix(cf))
     assert bool(B.rank_deficient)
-    gf = jax.grad(
+    gf = jax.jit(jax.grad(
         lambda p: jnp.sum(
             rg.polyhedral_bound(
                 rg.grasp_matrix(rg.Contacts.planar(p, c.normals, model="frictionless")), w
             ).points
         )
-    )(c.points)
+    ))(c.points)
     assert np.all(np.isfinite(gf))
 
 

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._bound import corner_patterns, support_indices
+from ._bound import _corner_maps_soa, support_indices
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
 from ._numerics import contact_length, lp_rtol, singular_tol, soa_jit
@@ -197,48 +197,6 @@ def _safe_solve(M, b, norm_axis=1):
     ok = _hadamard(M, det, norm_axis) > singular_tol(M.dtype)
     x = _gauss_solve(jnp.where(ok, M, eye), b[:, None])[:, 0]
     return jnp.where(ok, x, 0.0), ok
-
-
-def _corner_maps_soa(Gh, T, kappa):
-    """Corner stiffness maps A (N, D, r, B) = -Sigma^{1/2} Q R^{-T} T, batch last.
-
-    Sigma^{1/2} G-hat^T = Q R by Gram-Schmidt with reorthogonalisation, unrolled over the r
-    columns (as
-    :func:`robustgrasp._bound._corner_maps`, whose jnp.linalg.qr has no batch-last form): the
-    condition number is sqrt(kappa) cond(G), where inverting G Sigma G^T would square it (an
-    error of eps kappa: 2e-8 relative at kappa = 1e8). Rank-deficient grasps get finite garbage
-    (masked by the caller), with NaN-free gradients (double where on each pivot).
-    """
-    r, D = Gh.shape[:2]
-    dtype = Gh.dtype
-    Z = corner_patterns(D)
-    sroot = jnp.asarray(np.where(Z.astype(bool), math.sqrt(kappa), 1.0), dtype)  # (N, D)
-    cols = [sroot[:, :, None] * Gh[j][None] for j in range(r)]  # column j of B: (N, D, B)
-    Q, R = [], [[None] * r for _ in range(r)]
-    for j in range(r):
-        v = cols[j]
-        for i in range(j):
-            R[i][j] = 0.0
-        for _ in range(2):  # twice is enough: Q orthonormal to eps whatever the conditioning
-            for i in range(j):
-                rij = jnp.sum(Q[i] * v, axis=1)  # (N, B)
-                v = v - rij[:, None] * Q[i]
-                R[i][j] = R[i][j] + rij
-        sq = jnp.sum(v * v, axis=1)
-        pos = sq > 0
-        R[j][j] = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 1.0)
-        Q.append(v / R[j][j][:, None])
-    # X = R^{-T} diag(T), lower triangular: X[i][q] = (T_q [i = q] - sum_m R[m][i] X[m][q]) / R_ii
-    X = [[None] * r for _ in range(r)]
-    for q in range(r):
-        for i in range(q, r):
-            acc = T[q][None] if i == q else 0.0
-            for m in range(q, i):
-                acc = acc - R[m][i] * X[m][q]
-            X[i][q] = acc / R[i][i]
-    return jnp.stack(
-        [-sroot[:, :, None] * sum(Q[i] * X[i][q][:, None] for i in range(q, r)) for q in range(r)],
-        axis=2)
 
 
 def _esum(spec: str, x, y):

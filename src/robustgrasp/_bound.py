@@ -190,9 +190,23 @@ def support_hadamard(Gbar, length_scale=None):
     the unit while its force rows do not).
     """
     r, D = Gbar.shape
-    Ghat, _ = nondimensional(Gbar, length=length_scale)
+    Ghat, L = nondimensional(Gbar, length=length_scale)
     S = support_indices(D, r)
-    return _hadamard_ratio(jnp.transpose(Ghat[:, S], (1, 0, 2)))
+    GS = jax.lax.stop_gradient(jnp.transpose(Ghat[:, S], (1, 0, 2)))
+    det = jnp.abs(_det3(GS) if r == 3 else jnp.linalg.det(GS))
+    tiny = jnp.finfo(GS.dtype).tiny
+    had = det / jnp.maximum(jnp.prod(jnp.linalg.norm(GS, axis=-2), axis=-1), tiny)
+    if length_scale is None:
+        # The bare-G-bar length cannot tell a zero moment arm from round-off: when every arm is
+        # round-off (frictionless lines all through the origin) it would blow the round-off up
+        # to O(1). The plain G-bar's own ratios (the same determinants, times L^q) catch that;
+        # they are unit-dependent only for lengths beyond ~1e12 or below ~1e-12 of the unit.
+        q = r - (2 if r == 3 else 3)
+        GSr = jax.lax.stop_gradient(jnp.transpose(Gbar[:, S], (1, 0, 2)))
+        raw = det * jax.lax.stop_gradient(L) ** q / jnp.maximum(
+            jnp.prod(jnp.linalg.norm(GSr, axis=-2), axis=-1), tiny)
+        had = jnp.where(jnp.any(raw > singular_tol(Gbar.dtype)), had, 0.0)
+    return had
 
 
 def rank_ok(support_had, tol):
@@ -272,32 +286,67 @@ def _corner_maps(Gbar, kappa, full_rank, length_scale=None):
     """(A (N, D, r), hadamard (N,), full_rank) of the 2^D - 1 stiffness corners (F1, F5).
 
     A_Sigma = -Sigma G^T (G Sigma G^T)^{-1}, computed on G-hat = T G (T = diag(1, 1/L)) through
-    the QR factorisation Sigma^{1/2} G-hat^T = Q R: G-hat Sigma G-hat^T = R^T R, so
-    A_Sigma = -Sigma^{1/2} Q R^{-T} T. Inverting G Sigma G^T directly loses eps * kappa cond(G)^2
-    (2e-7 relative at kappa = 1e9, enough to push corner points outside the kappa = inf bound);
-    the QR route loses eps sqrt(kappa) cond(G). G Sigma G^T is positive definite for every corner
-    exactly when G-bar has full rank, so validity is that one rank test: a Hadamard test on
-    G Sigma G^T itself fails for large kappa (its ratio falls like 1 / kappa^2 although the
-    matrix is well defined), which reported every kappa >= 1e7 as rank deficient.
+    the QR factorisation Sigma^{1/2} G-hat^T = Q R (:func:`_corner_maps_soa`): G-hat Sigma
+    G-hat^T = R^T R, so A_Sigma = -Sigma^{1/2} Q R^{-T} T. Inverting G Sigma G^T directly loses
+    eps * kappa cond(G)^2 (2e-7 relative at kappa = 1e9, enough to push corner points outside
+    the kappa = inf bound); the QR route loses eps sqrt(kappa) cond(G). G Sigma G^T is positive
+    definite for every corner exactly when G-bar has full rank, so validity is that one rank
+    test: a Hadamard test on G Sigma G^T itself fails for large kappa (its ratio falls like
+    1 / kappa^2 although the matrix is well defined), which reported every kappa >= 1e7 as
+    rank deficient. ``hadamard`` is that ratio, for information.
     """
     r, D = Gbar.shape
     Ghat, L = nondimensional(Gbar, length=length_scale)
     nf = 2 if r == 3 else 3
     T = jnp.concatenate([jnp.ones(nf, Gbar.dtype), jnp.full(r - nf, 1.0, Gbar.dtype) / L])
-    Z = corner_patterns(D)
-    sroot = jnp.where(jnp.asarray(Z, bool), math.sqrt(kappa), 1.0).astype(Gbar.dtype)  # (N, D)
-    B = sroot[:, :, None] * Ghat.T[None]  # (N, D, r) = Sigma^{1/2} G-hat^T
-    eye = jnp.eye(r, dtype=Gbar.dtype)
-    # double where: a rank-deficient G-bar gets a harmless stand-in (its maps are masked)
-    B = jnp.where(full_rank, B, jnp.concatenate([eye, jnp.zeros((D - r, r), B.dtype)])[None])
-    Q, R = jnp.linalg.qr(B)  # (N, D, r), (N, r, r)
-    had = _hadamard_ratio(jnp.einsum("nji,njk->nik", R, R))
-    # R^{-T} T: solve R^T X = diag(T) (lower triangular)
-    X = jax.scipy.linalg.solve_triangular(R, jnp.broadcast_to(jnp.diag(T), R.shape), trans=1,
-                                          lower=False)
-    A = -sroot[:, :, None] * jnp.einsum("ndi,niq->ndq", Q, X)
+    A = _corner_maps_soa(Ghat[:, :, None], T[:, None], kappa)[..., 0]  # (N, D, r)
     A = jnp.where(full_rank, A, 0.0)
-    return A, had, full_rank
+    sigma = jnp.where(jnp.asarray(corner_patterns(D), bool), kappa, 1.0).astype(Gbar.dtype)
+    M = jnp.einsum("rd,nd,qd->nrq", Ghat, sigma, Ghat)
+    return A, _hadamard_ratio(M), full_rank
+
+
+def _corner_maps_soa(Gh, T, kappa):
+    """Corner stiffness maps A (N, D, r, B) = -Sigma^{1/2} Q R^{-T} T, batch last.
+
+    Sigma^{1/2} G-hat^T = Q R by Gram-Schmidt with reorthogonalisation ("twice is enough"),
+    unrolled over the r columns, elementwise over (N, D, B): the condition number is
+    sqrt(kappa) cond(G), where inverting G Sigma G^T would square it (an error of eps kappa:
+    2e-8 relative at kappa = 1e8). Plain arithmetic, no LAPACK call: a batched
+    ``jnp.linalg.qr`` inside a jitted computation deadlocked XLA:CPU about one run in six
+    (jaxlib 0.10.2, 2-core machine). Rank-deficient grasps get finite garbage (masked by the
+    caller), with NaN-free gradients (double where on each pivot).
+    """
+    r, D = Gh.shape[:2]
+    dtype = Gh.dtype
+    Z = corner_patterns(D)
+    sroot = jnp.asarray(np.where(Z.astype(bool), math.sqrt(kappa), 1.0), dtype)  # (N, D)
+    cols = [sroot[:, :, None] * Gh[j][None] for j in range(r)]  # column j of B: (N, D, B)
+    Q, R = [], [[None] * r for _ in range(r)]
+    for j in range(r):
+        v = cols[j]
+        for i in range(j):
+            R[i][j] = 0.0
+        for _ in range(2):  # twice is enough: Q orthonormal to eps whatever the conditioning
+            for i in range(j):
+                rij = jnp.sum(Q[i] * v, axis=1)  # (N, B)
+                v = v - rij[:, None] * Q[i]
+                R[i][j] = R[i][j] + rij
+        sq = jnp.sum(v * v, axis=1)
+        pos = sq > 0
+        R[j][j] = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 1.0)
+        Q.append(v / R[j][j][:, None])
+    # X = R^{-T} diag(T), lower triangular: X[i][q] = (T_q [i = q] - sum_m R[m][i] X[m][q]) / R_ii
+    X = [[None] * r for _ in range(r)]
+    for q in range(r):
+        for i in range(q, r):
+            acc = T[q][None] if i == q else 0.0
+            for m in range(q, i):
+                acc = acc - R[m][i] * X[m][q]
+            X[i][q] = acc / R[i][i]
+    return jnp.stack(
+        [-sroot[:, :, None] * sum(Q[i] * X[i][q][:, None] for i in range(q, r)) for q in range(r)],
+        axis=2)
 
 
 def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=None) -> Bound:

@@ -24,6 +24,7 @@ from ._numerics import (
     load_rtol,
     lower_precision,
     nondimensional,
+    raw_rank_ok,
     singular_tol,
 )
 from ._wrenches import WrenchSet
@@ -171,10 +172,11 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
     T = np.r_[np.ones(nf), np.full(r - nf, 1.0 / L)]
     maps, keys, dropped = [], [], []
     full = False
+    raw_ok = length_scale is not None or bool(raw_rank_ok(G, np))
     for S in itertools.combinations(range(D), r):
         M = Ghat[:, S]
         had = abs(np.linalg.det(M)) / max(np.prod(np.linalg.norm(M, axis=0)), 1e-300)
-        if had <= tol:
+        if had <= tol or not raw_ok:
             dropped.append(S)
             continue
         full = True

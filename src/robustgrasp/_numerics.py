@@ -25,7 +25,7 @@ import numpy as np
 
 __all__ = [
     "singular_tol", "feas_tol", "load_rtol", "lp_rtol", "equilibrium_tol", "torque_length",
-    "contact_length",
+    "contact_length", "raw_rank_ok",
     "nondimensional", "lower_precision", "safe_norm", "safe_normalize", "is_traced",
     "default_float", "soa_jit", "soa_compiler_options", "MU_MAX", "MAX_PRELOAD_RATIO",
 ]
@@ -150,6 +150,21 @@ def torque_length(G, xp=jnp):
     arm = xp.where(f > 0, t / xp.where(f > 0, f, 1.0), 0.0)
     L = xp.max(arm)
     return xp.where(L > 0, L, 1.0)
+
+
+def raw_rank_ok(G, xp=jnp):
+    """sigma_min / sigma_max of the plain G-bar above :func:`singular_tol` (a guard).
+
+    The bare-G-bar length (:func:`torque_length`) cannot tell a zero moment arm from round-off:
+    when every arm is round-off (frictionless lines all through the origin) it would blow the
+    round-off up to O(1) and report a rank-deficient G-bar as full rank. The plain G-bar's
+    singular values catch that case; they are unit-dependent, but only for lengths beyond
+    ~1e12 or below ~1e-12 of the unit.
+    """
+    if xp is jnp:
+        G = jax.lax.stop_gradient(G)
+    s = xp.linalg.svd(G, compute_uv=False)
+    return s[-1] > singular_tol(G.dtype) * s[0]
 
 
 def nondimensional(G, xp=jnp, length=None):

@@ -25,7 +25,7 @@ import itertools
 import jax
 import numpy as np
 
-from ._numerics import nondimensional, singular_tol, torque_length
+from ._numerics import nondimensional, raw_rank_ok, singular_tol, torque_length
 
 __all__ = ["Piece", "Pieces", "occupied_quadrants", "bound_pieces"]
 
@@ -65,6 +65,9 @@ def _as_gbar(Gbar) -> np.ndarray:
         )
     if not np.all(np.isfinite(G)):
         raise ValueError("Gbar: contains NaN or inf")
+    if not raw_rank_ok(G, np):
+        raise ValueError("Gbar: rank deficient (its torque rows are round-off: every line of "
+                         "action passes through the origin)")
     G, _ = nondimensional(G, np)
     return G
 
