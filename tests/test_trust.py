@@ -368,24 +368,24 @@ def test_cli_bound_large_kappa(tmp_path, capsys):
 def test_answers_do_not_depend_on_the_length_unit(rng):
     """Item 7: the singular-support test compared raw G-bar entries (torque rows in N m): a 5 cm
     disc or micrometre units turned exactly singular supports into huge vertices."""
-    grasps = [(0.05 * TRI, -TRI, [0.5] * 3)]
+    grasps = [(0.05 * TRI, -0.05 * TRI, [0.5] * 3)]  # normals -p, in the unit of p
     for _ in range(5):
         p, n, mu = random_planar(rng, 3, (0.5, 1.2))
-        grasps.append((0.05 * p, n, mu))
+        grasps.append((0.05 * p, 0.05 * n, mu))
     checked = 0
     for p, n, mu in grasps:
         G = ref_gbar(p, n)
         Vm = np.asarray(W3.vertices) * np.r_[1, 1, 0.05]  # torques in N m for a 5 cm grasp
         status, ref = highs_planar(G, ref_points(G, Vm, length=np.abs(p).max()), mu)
         vals = []
-        for s in (1.0, 1e3, 1e6):  # m, mm, um
+        for s in (1.0, 1e3, 1e6):  # m, mm, um; normals as a user computes them, in the unit
             Ws = rg.WrenchSet.from_vertices(Vm * np.r_[1, 1, s])
-            r = rg.min_preload(planar(s * np.asarray(p), n, mu), Ws)
+            cs = planar(s * np.asarray(p), s * np.asarray(n), mu)
+            r = rg.min_preload(cs, Ws)
             vals.append(float(r.value))
             if status == 0:
                 assert int(r.status) == OK
-                assert rg.certify(planar(s * np.asarray(p), n, mu), np.asarray(r.forces),
-                                  Ws).robust
+                assert rg.certify(cs, np.asarray(r.forces), Ws).robust
         if status == 0:
             np.testing.assert_allclose(vals, ref, rtol=1e-7)
             checked += 1
@@ -714,10 +714,12 @@ def test_bad_input_is_a_value_error_naming_the_argument(name, call):
 
 def test_sim_verify_n_stiffness_is_validated():
     pytest.importorskip("mujoco")
-    from robustgrasp.sim import _verify
-
-    src = open(_verify.__file__).read()
-    assert "n_stiffness: expected an int >= 1" in src
+    c = planar(0.05 * TRI, -TRI, 0.8)
+    f0 = 1.01 * np.asarray(rg.min_preload(c, W3, stiffness_ratio=10.0).forces)
+    design = (c, f0, rg.shapes.Ellipse(0.05, 0.05))
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="^n_stiffness: "):
+            rg.sim.verify(design, W3, n_stiffness=bad)
 
 
 def test_contacts_in_vmap_check_what_is_concrete():

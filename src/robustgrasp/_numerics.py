@@ -27,7 +27,7 @@ __all__ = [
     "singular_tol", "feas_tol", "load_rtol", "lp_rtol", "equilibrium_tol", "torque_length",
     "contact_length", "raw_rank_ok",
     "nondimensional", "lower_precision", "safe_norm", "safe_normalize", "is_traced",
-    "default_float", "soa_jit", "soa_compiler_options", "MU_MAX", "MAX_PRELOAD_RATIO",
+    "default_float", "soa_jit", "soa_compiler_options", "MU_MAX",
 ]
 
 
@@ -64,15 +64,15 @@ def feas_tol(dtype) -> float:
 def load_rtol(dtype) -> float:
     """Tolerance of force-unit decisions, as a fraction of the load scale (certificates).
 
-    A force f + b is accepted in its friction cone when its Euclidean distance outside the cone
-    (mu f^n - ||f^t||) / sqrt(1 + mu^2) is at most ``load_rtol * load_scale`` newtons, with
+    A force f + b is accepted in its friction cone when its Euclidean distance outside the cone,
+    (||f^t|| - mu f^n) / sqrt(1 + mu^2), is at most ``load_rtol * load_scale`` newtons, with
     ``load_scale`` = max |Delta f| over the bound points of W (see :func:`robustgrasp.certify`).
+    It cannot grow with the preload: a preload whose own round-off (a few eps times its size)
+    exceeds it cannot be certified and is refused as too large (float64: beyond ~1e7 times the
+    load scale).
 
-    float64: 1e-8. The exact LP vertex of a preload 1e4 times the load has round-off residuals of
-    ~1e-11 of the load (measured on random planar and spatial grasps), so the tolerance leaves
-    three decades; a preload more than :data:`MAX_PRELOAD_RATIO` times the load cannot be resolved
-    at this tolerance and is refused as too large.
-    float32: 1e-3 (float32 round-off of a preload 100 times the load is ~1e-5 of the load).
+    float64: 1e-8. float32: 1e-3 (the float32 engine's own feasibility decisions; its preloads
+    are re-checked in float64 at 1e-8, see ``PreloadResult.safety_factor``).
     """
     return 1e-8 if np.dtype(dtype) == np.float64 else 1e-3
 
@@ -85,12 +85,6 @@ def lp_rtol(dtype) -> float:
     """
     return 0.1 * load_rtol(dtype)
 
-
-#: Preloads larger than this multiple of the load scale are refused (status TOO_LARGE): their
-#: round-off (eps times the preload) is not below the force tolerance load_rtol * load scale.
-#: float64: 1e-8 / (1e3 eps) ~ 4.5e4 would be the worst case; measured round-off is ~100 eps,
-#: so the LP's own residual test decides, and this is the documented order of magnitude.
-MAX_PRELOAD_RATIO = {np.dtype(np.float64): 1e6, np.dtype(np.float32): 1e2}
 
 #: Friction coefficients above this are treated as this value by the preload LPs (the cone is
 #: then the half-space f^n >= 0 to within 1e-8 relative); larger values overflow squares.
