@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import singular_tol
+from ._numerics import is_traced, nondimensional, singular_tol
 
 __all__ = [
     "Bound",
@@ -126,10 +126,10 @@ jax.tree_util.register_dataclass(
 def _check_ratio(stiffness_ratio) -> float:
     try:
         kappa = float(stiffness_ratio)
-    except (TypeError, jax.errors.ConcretizationTypeError) as e:
+    except (TypeError, ValueError, jax.errors.ConcretizationTypeError) as e:
         raise ValueError(
-            "stiffness_ratio: must be a concrete Python number (it fixes the number of bound "
-            "points); mark it static under jit"
+            "stiffness_ratio: must be a concrete Python number >= 1 or math.inf (it fixes the "
+            f"number of bound points; mark it static under jit), got {stiffness_ratio!r}"
         ) from e
     if not (kappa >= 1.0):
         raise ValueError(f"stiffness_ratio: must be >= 1 (or math.inf), got {stiffness_ratio}")
@@ -137,7 +137,10 @@ def _check_ratio(stiffness_ratio) -> float:
 
 
 def _check_gbar(Gbar):
-    Gbar = jnp.asarray(Gbar)
+    try:
+        Gbar = jnp.asarray(Gbar)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"Gbar: expected an array of numbers ({e})") from None
     if Gbar.ndim != 2 or Gbar.shape[0] not in (3, 6):
         raise ValueError(
             f"Gbar: expected shape (3, D) or (6, D) for one grasp, got {Gbar.shape} "
@@ -150,7 +153,65 @@ def _check_gbar(Gbar):
         )
     if not jnp.issubdtype(Gbar.dtype, jnp.floating):
         Gbar = Gbar.astype(jnp.zeros(()).dtype)
+    if not is_traced(Gbar) and not np.all(np.isfinite(np.asarray(Gbar))):
+        raise ValueError("Gbar: contains NaN or inf")
     return Gbar
+
+
+def _check_tol(tol):
+    try:
+        t = float(tol)
+    except (TypeError, ValueError):
+        raise ValueError(f"tol: expected a number in [0, 1), got {tol!r}") from None
+    if not (0 <= t < 1):
+        raise ValueError(f"tol: expected a number in [0, 1), got {tol!r}")
+    return t
+
+
+def _check_w(w, Gbar):
+    try:
+        w = jnp.asarray(w, Gbar.dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"w: expected an array of numbers ({e})") from None
+    if w.shape[-1:] != (Gbar.shape[0],):
+        raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    if not is_traced(w) and not np.all(np.isfinite(np.asarray(w))):
+        raise ValueError("w: contains NaN or inf")
+    return w
+
+
+def support_hadamard(Gbar, length_scale=None):
+    """(N,) Hadamard ratio of every support S of the nondimensional G-hat (unit-free, F6).
+
+    G-hat is G-bar with its torque rows divided by a characteristic length L [m]
+    (``length_scale``; default the largest moment arm of G-bar's force columns,
+    :func:`robustgrasp._numerics.torque_length`), so the ratio |det G-hat_S| / prod_j ||g-hat_j||
+    does not change with the length unit (the plain G-bar's would: its torque rows scale with
+    the unit while its force rows do not).
+    """
+    r, D = Gbar.shape
+    Ghat, L = nondimensional(Gbar, length=length_scale)
+    S = support_indices(D, r)
+    GS = jax.lax.stop_gradient(jnp.transpose(Ghat[:, S], (1, 0, 2)))
+    det = jnp.abs(_det3(GS) if r == 3 else jnp.linalg.det(GS))
+    tiny = jnp.finfo(GS.dtype).tiny
+    had = det / jnp.maximum(jnp.prod(jnp.linalg.norm(GS, axis=-2), axis=-1), tiny)
+    if length_scale is None:
+        # The bare-G-bar length cannot tell a zero moment arm from round-off: when every arm is
+        # round-off (frictionless lines all through the origin) it would blow the round-off up
+        # to O(1). The plain G-bar's own ratios (the same determinants, times L^q) catch that;
+        # they are unit-dependent only for lengths beyond ~1e12 or below ~1e-12 of the unit.
+        q = r - (2 if r == 3 else 3)
+        GSr = jax.lax.stop_gradient(jnp.transpose(Gbar[:, S], (1, 0, 2)))
+        raw = det * jax.lax.stop_gradient(L) ** q / jnp.maximum(
+            jnp.prod(jnp.linalg.norm(GSr, axis=-2), axis=-1), tiny)
+        had = jnp.where(jnp.any(raw > singular_tol(Gbar.dtype)), had, 0.0)
+    return had
+
+
+def rank_ok(support_had, tol):
+    """G-bar has full rank r iff some support is nonsingular (scale-free: on G-hat)."""
+    return jnp.any(support_had > tol)
 
 
 def _hadamard_ratio(M):
@@ -175,48 +236,120 @@ def _inv(M):
     return jnp.linalg.inv(M)
 
 
-def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None):
+def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
     """The linear maps of the bound: point n of P_w is ``A[n] @ w``.
 
     Args:
         Gbar: (r, D) grasp matrix of one grasp.
         stiffness_ratio: kappa = sigma_max / sigma_min >= 1, or ``math.inf`` (the paper's bound).
-        tol: singularity threshold on the Hadamard ratio; default :func:`singular_tol` of the dtype.
+        tol: singularity threshold on the Hadamard ratio of the nondimensional supports
+            (:func:`support_hadamard`); default :func:`singular_tol` of the dtype.
+        length_scale: the length L [m] dividing the torque rows for that test; default the
+            largest moment arm of G-bar's force columns (the engine passes the largest contact
+            distance from the origin; pass it for frictionless grasps whose lines all meet the
+            origin, whose arms are round-off).
 
     Returns:
         ``(A, valid, hadamard, tol)``: A (N, D, r); valid (N,) bool; hadamard (N,); tol float.
-        Invalid maps are zero.
+        Invalid maps are zero. For kappa = inf, ``hadamard`` is that of each support; for finite
+        kappa, of each corner's nondimensional G Sigma G^T (for information: every corner is
+        valid exactly when G-bar has full rank, decided on the supports).
     """
+    A, valid, had, tol, _ = _maps(Gbar, stiffness_ratio, tol, length_scale)
+    return A, valid, had, tol
+
+
+def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
+    """:func:`vertex_maps` plus the supports' Hadamard ratios (the rank test, the null basis)."""
     Gbar = _check_gbar(Gbar)
     kappa = _check_ratio(stiffness_ratio)
     r, D = Gbar.shape
-    tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
+    tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
     eye = jnp.eye(r, dtype=Gbar.dtype)
+    sup_had = support_hadamard(Gbar, length_scale)
     if math.isinf(kappa):
         S = support_indices(D, r)  # (N, r)
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))  # (N, r, r): columns of the support
-        had = _hadamard_ratio(GS)
-        valid = had > tol
+        valid = sup_had > tol
         GS_safe = jnp.where(valid[:, None, None], GS, eye)  # double where: no NaN gradients
         ninv = jnp.where(valid[:, None, None], -_inv(GS_safe), 0.0)  # (N, r, r)
         # place row j of -G_S^{-1} at coordinate S[n, j] by a static gather (a one-hot einsum
         # here ran 5x slower under vmap on CPU)
         padded = jnp.concatenate([ninv, jnp.zeros((len(S), 1, r), ninv.dtype)], axis=1)
         A = padded[np.arange(len(S))[:, None], _position_map(D, r)]  # (N, D, r)
-        return A, valid, had, tol
+        return A, valid, sup_had, tol, sup_had
+    A, had, ok = _corner_maps(Gbar, kappa, rank_ok(sup_had, tol), length_scale)
+    return A, jnp.broadcast_to(ok, had.shape), had, tol, sup_had
+
+
+def _corner_maps(Gbar, kappa, full_rank, length_scale=None):
+    """(A (N, D, r), hadamard (N,), full_rank) of the 2^D - 1 stiffness corners (F1, F5).
+
+    A_Sigma = -Sigma G^T (G Sigma G^T)^{-1}, computed on G-hat = T G (T = diag(1, 1/L)) through
+    the QR factorisation Sigma^{1/2} G-hat^T = Q R (:func:`_corner_maps_soa`): G-hat Sigma
+    G-hat^T = R^T R, so A_Sigma = -Sigma^{1/2} Q R^{-T} T. Inverting G Sigma G^T directly loses
+    eps * kappa cond(G)^2 (2e-7 relative at kappa = 1e9, enough to push corner points outside
+    the kappa = inf bound); the QR route loses eps sqrt(kappa) cond(G). G Sigma G^T is positive
+    definite for every corner exactly when G-bar has full rank, so validity is that one rank
+    test: a Hadamard test on G Sigma G^T itself fails for large kappa (its ratio falls like
+    1 / kappa^2 although the matrix is well defined), which reported every kappa >= 1e7 as
+    rank deficient. ``hadamard`` is that ratio, for information.
+    """
+    r, D = Gbar.shape
+    Ghat, L = nondimensional(Gbar, length=length_scale)
+    nf = 2 if r == 3 else 3
+    T = jnp.concatenate([jnp.ones(nf, Gbar.dtype), jnp.full(r - nf, 1.0, Gbar.dtype) / L])
+    A = _corner_maps_soa(Ghat[:, :, None], T[:, None], kappa)[..., 0]  # (N, D, r)
+    A = jnp.where(full_rank, A, 0.0)
+    sigma = jnp.where(jnp.asarray(corner_patterns(D), bool), kappa, 1.0).astype(Gbar.dtype)
+    M = jnp.einsum("rd,nd,qd->nrq", Ghat, sigma, Ghat)
+    return A, _hadamard_ratio(M), full_rank
+
+
+def _corner_maps_soa(Gh, T, kappa):
+    """Corner stiffness maps A (N, D, r, B) = -Sigma^{1/2} Q R^{-T} T, batch last.
+
+    Sigma^{1/2} G-hat^T = Q R by Gram-Schmidt with reorthogonalisation ("twice is enough"),
+    unrolled over the r columns, elementwise over (N, D, B): the condition number is
+    sqrt(kappa) cond(G), where inverting G Sigma G^T would square it (an error of eps kappa:
+    2e-8 relative at kappa = 1e8). Plain arithmetic, no LAPACK call: a batched
+    ``jnp.linalg.qr`` inside a jitted computation deadlocked XLA:CPU about one run in six
+    (jaxlib 0.10.2, 2-core machine). Rank-deficient grasps get finite garbage (masked by the
+    caller), with NaN-free gradients (double where on each pivot).
+    """
+    r, D = Gh.shape[:2]
+    dtype = Gh.dtype
     Z = corner_patterns(D)
-    sigma = jnp.where(jnp.asarray(Z, bool), kappa, 1.0).astype(Gbar.dtype)  # (N, D)
-    SGt = sigma[:, :, None] * Gbar.T[None]  # (N, D, r) = Sigma G^T
-    M = jnp.einsum("rd,ndq->nrq", Gbar, SGt)  # G Sigma G^T, SPD when G has full rank
-    had = _hadamard_ratio(M)
-    valid = had > tol
-    M_safe = jnp.where(valid[:, None, None], M, eye)
-    Minv = jnp.where(valid[:, None, None], _inv(M_safe), 0.0)
-    A = -jnp.einsum("ndr,nrq->ndq", SGt, Minv)
-    return A, valid, had, tol
+    sroot = jnp.asarray(np.where(Z.astype(bool), math.sqrt(kappa), 1.0), dtype)  # (N, D)
+    cols = [sroot[:, :, None] * Gh[j][None] for j in range(r)]  # column j of B: (N, D, B)
+    Q, R = [], [[None] * r for _ in range(r)]
+    for j in range(r):
+        v = cols[j]
+        for i in range(j):
+            R[i][j] = 0.0
+        for _ in range(2):  # twice is enough: Q orthonormal to eps whatever the conditioning
+            for i in range(j):
+                rij = jnp.sum(Q[i] * v, axis=1)  # (N, B)
+                v = v - rij[:, None] * Q[i]
+                R[i][j] = R[i][j] + rij
+        sq = jnp.sum(v * v, axis=1)
+        pos = sq > 0
+        R[j][j] = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 1.0)
+        Q.append(v / R[j][j][:, None])
+    # X = R^{-T} diag(T), lower triangular: X[i][q] = (T_q [i = q] - sum_m R[m][i] X[m][q]) / R_ii
+    X = [[None] * r for _ in range(r)]
+    for q in range(r):
+        for i in range(q, r):
+            acc = T[q][None] if i == q else 0.0
+            for m in range(q, i):
+                acc = acc - R[m][i] * X[m][q]
+            X[i][q] = acc / R[i][i]
+    return jnp.stack(
+        [-sroot[:, :, None] * sum(Q[i] * X[i][q][:, None] for i in range(q, r)) for q in range(r)],
+        axis=2)
 
 
-def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
+def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=None) -> Bound:
     """The polyhedral bound P_w as its finite point set (Theorem 1 with F2 / F5).
 
     Args:
@@ -224,26 +357,36 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
         w: (..., r) external wrench(es) [N, N m], torque about the object origin; any batch axes.
         stiffness_ratio: kappa = inf for the paper's arbitrary stiffnesses (basic solutions over
             all C(D, r) supports), or a finite ratio >= 1 (2^D - 1 corner stiffness solutions).
-        tol: singularity threshold (F6); default from the dtype, see :func:`singular_tol`.
+        tol: singularity threshold (F6) on the Hadamard ratio of the nondimensional supports
+            (torque rows divided by ``length_scale``, so unit-free); default from the dtype, see
+            :func:`singular_tol`.
+        length_scale: that length L [m]; default the largest moment arm of G-bar's force
+            columns (for point contacts max_i ||p_i|| up to sqrt(2)). Pass the largest contact
+            distance from the origin for frictionless grasps whose lines all meet the origin.
 
     Returns:
         :class:`Bound` with ``points`` (..., N, D) and ``valid`` (..., N).
+
+    Raises:
+        ValueError: for NaN / inf in ``Gbar`` or ``w``, and for a rank-deficient G-bar (no
+            nonsingular support: the contacts cannot resist every wrench, and P_w is not the
+            bound of Theorem 1). Under ``jax.jit`` these cannot be checked: a rank-deficient
+            G-bar then gives ``valid`` all False and ``rank_deficient`` True.
     """
     Gbar = _check_gbar(Gbar)
-    w = jnp.asarray(w, Gbar.dtype)
-    if w.shape[-1:] != (Gbar.shape[0],):
-        raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    w = _check_w(w, Gbar)
     kappa = _check_ratio(stiffness_ratio)
     r, D = Gbar.shape
     batch = w.shape[:-1]
     if math.isinf(kappa) and math.comb(D, r) * D > 256:
         # Large supports sets (planar k >= 5, spatial): solve for the r support coordinates only
         # and place them with a gather; materialising the (N, D, r) maps cost 1.4-2x here.
-        tol = singular_tol(Gbar.dtype) if tol is None else float(tol)
+        tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
         S = support_indices(D, r)
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))
-        had = _hadamard_ratio(GS)
+        had = support_hadamard(Gbar, length_scale)
         valid = had > tol
+        _refuse_rank_deficient(had, tol)
         GS_safe = jnp.where(valid[:, None, None], GS, jnp.eye(r, dtype=Gbar.dtype))
         # invalid slots repeat the first valid support (see below), substituted in the small
         # (N, r, r) and (N, D) arrays rather than in the large output
@@ -255,8 +398,10 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
         x = jnp.einsum("nij,...j->...ni", ninv, w)  # (..., N, r)
         xp = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (1,), x.dtype)], axis=-1)
         pts = xp[..., np.arange(len(S))[:, None], pos]
+        pts = jnp.where(jnp.any(valid), pts, 0.0)
     else:
-        A, valid, had, tol = vertex_maps(Gbar, kappa, tol)
+        A, valid, had, tol, sup_had = _maps(Gbar, kappa, tol, length_scale)
+        _refuse_rank_deficient(sup_had, tol)
         # Invalid slots repeat the first valid map: their points lie in P_w, so unmasked maxima
         # of convex functions stay exact and nothing outside P_w is ever reported. Substituted
         # in the small (N, D, r) maps, not in the large output.
@@ -280,6 +425,16 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None) -> Bound:
     )
 
 
+def _refuse_rank_deficient(support_had, tol):
+    if not is_traced(support_had) and not bool(rank_ok(support_had, tol)):
+        best = float(jnp.max(support_had))
+        raise ValueError(
+            "Gbar: rank deficient (every support is singular: largest nondimensional Hadamard "
+            f"ratio {best:.3g} <= tol {tol:.3g}); the contacts cannot resist every wrench "
+            "(e.g. all lines of action through one point), so there is no bound P_w"
+        )
+
+
 def stiffness_solution(Gbar, w, sigma) -> jax.Array:
     """Delta f_Sigma(w) = -Sigma G^T (G Sigma G^T)^{-1} w (F1; proof of Lemma 3.3).
 
@@ -288,14 +443,20 @@ def stiffness_solution(Gbar, w, sigma) -> jax.Array:
     and ``sigma`` (..., D) broadcast against each other. Returns (..., D).
     """
     Gbar = _check_gbar(Gbar)
-    w = jnp.asarray(w, Gbar.dtype)
-    sigma = jnp.asarray(sigma, Gbar.dtype)
+    w = _check_w(w, Gbar)
+    try:
+        sigma = jnp.asarray(sigma, Gbar.dtype)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"sigma: expected an array of numbers ({e})") from None
     if sigma.shape[-1:] != (Gbar.shape[1],):
         raise ValueError(
             f"sigma: expected trailing axis of size {Gbar.shape[1]}, got {sigma.shape}"
         )
     if w.shape[-1:] != (Gbar.shape[0],):
         raise ValueError(f"w: expected trailing axis of size {Gbar.shape[0]}, got shape {w.shape}")
+    if not is_traced(sigma) and not (np.all(np.isfinite(np.asarray(sigma))) and
+                                     np.all(np.asarray(sigma) > 0)):
+        raise ValueError("sigma: stiffnesses must be finite and > 0")
     batch = jnp.broadcast_shapes(w.shape[:-1], sigma.shape[:-1])
     w = jnp.broadcast_to(w, batch + w.shape[-1:])
     sigma = jnp.broadcast_to(sigma, batch + sigma.shape[-1:])
