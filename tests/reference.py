@@ -210,13 +210,22 @@ def bound_maps(G: np.ndarray, kappa: float, ell: float) -> BoundMaps:
                          [tuple(S[n]) for n in np.flatnonzero(~keep)])
     if D > 16:
         raise ValueError(f"finite kappa with D = {D}: 2^D - 1 corners is too many here")
+    r = G.shape[0]
     bits = np.array([b for b in itertools.product((0, 1), repeat=D) if not all(b)], int)
     sigma = np.where(bits == 1, kappa, 1.0)  # (N, D)
-    SGt = sigma[:, :, None] * G.T[None]  # (N, D, r)
-    M = np.einsum("rd,ndq->nrq", G, SGt)
-    A = -np.einsum("ndr,nrq->ndq", SGt, np.linalg.inv(M))
+    # Delta f = -Sigma G^T (G Sigma G^T)^{-1} w is the Sigma^{-1}-weighted least-norm solution of
+    # G Delta f = -w: -Sigma^(1/2) pinv(T G Sigma^(1/2)) T w with T the torque scaling. Through
+    # the SVD of T G Sigma^(1/2) its error is cond(T G Sigma^(1/2)) eps, the square root of the
+    # normal equations' (large kappa makes G Sigma G^T ill-conditioned, not the solution).
+    T = torque_scale(r, ell)
+    rs = np.sqrt(sigma)  # (N, D)
+    B = (T[:, None] * G)[None] * rs[:, None, :]  # (N, r, D)
+    U, sv, Vt = np.linalg.svd(B, full_matrices=False)  # (N, r, r), (N, r), (N, r, D)
+    pinv = np.einsum("nrd,nr,nqr->ndq", Vt, 1.0 / sv, U)  # (N, D, r)
+    A = -(rs[:, :, None] * pinv) * T[None, None, :]
+    cond = (sv[:, 0] / sv[:, -1]) ** 2  # of G Sigma G^T (scaled): the normal equations' error
     N = A.shape[0]
-    return BoundMaps(A, [tuple(b) for b in bits], np.ones(N), np.ones(N, bool),
+    return BoundMaps(A, [tuple(b) for b in bits], cond, np.ones(N, bool),
                      np.zeros(N, bool), [])
 
 
@@ -433,8 +442,8 @@ def preload_socp(prob: Problem, objective="sum", which="good") -> RefPreload:
     g = prob.grasp
     if prob.rank == "deficient":
         return RefPreload("rank_deficient", message="G-bar rank < r")
-    if not prob.W.is_polytope:
-        raise ValueError("preload_socp: polytope W only")
+    if not prob.W.is_polytope:  # a robust SOC over an ellipsoid is an SDP: not referenced
+        return RefPreload("failed", message="exact spatial cones with an ellipsoid W")
     s = prob.load_scale("good")
     Pts = prob.points(which) / s
     if prob.include_unloaded:

@@ -14,7 +14,7 @@ def test_help_explains_units(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
-    assert "N m" in out and "object origin" in out.lower() or "OBJECT ORIGIN" in out
+    assert "N m" in out and "object origin" in out.lower()
 
 
 def test_demo_bound_roundtrip(tmp_path, capsys):

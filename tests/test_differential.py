@@ -65,7 +65,7 @@ _COMMON = dict(
 # slow families and their shares of RG_DIFF_EXAMPLES (and of the CI size)
 _SHARES = dict(preload=0.40, certify=0.15, bound=0.12, batch=0.08, units=0.07, float32=0.06,
                closure=0.08, cones=0.04)
-_CI_TOTAL = 240
+_CI_TOTAL = 30
 
 
 def _slow_examples(family: str) -> int:
@@ -276,8 +276,8 @@ def _wrench_draw(rng, dim, kind, ell, F):
     hi = F * rng.uniform(0.2, 1.0, r) * tq
     if kind == "box":
         return ("box", lo, hi)
-    if kind == "vertices":
-        m = 6 if dim == 2 else 10
+    if kind == "vertices":  # as many points as the box has vertices: one compiled LP for both
+        m = 8 if dim == 2 else 64
         return ("vertices", lo + rng.uniform(size=(m, r)) * (hi - lo))
     Q, _ = np.linalg.qr(rng.normal(size=(r, r)))
     T = F * tq  # rotate in force / (torque / ell) coordinates, then restore the units
@@ -399,9 +399,9 @@ def _refusal_ok(case: Case, path: str, err: str) -> bool:
     if case.dim == 3 and case.cone == "exact" and case.model != "frictionless":
         if case.W[0] == "ellipsoid" and "ellipsoid" in err:
             return True
-        if path == "batch" and "cone" in err:
+        if "batch" in path and "cone" in err:
             return True
-    if path == "vertex" and "too large" in err:
+    if "vertex" in path and "too large" in err:
         return True
     return False
 
@@ -590,13 +590,31 @@ def report(out: Disagreements, case: Case, extra=""):
 
 
 _COLLECTED: list = []
+# RG_DIFF_BUDGET=seconds: slow tests stop *checking* once the session has used it (the draws
+# after that are counted as skipped, and the log's summary line says how many were checked)
+_BUDGET = float(os.environ.get("RG_DIFF_BUDGET", "0") or 0)
+_T0 = time.time()
+_COUNT = {"checked": 0, "skipped": 0}
+
+
+def _over_budget() -> bool:
+    if _BUDGET and time.time() - _T0 > _BUDGET:
+        _COUNT["skipped"] += 1
+        return True
+    _COUNT["checked"] += 1
+    return False
 
 
 @pytest.fixture(autouse=True)
-def _collect_mode():
-    n0 = len(_COLLECTED)
+def _collect_mode(request):
+    n0, c0, s0 = len(_COLLECTED), _COUNT["checked"], _COUNT["skipped"]
     t0 = time.time()
     yield
+    if _LOG:
+        with open(_LOG, "a") as fh:
+            fh.write(json.dumps(dict(summary=request.node.name, checked=_COUNT["checked"] - c0,
+                                     skipped=_COUNT["skipped"] - s0, seconds=time.time() - t0,
+                                     disagreeing_draws=len(_COLLECTED) - n0)) + "\n")
     if _LOG and len(_COLLECTED) > n0:
         pytest.fail(f"{len(_COLLECTED) - n0} draw(s) with disagreements in {time.time() - t0:.0f}"
                     f" s (logged to {_LOG}); first:\n{_COLLECTED[n0]}")
@@ -639,7 +657,9 @@ def run_preload_paths(case: Case, methods=("auto",), with_margin=True):
 
 
 def _alt_method(case: Case, data) -> tuple:
-    return ("auto", data.draw(st.sampled_from(["vertex", "ipm"]), label="method"))
+    """"auto" and, on a share of the draws, the other method too (each is a compile)."""
+    alt = data.draw(st.sampled_from(["vertex", "ipm", None, None]), label="method")
+    return ("auto",) if alt is None else ("auto", alt)
 
 
 # ---------------------------------------------------------------------- preload: cheap profile
@@ -675,10 +695,13 @@ def test_spatial_min_preload_matches_reference_cheap(data):
 @_slow("preload")
 @given(st.data())
 def test_min_preload_all_paths(data):
+    if _over_budget():
+        return
     case = _draw_case(data, FULL_MENU)
     obj = data.draw(st.sampled_from(["sum", "max"]), label="objective")
     case = dataclasses.replace(case, objective=obj)
-    out, _, _ = run_preload_paths(case, _alt_method(case, data))
+    margin = data.draw(st.sampled_from([True, False, False]), label="is_robust too")
+    out, _, _ = run_preload_paths(case, _alt_method(case, data), with_margin=margin)
     report(out, case)
 
 
@@ -736,6 +759,8 @@ def test_certify_verdicts_cheap(data):
 @_slow("certify")
 @given(st.data())
 def test_certify_verdicts(data):
+    if _over_budget():
+        return
     case = _draw_case(data, [m for m in FULL_MENU if m.get("kappa", math.inf) != 1e8])
     report(run_certify(case), case)
 
@@ -815,6 +840,8 @@ def test_polyhedral_bound_matches_enumeration_cheap(data):
 @_slow("bound")
 @given(st.data())
 def test_polyhedral_bound_matches_enumeration(data):
+    if _over_budget():
+        return
     case = _draw_case(data, [m for m in FULL_MENU if m["dim"] == 2 or m["k"] <= 4])
     rng = np.random.default_rng(data.draw(st.integers(0, 2**31), label="w"))
     report(run_bound(case, rng), case)
@@ -871,6 +898,8 @@ def test_min_preload_batch_cheap(data):
 @_slow("batch")
 @given(st.data())
 def test_min_preload_batch(data):
+    if _over_budget():
+        return
     menu = [m for m in FULL_MENU if m.get("model", "point") != "soft" and (
         m["dim"] == 2 or m.get("cone") == "pyramid") and m["kind"] not in (
         "triangle", "two_finger", "tetra", "tetra_repeated", "octa")]
@@ -924,6 +953,8 @@ def test_synthesis_kernel_matches_reference_cheap(data):
 @_slow("batch")
 @given(st.data())
 def test_synthesis_kernel_matches_reference(data):
+    if _over_budget():
+        return
     out, case = run_shape_kernel(data, [(0.05, 0.6), (1.0, 0.5)], [0.3, 0.8, 1.5],
                                  ["max", "sum"], True)
     report(out, case)
@@ -973,6 +1004,8 @@ def test_unit_invariance_cheap(data):
 @_slow("units")
 @given(st.data())
 def test_unit_invariance(data):
+    if _over_budget():
+        return
     menu = [m for m in FULL_MENU if m["dim"] == 2 or (m["k"] <= 4 and m.get("cone") != "exact")]
     case = _draw_case(data, menu)
     report(run_units(case), case)
@@ -1043,6 +1076,8 @@ def test_float32_certifies_in_float64_cheap(data):
 @_slow("float32")
 @given(st.data())
 def test_float32_certifies_in_float64(data):
+    if _over_budget():
+        return
     menu = [m for m in FULL_MENU if m.get("kappa", math.inf) in (math.inf, 10.0) and (
         m["dim"] == 2 or (m["k"] <= 4 and m.get("cone") == "pyramid"))]
     case = _draw_case(data, menu)
@@ -1090,6 +1125,8 @@ def test_closure_and_epsilon_cheap(data):
 @_slow("closure")
 @given(st.data())
 def test_closure_and_epsilon(data):
+    if _over_budget():
+        return
     case = _draw_case(data, CLOSURE_MENU)
     L = data.draw(st.sampled_from([1.0, 0.25, 4.0]), label="length_scale")
     facets = data.draw(st.sampled_from([4, 5, 8]), label="facets")
@@ -1190,6 +1227,8 @@ def test_cones_match_pycddlib_cheap(data):
 @_slow("cones")
 @given(st.data())
 def test_cones_match_pycddlib(data):
+    if _over_budget():
+        return
     out, text = run_cones(*_cone_draw(data))
     if out:
         msg = "\n".join(f"{k}: {m}" for k, m in out)

@@ -246,7 +246,8 @@ def test_example3_counts(ex3):
     assert len(P.vertices) == 16
     assert len(P.ask_mismatch) == 0
     np.testing.assert_allclose(np.abs(P.vertices).max(), 2 / S3 * TAU / RHO, rtol=1e-12)
-    np.testing.assert_allclose(2 / S3, 1.1547, atol=1e-4)
+    # and the number the paper prints for it, independently of the closed form above
+    np.testing.assert_allclose(np.abs(P.vertices).max() * RHO / TAU, 1.1547, atol=1e-4)
 
 
 def test_example3_why_16_not_18(ex3):

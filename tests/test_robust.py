@@ -240,16 +240,23 @@ def test_ellipsoid_wrench_set_exact_via_support_function(rng):
     c = random_grasp(rng, 3, mu=1.0)
     Wel = rg.WrenchSet.ellipsoid([0.2, 0.0, 0.0], np.diag([1.0, 0.5, 0.05]) ** 2)
     res = rg.min_preload(c, Wel)
-    # polytopes inscribed in / circumscribing the ellipsoid bracket the exact value
-    th = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    # polytopes inscribed in / circumscribing the ellipsoid bracket the exact value: points U
+    # on the unit sphere span a polytope containing the ball of radius rho (its nearest facet,
+    # qhull), so conv(U / rho) contains the ball and maps onto a polytope containing W
+    from scipy.spatial import ConvexHull
+
     U = rng.normal(size=(4000, 3))
     U /= np.linalg.norm(U, axis=1, keepdims=True)
+    rho = float(np.min(-ConvexHull(U).equations[:, -1]))
+    assert 0.99 < rho < 1.0
     L = np.asarray(Wel.shape)
     inner = rg.WrenchSet.from_vertices(np.asarray(Wel.center) + U @ L.T)
+    outer = rg.WrenchSet.from_vertices(np.asarray(Wel.center) + (U / rho) @ L.T)
     lo = float(rg.min_preload(c, inner).value)
-    assert lo <= float(res.value) + 1e-9
-    assert float(res.value) <= lo * 1.02
-    assert th.size  # keep numpy's linspace honest
+    hi = float(rg.min_preload(c, outer).value)
+    assert lo <= float(res.value) + 1e-9 * lo
+    assert float(res.value) <= hi + 1e-9 * hi
+    assert hi <= lo * 1.02  # the bracket is tight, so the comparison means something
     assert rg.certify(c, np.asarray(res.forces) * 1.0001, Wel).robust
     assert not rg.certify(c, np.asarray(res.forces) * 0.99, Wel).robust
 
@@ -322,13 +329,29 @@ def test_vmap_over_grasps_matches_loop(rng):
 
 
 def test_float32_preload_certified_in_float64(rng, float32):
-    c = random_grasp(rng, 3, mu=1.0)
+    """A float32 preload offered as feasible certifies in float64 as returned (the library adds
+    its own safety factor), and is still close to minimal. Every grasp here is feasible by an
+    independent float64 HiGHS LP, so the test cannot pass by reporting infeasible."""
+    import reference  # tests/reference.py: float64 numpy + HiGHS, no library internals
+
     W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
-    res = rg.min_preload(c, W)
-    assert res.forces.dtype == jnp.float32
-    if bool(res.feasible):
-        assert rg.certify(c, np.asarray(res.forces) * 1.001, W).robust
-        assert not rg.certify(c, np.asarray(res.forces) * 0.99, W).robust
+    checked = 0
+    while checked < 5:
+        c = random_grasp(rng, 3, mu=1.0)
+        prob = reference.Problem(reference.Grasp.from_contacts(c),
+                                 reference.Wrenches.from_wrenchset(W))
+        sol = reference.preload_lp(prob)
+        if sol.status != "optimal":
+            continue
+        ref = sol.value
+        checked += 1
+        res = rg.min_preload(c, W)
+        assert res.forces.dtype == jnp.float32
+        assert bool(res.feasible), res.reason
+        f = np.asarray(res.forces, np.float64)
+        assert rg.certify(c, f, W).robust
+        assert float(res.value) <= ref * 1.01  # a safety factor, not a different answer
+        assert not rg.certify(c, f * 0.98, W).robust
 
 
 # ----------------------------------------------------------------------------- degenerate, errors
