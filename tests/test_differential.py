@@ -590,15 +590,14 @@ def report(out: Disagreements, case: Case, extra=""):
 
 
 _COLLECTED: list = []
-# RG_DIFF_BUDGET=seconds: slow tests stop *checking* once the session has used it (the draws
-# after that are counted as skipped, and the log's summary line says how many were checked)
+# RG_DIFF_BUDGET=seconds: each slow family stops *checking* once it has used its share of it
+# (the draws after that are counted as skipped; the log's summary line says how many were checked)
 _BUDGET = float(os.environ.get("RG_DIFF_BUDGET", "0") or 0)
-_T0 = time.time()
-_COUNT = {"checked": 0, "skipped": 0}
+_COUNT = {"checked": 0, "skipped": 0, "t0": time.time(), "share": 1.0}
 
 
 def _over_budget() -> bool:
-    if _BUDGET and time.time() - _T0 > _BUDGET:
+    if _BUDGET and time.time() - _COUNT["t0"] > _BUDGET * _COUNT["share"]:
         _COUNT["skipped"] += 1
         return True
     _COUNT["checked"] += 1
@@ -609,6 +608,11 @@ def _over_budget() -> bool:
 def _collect_mode(request):
     n0, c0, s0 = len(_COLLECTED), _COUNT["checked"], _COUNT["skipped"]
     t0 = time.time()
+    fam = [f for f in _SHARES if f in request.node.name.replace("min_preload_all_paths", "preload")
+           .replace("verdicts", "certify").replace("enumeration", "bound")
+           .replace("synthesis_kernel", "batch").replace("unit_invariance", "units")
+           .replace("epsilon", "closure").replace("pycddlib", "cones")]
+    _COUNT["t0"], _COUNT["share"] = t0, (_SHARES[fam[-1]] if fam else 1.0)
     yield
     if _LOG:
         with open(_LOG, "a") as fh:
