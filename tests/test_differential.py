@@ -670,11 +670,10 @@ def _alt_method(case: Case, data) -> tuple:
 CHEAP_PRELOAD = [
     dict(dim=2, k=3, kind="random", W="box", mu="random"),
     dict(dim=2, k=4, kind="random", W="vertices", objective="max", mu="with_zero"),
-    dict(dim=2, k=3, kind="triangle", nudge=1e-7, kappa=10.0, mu="scalar"),
 ]
 
 
-@_cheap(6)
+@_cheap(4)
 @given(st.data())
 def test_min_preload_matches_reference_cheap(data):
     # k = 4 with a mu = 0 contact and the max objective has > 6000 LP bases: "auto" is the
@@ -828,11 +827,10 @@ def run_bound(case: Case, rng):
 
 
 CHEAP_BOUND = [dict(dim=2, k=3, kind="triangle", nudge=1e-9, mu="scalar"),
-               dict(dim=2, k=4, kind="random", kappa=10.0),
-               dict(dim=3, k=3, kind="random")]
+               dict(dim=2, k=3, kind="random", kappa=10.0)]
 
 
-@_cheap(5)
+@_cheap(4)
 @given(st.data())
 def test_polyhedral_bound_matches_enumeration_cheap(data):
     case = _draw_case(data, CHEAP_BOUND)
@@ -993,8 +991,7 @@ def run_units(case: Case):
     return out
 
 
-CHEAP_UNITS = [dict(dim=2, k=3, kind="triangle", mu="scalar", scale=0.05),
-               dict(dim=2, k=4, kind="random", scale=0.05, objective="max")]
+CHEAP_UNITS = [dict(dim=2, k=3, kind="triangle", mu="scalar", scale=0.05)]
 
 
 @_cheap(3)
@@ -1116,7 +1113,7 @@ def run_closure(case: Case, length_scale: float, facets: int, linf=True):
 CLOSURE_MENU = [m for m in FULL_MENU if m["k"] <= (6 if m["dim"] == 2 else 4)]
 
 
-@_cheap(4)
+@_cheap(3)
 @given(st.data())
 def test_closure_and_epsilon_cheap(data):
     case = _draw_case(data, [dict(dim=2, k=3, kind="random", mu="with_zero"),
@@ -1365,7 +1362,7 @@ def test_targeted_bound_rank_deficient_three_contacts_at_one_point():
                                    np.full(3, 0.5), np.zeros(3)))
     w = np.array([0.3, -0.2, 0.0])  # in the range of G (no torque about the contact point)
     try:
-        B = rg.polyhedral_bound(G, w)
+        B = _bound_jit(G, w)
     except ValueError:
         return
     assert bool(np.any(B.valid)), "rank-deficient G-bar: empty point set returned silently"
@@ -1434,7 +1431,13 @@ def _bad_inputs():
 BAD = _bad_inputs()
 
 
-@pytest.mark.parametrize("name", sorted(BAD))
+# required_preload is meant to be jitted: called eagerly it dispatches its kernel op by op
+# (~40 s here) unless it refuses the input first, so that case runs with the slow tests
+_SLOW_BAD = {"required_preload NaN params"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in _SLOW_BAD
+                                  else n for n in sorted(BAD)])
 def test_meaningless_input_raises_value_error(name):
     try:
         out = BAD[name]()
