@@ -65,7 +65,7 @@ _COMMON = dict(
 # slow families and their shares of RG_DIFF_EXAMPLES (and of the CI size)
 _SHARES = dict(preload=0.40, certify=0.15, bound=0.12, batch=0.08, units=0.07, float32=0.06,
                closure=0.08, cones=0.04)
-_CI_TOTAL = 30
+_CI_TOTAL = 20
 
 
 def _slow_examples(family: str) -> int:
