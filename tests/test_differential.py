@@ -814,7 +814,8 @@ def run_bound(case: Case, rng):
         elif valid[n] and np.abs(pts[n] - y).max() > tol:
             out.add("bound point differs from the basic / corner solution",
                     f"support {key}: library {pts[n].tolist()} reference {y.tolist()}")
-    if not math.isinf(case.kappa):  # random stiffnesses in the box: inside conv of the points
+    if not math.isinf(case.kappa) and prob.rank == "full":
+        # random stiffnesses in the box: their stiffness solutions lie in conv of the points
         P = pts[valid]
         for _ in range(3):
             sig = np.exp(rng.uniform(0, math.log(case.kappa), G.shape[1]))
