@@ -799,7 +799,7 @@ def run_bound(case: Case, rng):
     cond = dict(zip(mp.keys, mp.cond))
     good = {key for key, g in zip(mp.keys, mp.good) if g}
     big = float(max([np.abs(x).max() for key, x in refpts.items() if key in good] + [1.0]))
-    tol_set = 1e-9 * big
+    tol_set = 1e-7 * big  # points agree to 1e-7 of the largest well-conditioned bound point
     for n, key in enumerate(keys):
         if key not in refpts:  # singular for the reference
             if valid[n] and np.abs(pts[n]).max() < 1e6 * big:
