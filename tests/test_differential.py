@@ -597,9 +597,11 @@ _COUNT = {"checked": 0, "skipped": 0, "t0": time.time(), "share": 1.0}
 
 
 def _over_budget() -> bool:
+    """Count a draw; once the family's budget is spent, end the test with a skip (hypothesis
+    passes skips through; returning early instead would make its data generation 'flaky')."""
     if _BUDGET and time.time() - _COUNT["t0"] > _BUDGET * _COUNT["share"]:
         _COUNT["skipped"] += 1
-        return True
+        pytest.skip(f"RG_DIFF_BUDGET spent after {_COUNT['checked']} draws")
     _COUNT["checked"] += 1
     return False
 
@@ -1168,6 +1170,9 @@ def run_cones(rng, n, m, kind, log_scale):
     except ValueError as e:
         out.add("cones.pos refused a generic cone", f"{e}\n{text}")
         return out, text
+    except (ArithmeticError, RuntimeWarning) as e:  # overflow warnings are errors in pytest
+        out.add("cones.pos overflowed", f"{type(e).__name__}: {e}\n{text}")
+        return out, text
     ineq, eq = ref.cdd_faces(_unit_rows(V))
     n_lin = n - np.linalg.matrix_rank(np.vstack([ineq, eq]), tol=1e-9) if len(
         ineq) + len(eq) else n
@@ -1190,7 +1195,7 @@ def run_cones(rng, n, m, kind, log_scale):
     try:
         D = rg.cones.Cone.from_faces(faces)
         r_lib = D.rays
-    except ValueError as e:
+    except (ValueError, ArithmeticError, RuntimeWarning) as e:
         out.add("Cone.from_faces refused the library's own faces", f"{e}\n{text}")
         return out, text
     R, L = ref.cdd_edges(faces)
