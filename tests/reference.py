@@ -755,6 +755,8 @@ def cdd_edges(normals: np.ndarray):
 
     N = np.asarray(normals, float)
     n = N.shape[1]
+    if N.shape[0] == 0:  # no half-spaces: the whole space (cdd wants at least one row)
+        return np.zeros((0, n)), np.eye(n)
     mat = cdd.matrix_from_array(np.hstack([np.zeros((N.shape[0], 1)), N]).tolist(),
                                 rep_type=cdd.RepType.INEQUALITY)
     poly = cdd.polyhedron_from_matrix(mat)
