@@ -11,7 +11,10 @@ One run, same grasps (contacts from random surface parameters of the shape, mu =
   (exact Coulomb cones).
 
 Also the flops per candidate counted from the algorithm and the fraction of the machine's peak.
-Run: ``python benchmarks/bench_spatial.py [--quick]``.
+Exact cones: the value is a feasible preload within the relative gap 1e-6 of the exact minimum
+(cut_tol); the reference loop is cvxpy + Clarabel on every bound point.
+Run: ``python benchmarks/bench_spatial.py [--quick] [--exact]`` (``--exact``: only the exact-cone
+rows, box k = 4 at kappa = inf and kappa = 10).
 """
 
 from __future__ import annotations
@@ -105,7 +108,7 @@ def clarabel_one(p, n, kappa, V):
         cons += [cp.norm(X[:, :2], axis=1) <= MU * X[:, 2],
                  cp.norm(f[3 * i: 3 * i + 2]) <= MU * f[3 * i + 2]]
     prob = cp.Problem(cp.Minimize(cp.max(f[2::3])), cons)
-    prob.solve(solver=cp.CLARABEL)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
     return prob.value if prob.status == "optimal" else math.inf
 
 
@@ -146,6 +149,7 @@ def _best(fn, repeats):
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     quick = "--quick" in argv
+    exact_only = "--exact" in argv
     import jax
     import jax.numpy as jnp
 
@@ -167,8 +171,12 @@ def main(argv=None):
         ("sphere k=3, kappa=10, pyramid", shapes.Sphere(0.04), 3, 10.0, "pyramid",
          (4096, 256, 10) if not quick else (512, 32, 2), 5e3),
         ("box k=4, kappa=inf, exact cones", shapes.Box([0.04, 0.03, 0.02]), 4, math.inf, "exact",
-         (512, 8, 2) if not quick else (32, 2, 1), 1e3),
+         (512, 8, 3) if not quick else (128, 4, 2), 1e3),
+        ("box k=4, kappa=10, exact cones", shapes.Box([0.04, 0.03, 0.02]), 4, 10.0, "exact",
+         (128, 2, 0) if not quick else (32, 1, 0), 1e3),
     ]
+    if exact_only:
+        cases = [c for c in cases if c[4] == "exact"]
     rows = ["| case | ours cand./s | today cand./s | ours / today | reference loop cand./s "
             "| ours / reference | max rel. diff vs reference | status mismatches | compile s "
             "| MFLOP / cand. | % of peak | target |",
@@ -208,7 +216,7 @@ def main(argv=None):
         ref = [(highs_one if cone == "pyramid" else clarabel_one)(p_all[i], n_all[i], kappa, V)
                for i in range(B_ref)]
         t_ref = time.perf_counter() - t0
-        rate_ref = B_ref / t_ref
+        rate_ref = B_ref / t_ref if B_ref else float("nan")
         ref = np.array(ref)
         got = np.asarray(res.value[:B_ref])
         st = np.asarray(res.status[:B_ref])
@@ -220,12 +228,19 @@ def main(argv=None):
         fl = flops_per_candidate(k, kappa, pivots=piv)
         if cone == "exact":
             r_mean = float(np.mean(np.asarray(res.rounds)))
-            # per round: the screening bound (~15 flops per map and contact), the exact check on
-            # the 32 screened supports per contact (2^6 vertices x ~14 flops), the cut offsets
-            # (~60 flops per map and contact) and an LP with up to k more rows per round
-            n_maps = math.comb(3 * k, 6)
-            lp = flops_per_candidate(k, kappa) - flops_per_candidate(k, kappa, pivots=0)
-            fl += r_mean * (n_maps * k * (15 + 60) + 32 * k * 64 * 14 + lp)
+            # per round: an LP warm-started from the last basis (~6 pivots), and
+            # kappa = inf: the screening bound (~15 flops per map and contact, 40 bisection
+            # steps), the exact check on the <= 32 screened supports per contact (2^6 vertices x
+            # ~40 flops) and 3 cuts over those supports (~60 flops each);
+            # finite kappa: every corner map again for the check (2^6 vertices x ~40 flops per
+            # contact) and for the 3 cuts (~60 flops each)
+            lp = flops_per_candidate(k, kappa, pivots=6) - flops_per_candidate(k, kappa, pivots=0)
+            if math.isinf(kappa):
+                n_maps = math.comb(3 * k, 6)
+                per_round = n_maps * k * (15 + 40 * 2) + 32 * k * (64 * 40 + 3 * 60) + lp
+            else:
+                per_round = 2 ** (3 * k) * k * (64 * 40 + 3 * 60) + lp
+            fl += r_mean * per_round
         rows.append(
             f"| {name} | {rate:.3g} | {rate_today:.3g} | {rate / rate_today:.0f}x | "
             f"{rate_ref:.3g} | {rate / rate_ref:.0f}x | {err:.1e} | {mism} / {B_ref} | "

@@ -130,7 +130,9 @@ def clarabel_exact(p, F, mu, W, kappa, objective):
         cons.append(cp.norm(f[3 * i: 3 * i + 2]) <= mu[i] * f[3 * i + 2])
     obj = cp.max(f[2::3]) if objective == "max" else cp.sum(f[2::3])
     prob = cp.Problem(cp.Minimize(obj), cons)
-    prob.solve(solver=cp.CLARABEL)
+    # tight tolerances: at Clarabel's defaults (1e-8) a k = 4 grasp came out 1.8e-5 above the
+    # optimum (its point then had slack 4e-4 N to spare)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
     return prob.value if prob.status == "optimal" else math.inf
 
 
@@ -260,6 +262,32 @@ def test_float32(rng, float32):
 
 
 # ----------------------------------------------------------------------------- exact cones
+def check_exact(p, n, F, mu, kappa, res, pyr, rtol):
+    """Each optimal grasp: value within rtol of Clarabel's SOCP, the returned preload certified by
+    rg.certify (float64, every bound point against the exact cones) and value <= (1 + gap) x the
+    last LP's lower bound; infeasible grasps infeasible for Clarabel too."""
+    n_ok = 0
+    for b in range(len(p)):
+        ref = clarabel_exact(p[b], F[b], mu[b], W6, kappa, "max")
+        if math.isinf(ref):
+            assert int(res.status[b]) == rg.PreloadStatus.INFEASIBLE, (b, float(res.value[b]))
+            continue
+        assert int(res.status[b]) == rg.PreloadStatus.OPTIMAL, (b, ref)
+        n_ok += 1
+        got = float(res.value[b])
+        # ours is feasible and within (1 + gap) of a lower bound; Clarabel's own accuracy is
+        # ~1e-8 relative (worse on grasps that need a preload >> the load)
+        assert float(res.gap[b]) <= 1e-6
+        assert abs(got - ref) <= rtol * ref, (b, ref, got)
+        C = rg.Contacts.spatial(jnp.asarray(p[b]), jnp.asarray(n[b]), mu=jnp.asarray(mu[b]))
+        cert = rg.certify(C, np.asarray(res.forces[b]), W6, kappa)
+        assert cert.robust, cert.message
+        # the inscribed pyramid is conservative
+        if bool(pyr.feasible[b]):
+            assert float(pyr.value[b]) >= got * (1 - 1e-6)
+    return n_ok
+
+
 @pytest.mark.slow
 def test_exact_cones_match_clarabel(rng):
     k = 3
@@ -268,25 +296,23 @@ def test_exact_cones_match_clarabel(rng):
     mu = np.full((B, k), 1.0)
     res = spatial_preload_batch(p, n, F, mu, W6, math.inf, "max", cone="exact")
     pyr = spatial_preload_batch(p, n, F, mu, W6, math.inf, "max", cone="pyramid")
-    n_ok = 0
-    for b in range(B):
-        ref = clarabel_exact(p[b], F[b], mu[b], W6, math.inf, "max")
-        if math.isinf(ref):
-            assert int(res.status[b]) == rg.PreloadStatus.INFEASIBLE
-            continue
-        assert int(res.status[b]) == rg.PreloadStatus.OPTIMAL, (b, ref)
-        n_ok += 1
-        # the cutting planes are an outer approximation: a lower bound, converged to 1e-7 of
-        # the load in violation; Clarabel's own accuracy is ~1e-8 relative
-        assert abs(float(res.value[b]) - ref) <= 1e-5 * ref, (b, ref, float(res.value[b]))
-        assert float(res.violation[b]) <= 1e-7
-        # the inscribed pyramid is conservative
-        if bool(pyr.feasible[b]):
-            assert float(pyr.value[b]) >= float(res.value[b]) * (1 - 1e-9)
-    assert n_ok >= 1
+    assert check_exact(p, n, F, mu, math.inf, res, pyr, 2e-6) >= 1
     with pytest.raises(ValueError, match="not differentiable"):
         jax.grad(lambda x: spatial_preload_batch(x, None, F, mu, W6, math.inf, "max",
                                                  cone="exact").value[0])(jnp.asarray(p))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k,kappa", [(4, math.inf), (3, 10.0)])
+def test_exact_cones_more_match_clarabel(rng, k, kappa):
+    """k = 4 (the benchmark's case: screened checks, cuts over the screened maps) and a finite
+    kappa (every stiffness corner; k = 3 keeps Clarabel's 3 x 512 x 64 cones tractable)."""
+    B = (3 if os.environ.get("CI") else 5) if k == 4 else 2
+    p, n, F = grasps(rng, B, k, spread=0.1)
+    mu = np.full((B, k), 0.8)
+    res = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="exact")
+    pyr = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="pyramid")
+    assert check_exact(p, n, F, mu, kappa, res, pyr, 1e-5) >= 1
 
 
 # ----------------------------------------------------------------------------- gradients
@@ -359,3 +385,34 @@ def test_row_offsets_match_enumeration(rng):
         C = np_pyramid(mu[b], 8, False)
         ref = np.maximum(np.max(-pts @ C.T, axis=0), 0.0)
         np.testing.assert_allclose(np.asarray(c[b]), ref, rtol=1e-9, atol=1e-9 * ref.max())
+
+
+# ----------------------------------------------------------------------------- rank test
+@pytest.mark.parametrize("kappa", [10.0, 1e6, 1e9])
+def test_rank_flag_matches_svd(rng, kappa):
+    """RANK_DEFICIENT at finite kappa iff G-bar is rank deficient by a float64 SVD of its
+    row-normalised rows, for any kappa and in metres or millimetres."""
+    k = 3
+    p, n, F = grasps(rng, 6, k)
+    # three collinear contacts: no torque about their line (rank 5); the same moved off the
+    # line by 1e-3 and 1e-5 of the size (full rank, ill-conditioned)
+    line = np.array([[0.04, 0.0, 0.0], [-0.04, 0.0, 0.0], [0.01, 0.0, 0.0]])
+    for b, off in ((0, 0.0), (1, 1e-3), (2, 1e-5)):
+        p[b] = line + off * 0.04 * np.array([[0, 1.0, 0], [0, 0, 0], [0, 0, 1.0]])
+        n[b] = np.array([[-1.0, 0.1, 0.2], [1.0, 0.2, -0.1], [0.1, 1.0, 0.3]])
+        n[b] /= np.linalg.norm(n[b], axis=-1, keepdims=True)
+        F[b] = np_frames(n[b])
+    mu = np.full((6, k), 0.8)
+
+    def svd_rank(pp, FF):
+        G = np_gbar(pp, FF)
+        G = G / np.linalg.norm(G, axis=1, keepdims=True)
+        s = np.linalg.svd(G, compute_uv=False)
+        return int(np.sum(s > 1e-10 * s[0]))
+
+    for unit in (1.0, 1000.0):
+        res = spatial_preload_batch(p * unit, n, F, mu, W6, kappa, "sum")
+        for b in range(6):
+            deficient = svd_rank(p[b] * unit, F[b]) < 6
+            assert deficient == (b == 0)
+            assert (int(res.status[b]) == 3) == deficient, (b, unit, int(res.status[b]))

@@ -116,6 +116,28 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     Returns:
         :class:`LPBatch`. Problems bounded below with a vertex (A of full column rank) end
         ``OPTIMAL`` or ``INFEASIBLE`` unless the cap is reached (``NOT_CONVERGED``).
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> # min x1 + x2 s.t. x1 >= 1, x2 >= 2, x1 + x2 >= 4 (one problem, batch last)
+        >>> A = jnp.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])[:, :, None]
+        >>> sol = solve_lp_soa(jnp.ones((2, 1)), A, jnp.array([[1.0], [2.0], [4.0]]))
+        >>> round(float(sol.value[0]), 6), int(sol.status[0])
+        (4.0, 0)
+    """
+    return _solve_lp(c, A, b, max_pivots)[0]
+
+
+def _solve_lp(c, A, b, max_pivots=None, warm=None):
+    """:func:`solve_lp_soa` with an optional warm start; returns (LPBatch, basis inverse).
+
+    ``warm = (basis (m, B) int32, Binv (m, m, B), use (B,) bool)``: where ``use``, start the dual
+    simplex from that basis (row indices of this A, the artificial rows L..L+m-1 included) and its
+    inverse in the scaled rows (as returned here). A basis that was optimal for a subset of these
+    rows with the same objective is dual feasible for all of them (adding rows keeps A_B^{-T} c
+    >= 0), so after adding cuts only the pivots that repair the new rows are taken. Rows must
+    keep their positions and contents between calls (the inverse is of the unit-norm rows; the
+    right-hand-side scale may change).
     """
     L, m, Bsz = A.shape
     dtype = A.dtype
@@ -152,6 +174,15 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     Binv0 = Abox  # (s_i e_i)^-1 = s_i e_i; Binv[i, j] with A_B Binv = I
     x0 = -big * s  # (m, B)
     y0 = jnp.abs(cs)
+    if warm is not None:
+        wb, wBinv, use = (sg(x) for x in warm)
+        bBw = _gather_rows(ball, wb, Lt, dtype)
+        xw = jnp.sum(wBinv * bBw[None, :, :], axis=1)
+        yw = jnp.maximum(jnp.sum(wBinv * cs[:, None], axis=0), 0.0)
+        basis0 = jnp.where(use[None], wb.astype(jnp.int32), basis0)
+        Binv0 = jnp.where(use[None, None], wBinv, Binv0)
+        x0 = jnp.where(use[None], xw, x0)
+        y0 = jnp.where(use[None], yw, y0)
     state0 = dict(basis=basis0, Binv=Binv0, x=x0, y=y0,
                   done=dead_bad, infeas=dead_bad, it=jnp.zeros((), jnp.int32),
                   piv=jnp.zeros(Bsz, jnp.int32), ray_l=jnp.zeros(Bsz, jnp.int32))
@@ -278,7 +309,7 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     res = jnp.max(v, axis=0)
     dual = ys * jnp.where(cn > 0, cn, 1.0)[None]
     return LPBatch(x=x, value=value, status=status, basis=basis, dual=dual, pivots=st["piv"],
-                   primal_residual=res)
+                   primal_residual=res), Binv
 
 
 def _onehot_m(idx, n, dtype):

@@ -19,8 +19,11 @@ normal preloads:
   polytope max_j v_j.d.
 * **Cones.** ``cone="pyramid"``: the inscribed p-facet pyramid, facet j with outward normal at
   phi_j = 2 pi j / p in the (t1, t2) plane: cos(phi_j) f_t1 + sin(phi_j) f_t2 <= mu cos(pi/p) f_n
-  (an LP; conservative). ``cone="exact"``: Coulomb cones ||f_t|| <= mu f_n by cutting planes with a
-  convergence test on the exact cones (see :func:`spatial_preload_batch`).
+  (an LP; conservative). ``cone="exact"``: Coulomb cones ||f_t|| <= mu f_n by cutting planes from
+  the circumscribed 16-facet pyramid, 3 cuts per violated contact and round, the dual simplex
+  warm-started from the previous round's basis, an exact check over every bound point (screened,
+  kappa = inf) and a feasible inner point (1 + t) f0 with a proven relative gap t (see
+  :func:`_solve_block_exact`).
 * **LP.** f0 = E nu over ker G-bar (m = D - 6 coordinates, E from Gauss-Jordan elimination with
   complete pivoting), solved by :func:`robustgrasp._soa_lp.solve_lp_soa` (dual simplex + exact
   vertex polish + certificates).
@@ -56,7 +59,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._numerics import is_traced, singular_tol, soa_jit
-from ._soa_lp import INFEASIBLE, NOT_CONVERGED, OPTIMAL, solve_lp_soa  # noqa: F401
+from ._soa_lp import INFEASIBLE, NOT_CONVERGED, OPTIMAL, _solve_lp, solve_lp_soa  # noqa: F401
 from ._wrenches import WrenchSet
 
 __all__ = ["SpatialPreload", "spatial_preload_batch", "spatial_row_offsets"]
@@ -75,10 +78,14 @@ class SpatialPreload:
             unless ``feasible``.
         status: (B,) int32, values of :class:`robustgrasp.PreloadStatus` (0 optimal, 1
             infeasible, 2 not converged, 3 rank deficient).
-        violation: (B,) worst violation of the exact cones by f0 + b over the bound points,
-            divided by the load scale (max_l |c_l| of the pyramid offsets, at least tiny);
-            pyramid cones: the LP's scaled primal residual.
+        violation: (B,) exact cones: worst violation of the exact cones by f0 + b over the
+            bound points at the last LP's f0 (before the (1 + gap) scaling that makes the
+            returned forces feasible), divided by the load scale (max_l |c_l| of the pyramid
+            offsets, at least tiny); pyramid cones: the LP's scaled primal residual.
         rounds: (B,) cutting-plane rounds (0 for pyramids).
+        gap: (B,) exact cones: a bound t on the relative optimality gap, value <= (1 + t) x the
+            exact minimum (the returned forces are feasible for the exact cones; the last LP's
+            value, a lower bound, is value / (1 + t)); pyramids: 0. NaN unless ``feasible``.
     """
 
     value: jax.Array
@@ -87,10 +94,12 @@ class SpatialPreload:
     status: jax.Array
     violation: jax.Array
     rounds: jax.Array
+    gap: jax.Array = None
 
 
 jax.tree_util.register_dataclass(
-    SpatialPreload, data_fields=["value", "feasible", "forces", "status", "violation", "rounds"],
+    SpatialPreload,
+    data_fields=["value", "feasible", "forces", "status", "violation", "rounds", "gap"],
     meta_fields=[])
 
 
@@ -109,6 +118,8 @@ class _Cfg:
     chunk: int  # supports per scan step (kappa = inf) / inner corners 2^chunk (finite)
     cut_tol: float
     max_rounds: int
+    cuts: int = 3  # exact cones: cuts per violated contact per round
+    sub_cuts: bool = True  # kappa = inf: cut offsets over the screened maps only
 
 
 def _box_of(W: WrenchSet):
@@ -519,15 +530,21 @@ def _corner_maps(G, cfg):
 
 
 def _rank_ok_gram(G):
-    """G-bar has full rank 6: sqrt of the Hadamard ratio of G G^T (~ that of G) > tol."""
+    """G-bar has full rank 6, by a unit-free test that does not involve kappa.
+
+    With M = G G^T, det(M) / prod_q M_qq is the squared volume of the 6 rows of G-bar relative to
+    the product of their lengths: in [0, 1], unchanged by scaling any row (the force and torque
+    units, the length unit) and by any rotation of the contact coordinates (the frames). Its
+    square root (the rows' Hadamard ratio) is compared with the library's singularity threshold.
+    The stiffness corners G Sigma G^T are not tested (their ratio falls like 1 / kappa for a
+    regular grasp); a corner only fails if its LDL^T pivot vanishes to eps^2 of its diagonal.
+    """
     r = G.shape[0]
     g = [[G[q, d] for d in range(G.shape[1])] for q in range(r)]
     Ml = [[sum(a * b for a, b in zip(g[i], g[j])) for j in range(r)] for i in range(r)]
     _, det, clamped = _ldl_solve(Ml, [[jnp.ones_like(Ml[0][0])] for _ in range(r)])
-    cn = [jnp.sqrt(sum(jax.lax.stop_gradient(Ml[i][j]) ** 2 for i in range(r)))
-          for j in range(r)]
-    had = jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(
-        functools.reduce(jnp.multiply, cn), jnp.finfo(G.dtype).tiny)
+    diag = functools.reduce(jnp.multiply, [jax.lax.stop_gradient(Ml[i][i]) for i in range(r)])
+    had = jnp.abs(jax.lax.stop_gradient(det)) / jnp.maximum(diag, jnp.finfo(G.dtype).tiny)
     pos = had > 0
     return (~clamped) & (jnp.sqrt(jnp.where(pos, had, 0.0)) > singular_tol(G.dtype))
 
@@ -596,6 +613,7 @@ def _offsets(G, mu, W, cfg, inscribed=True):
 def _solve_block(P, F, mu, W, cfg):
     """One block, batch-last: P (k, 3, B), F (k, 3, 3, B), mu (k, B)."""
     G = _grasp_matrix_soa(P, F)
+    dtype = G.dtype
     owner, a1, a2, an = _pyramid_coeffs(cfg, mu)
     c, rank_ok, _ = _offsets(G, mu, W, cfg)
     E = _null_basis_soa(G)
@@ -610,7 +628,8 @@ def _solve_block(P, F, mu, W, cfg):
     value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
     value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
     f = jnp.where(feasible[None], f, jnp.nan)
-    return value, feasible, f.T, status, sol.primal_residual, jnp.zeros_like(status)
+    gap = jnp.where(feasible, 0.0, jnp.nan).astype(dtype)
+    return value, feasible, f.T, status, sol.primal_residual, jnp.zeros_like(status), gap
 
 
 # =============================================================================== exact cones
@@ -747,15 +766,59 @@ def _screen_tables(inf_maps, W, cfg):
     return tabs
 
 
-def _worst_points_pruned(f, mu, W, cfg, inf_maps, G, tabs):
-    """:func:`_worst_points` for kappa = inf: the exact maximum over the ``_TOPK`` supports of
-    largest upper bound per contact, certified when the next bound is below it; blocks where
-    any grasp is not certified fall back to every support (so the result is always exact)."""
+def _select_above(ub, K, iters=40):
+    """A static-size selection without sorting (XLA:CPU's top_k ran ~10x slower than this).
+
+    ub (n, N, B). Bisection for a threshold hi with fewer than K entries of each (row, grasp)
+    strictly above it, then those entries' indices packed into K slots by a prefix sum.
+
+    Returns (idx (n, K, B) int32, valid (n, K, B) bool, hi (n, B)): every entry not selected has
+    ub <= hi.
+    """
+    n, N, Bsz = ub.shape
+    fin = jnp.isfinite(ub)
+    top = jnp.max(jnp.where(fin, ub, -jnp.inf), axis=1)
+    bot = jnp.min(jnp.where(fin, ub, jnp.inf), axis=1)
+    anyf = jnp.isfinite(top)
+    hi = jnp.where(anyf, top, 0.0)
+    lo = jnp.where(anyf, bot - (1.0 + jnp.abs(bot)), -1.0)
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        cnt = jnp.sum(ub > mid[:, None], axis=1)
+        few = cnt < K
+        hi = jnp.where(few, mid, hi)
+        lo = jnp.where(few, lo, mid)
+    mask = ub > hi[:, None]
+    pos = jnp.cumsum(mask.astype(jnp.int32), axis=1) - 1
+    slot = jnp.where(mask, pos, K)
+    nidx = jnp.broadcast_to(jnp.arange(N, dtype=jnp.int32)[None, :, None], ub.shape)
+    bidx = jnp.broadcast_to(jnp.arange(Bsz, dtype=jnp.int32)[None, None, :], ub.shape)
+    iidx = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None, None], ub.shape)
+    idx = jnp.zeros((n, K + 1, Bsz), jnp.int32).at[iidx, slot, bidx].set(nidx)[:, :K]
+    cnt = jnp.sum(mask, axis=1)
+    valid = jnp.arange(K)[None, :, None] < cnt[:, None]
+    hi = jnp.where(anyf, hi, -jnp.inf)
+    return idx, valid, hi
+
+
+def _take_maps(Yc, idx):
+    """Yc (6, N, B) at per-grasp map indices idx (K, B) -> (6, K, B) (a flat gather)."""
+    r, N, Bsz = Yc.shape
+    K = idx.shape[0]
+    fi = idx * Bsz + jnp.arange(Bsz, dtype=idx.dtype)[None]
+    return Yc.reshape(r, N * Bsz)[:, fi.reshape(-1)].reshape(r, K, Bsz)
+
+
+def _worst_points_pruned(f, mu, W, cfg, inf_maps, G, tabs, with_maps=False):
+    """:func:`_worst_points` for kappa = inf: the exact maximum over the (fewer than) ``_TOPK``
+    supports of largest upper bound per contact, certified when every other support's bound is
+    below it; blocks where any grasp is not certified fall back to every support (so the result
+    is always exact)."""
     Y, ok = inf_maps
     k = cfg.k
     N = ok.shape[0]
     K = min(_TOPK, N)
-    ub_all, idx_all = [], []
+    ubs = []
     for i in range(k):
         q0, rho, sn = tabs[i]
         x = f[3 * i][None] + q0[0]
@@ -764,42 +827,69 @@ def _worst_points_pruned(f, mu, W, cfg, inf_maps, G, tabs):
               + mu[i][None] * sn)
         if cfg.normal_rows:
             ub = jnp.maximum(ub, -(f[3 * i + 2][None] + q0[2]) + sn)
-        ub = jnp.where(ok, ub, -jnp.inf)
-        top, idx = jax.lax.top_k(ub.T, K + 1 if K < N else K)  # (B, K + 1)
-        ub_all.append(top)
-        idx_all.append(idx[:, :K])
-    sub_Y = []
-    # maps restricted to each contact's selected supports: (6, K, B) per coordinate
-    for i in range(k):
-        ii = idx_all[i].T  # (K, B)
-        for c in range(3):
-            sub_Y.append(jnp.take_along_axis(Y[3 * i + c], ii[None], axis=1))
-    okk = jnp.stack([jnp.take_along_axis(ok, idx_all[i].T, axis=0) for i in range(k)])
-    val, x, y = _worst_points_contactwise(f, mu, W, cfg, sub_Y, okk)
-    nxt = jnp.stack([u[:, K] if K < N else jnp.full(u.shape[:1], -jnp.inf, u.dtype)
-                     for u in ub_all])  # (k, B)
-    certified = jnp.all(nxt <= val, axis=0)  # (B,)
+        ubs.append(jnp.where(ok, ub, -jnp.inf))
+    idx, valid, hi = _select_above(jnp.stack(ubs), K)
+    sub_Y = [_take_maps(Y[3 * i + c], idx[i]) for i in range(k) for c in range(3)]
+    okk = jnp.stack([_take_maps(ok[None], idx[i])[0] for i in range(k)]) & valid
+    val, x, y = _worst_points_vec(f, mu, W, cfg, sub_Y, okk)
+    certified = jnp.all(hi <= val, axis=0)  # (B,)
 
     def full(_):
         return _worst_points(f, mu, W, cfg, inf_maps, G, unloaded=False)
 
     val, x, y = jax.lax.cond(jnp.all(certified), lambda _: (val, x, y), full, None)
-    return _with_unloaded(val, x, y, f, mu, cfg)
+    val, x, y = _with_unloaded(val, x, y, f, mu, cfg)
+    if with_maps:
+        return (val, x, y), (sub_Y, okk)
+    return val, x, y
 
 
-def _worst_points_contactwise(f, mu, W, cfg, sub_Y, okk):
-    """Exact worst points when contact i has its own maps sub_Y[3 i + c] (6, K, B), okk[i]."""
+def _vertex_signs(cfg, W, dtype):
+    """The vertices of W as (n_v, 6): box -> (signs (64, 6), centre, half-widths)."""
+    if cfg.wkind == "box":
+        sgn = np.array(list(itertools.product((-1.0, 1.0), repeat=6)))
+        return jnp.asarray(sgn, dtype)
+    return None
+
+
+def _worst_points_vec(f, mu, W, cfg, sub_Y, okk):
+    """Exact worst points when contact i has its own maps sub_Y[3 i + c] (6, K, B), okk[i]:
+    every vertex of W against every selected map at once (arrays (n_v, K, B), no loop)."""
     k = cfg.k
+    dtype = f.dtype
     vals, xs, ys = [], [], []
+    if cfg.wkind == "box":
+        cW, rW = W
+        sgn = _vertex_signs(cfg, W, dtype)  # (64, 6)
+    else:
+        V = W
     for i in range(k):
-        P = [[sub_Y[3 * i + c][q] for q in range(6)] for c in range(3)]
-        fi = f[3 * i: 3 * i + 3]
-        sub_cfg = dataclasses.replace(cfg, k=1)
-        v, x, y = _worst_points(fi, mu[i:i + 1], W, sub_cfg, None, None, unloaded=False,
-                                maps=(P, okk[i]))
-        vals.append(v[0])
-        xs.append(x[0])
-        ys.append(y[0])
+        q = []
+        for c in range(3):
+            Yc = sub_Y[3 * i + c]  # (6, K, B)
+            if cfg.wkind == "box":
+                lin = sum(cW[j] * Yc[j] for j in range(6))  # (K, B)
+                acc = lin[None]
+                for j in range(6):
+                    acc = acc + sgn[:, j, None, None] * (rW[j] * Yc[j])[None]
+            else:
+                acc = sum(V[:, j, None, None] * Yc[j][None] for j in range(6))
+            q.append(-acc)  # (n_v, K, B): b_c at every vertex and map
+        x = f[3 * i][None, None] + q[0]
+        y = f[3 * i + 1][None, None] + q[1]
+        z = f[3 * i + 2][None, None] + q[2]
+        sq = x * x + y * y
+        pos = sq > 0
+        v = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0) - mu[i][None, None] * z
+        if cfg.normal_rows:
+            v = jnp.maximum(v, -z)
+        v = jnp.where(okk[i][None], v, -jnp.inf)
+        nv_, K_, B_ = v.shape
+        vf = v.reshape(nv_ * K_, B_)
+        arg = jnp.argmax(vf, axis=0)
+        vals.append(jnp.max(vf, axis=0))
+        xs.append(jnp.take_along_axis(x.reshape(nv_ * K_, B_), arg[None], axis=0)[0])
+        ys.append(jnp.take_along_axis(y.reshape(nv_ * K_, B_), arg[None], axis=0)[0])
     return jnp.stack(vals), jnp.stack(xs), jnp.stack(ys)
 
 
@@ -816,17 +906,38 @@ def _with_unloaded(val, x, y, f, mu, cfg):
     return (jnp.where(better, v0, val), jnp.where(better, f1, x), jnp.where(better, f2, y))
 
 
+def _cut_offsets_sub(d1, d2, mu, W, cfg, sub):
+    """:func:`_cut_offsets` over per-contact subsets of the maps (sub_Y, okk as selected by
+    :func:`_worst_points_pruned`): a maximum over fewer bound points, so a weaker but valid cut
+    (the cutting-plane LP stays an outer approximation; exactness comes from the check)."""
+    sub_Y, okk = sub
+    k, nc = d1.shape[0], d1.shape[1]
+    cols = []
+    for i in range(k):
+        maps = [_prep_maps([sub_Y[3 * i + c][q] for q in range(6)], W, cfg.wkind)
+                for c in range(3)]
+        for j in range(nc):
+            h = _h_cuts(maps, d1[i, j][None], d2[i, j][None], mu[i][None], cfg)
+            cols.append(jnp.max(jnp.where(okk[i], h, -jnp.inf), axis=0))
+    c = jnp.stack(cols).reshape(d1.shape)
+    if cfg.include_unloaded:
+        c = jnp.maximum(c, 0.0)
+    return jnp.where(jnp.isfinite(c), c, 0.0)
+
+
 def _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G):
-    """c (k, B): offsets of the cuts mu f_n - d1 f_t1 - d2 f_t2 >= c, one per contact."""
-    k = cfg.k
+    """c (k, n, B): offsets of the cuts mu f_n - d1 f_t1 - d2 f_t2 >= c, n per contact
+    (d1, d2 (k, n, B) unit tangential directions); one pass over the bound maps."""
+    k, nc = d1.shape[0], d1.shape[1]
 
     def fun(cmax, P, ok):
         cols = []
         for i in range(k):
             maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]
-            h = _h_cuts(maps, d1[i][None], d2[i][None], mu[i][None], cfg)
-            cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
-        return jnp.maximum(cmax, jnp.stack(cols))
+            for j in range(nc):
+                h = _h_cuts(maps, d1[i, j][None], d2[i, j][None], mu[i][None], cfg)
+                cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
+        return jnp.maximum(cmax, jnp.stack(cols).reshape(cmax.shape))
 
     c = _map_pass(fun, jnp.full(d1.shape, -jnp.inf, d1.dtype), G, cfg, inf_maps)
     if cfg.include_unloaded:
@@ -850,87 +961,133 @@ def _solve_block_exact(P, F, mu, W, cfg):
     """Exact Coulomb cones by cutting planes, one block batch-last.
 
     Start: the circumscribed p-pyramid (tangent planes of the cones; an outer approximation, so
-    every LP value is a lower bound on the exact minimum). Each round solves the LP, finds per
-    contact the bound point whose cone violation by f0 + b is largest (exactly, over all maps and
-    vertices of W) and adds the tangent plane of the cone at that point, with its robust offset.
-    Stops when the worst violation is <= cut_tol x the load scale (max_l |c_l|, N); rounds are
-    capped at ``max_rounds`` (then NOT_CONVERGED).
+    every LP value is a lower bound LB on the exact minimum). Each round solves the LP (dual
+    simplex warm-started from the previous round's optimal basis: the old basis stays dual
+    feasible when rows are added), finds per contact the bound point whose cone violation
+    v_i = ||f_t + b_t|| - mu (f_n + b_n) is largest (exactly, over all maps and vertices of W),
+    and adds ``cfg.cuts`` robust tangent planes of that contact's cone: at the angle of the worst
+    point and at +-delta around it (delta = half the angle under which the cone's circle is seen
+    from the worst point), each with its robust offset.
+
+    Exact stopping test and inner point: with s_i = mu f_n - ||f_t|| (and f_n where mu may be 0)
+    the slack of f0 alone, (1 + t) f0 with t = max_i v_i / s_i is feasible for every bound point
+    (the cone is convex and closed under addition: (1 + t) f0 + b = (f0 + b) + t f0) and still an
+    equilibrium. So LB <= exact minimum <= (1 + t) LB; a grasp stops when t <= ``cut_tol`` and
+    returns (1 + t) f0, a feasible preload within the relative gap t of the optimum.
+    ``NOT_CONVERGED`` after ``max_rounds`` rounds.
     """
-    k, R = cfg.k, cfg.max_rounds
+    k, R, nc = cfg.k, cfg.max_rounds, cfg.cuts
     P, F, mu = (_not_differentiable(x) for x in (P, F, mu))
     G = _grasp_matrix_soa(P, F)
     dtype = G.dtype
     Bsz = G.shape[-1]
+    D = 3 * k
     owner, a1, a2, an = _pyramid_coeffs(cfg, mu, inscribed=False)
     c0, rank_ok, inf_maps = _offsets(G, mu, W, cfg, inscribed=False)
     E = _null_basis_soa(G)
     tabs = _screen_tables(inf_maps, W, cfg) if inf_maps is not None else None
     scale = jnp.maximum(jnp.max(jnp.abs(c0), axis=0), jnp.finfo(dtype).tiny)  # (B,) [N]
     m = E.shape[1]
-    n_slots = k * R
-    owner_all = np.concatenate([owner, np.repeat(np.arange(k), R)])
+    per_c = R * nc  # slots per contact: round r, cut j at r * nc + j
+    n_slots = k * per_c
+    owner_all = np.concatenate([owner, np.repeat(np.arange(k), per_c)])
+    n_var = m + (1 if cfg.objective == "max" else 0)
+    slot_round = jnp.asarray((np.arange(n_slots) % per_c) // nc)[:, None]
+    eps = float(jnp.finfo(dtype).eps)
 
-    def lp(cd1, cd2, cc, live):
+    def lp(cd1, cd2, cc, live, warm):
         # cut slots: rows mu f_n - d1 f_t1 - d2 f_t2 >= c; dead slots are the zero row 0 >= -1
         a1s = list(a1) + [-cd1[s] * live[s] for s in range(n_slots)]
         a2s = list(a2) + [-cd2[s] * live[s] for s in range(n_slots)]
         ans = jnp.concatenate([an, mu[owner_all[len(owner):]] * live])
         cs = jnp.concatenate([c0, jnp.where(live > 0, cc, -1.0)])
         cobj, A, b = _lp_rows(E, cfg, owner_all, a1s, a2s, ans, cs)
-        sol = solve_lp_soa(cobj, A, b)
+        sol, Binv = _solve_lp(cobj, A, b, warm=warm)
         f = jnp.sum(E * sol.x[:m][None], axis=1)
-        return sol, f
+        return sol, Binv, f
+
+    def worst(fz):
+        if inf_maps is not None:
+            return _worst_points_pruned(fz, mu, W, cfg, inf_maps, G, tabs, with_maps=True)
+        return _worst_points(fz, mu, W, cfg, inf_maps, G), None
 
     def cond(st):
         return (st["rnd"] <= R) & jnp.any(~st["done"])
 
     def body(st):
-        sol, f = lp(st["d1"], st["d2"], st["c"], st["live"])
+        sol, Binv, f = lp(st["d1"], st["d2"], st["c"], st["live"],
+                          (st["basis"], st["Binv"], st["warm"]))
         ok = sol.status == OPTIMAL
         fz = jnp.where(ok[None], f, 0.0)
-        if inf_maps is not None:
-            val, x, y = _worst_points_pruned(fz, mu, W, cfg, inf_maps, G, tabs)
-        else:
-            val, x, y = _worst_points(fz, mu, W, cfg, inf_maps, G)
+        (val, x, y), sub = worst(fz)  # (k, B)
         vmax = jnp.max(val, axis=0) / scale
-        conv = ok & (vmax <= cfg.cut_tol)
+        # inner point (1 + t) f0: t = max_i v_i / s_i over the violated contacts
+        f1, f2, fn_ = fz[0::3], fz[1::3], fz[2::3]
+        s0 = mu * fn_ - jnp.sqrt(f1 * f1 + f2 * f2)
+        if cfg.normal_rows:
+            s0 = jnp.minimum(s0, fn_)
+        vpos = val > 0
+        spos = s0 > 0
+        ti = jnp.where(vpos, jnp.where(spos, val / jnp.where(spos, s0, 1.0), jnp.inf), 0.0)
+        t = jnp.max(ti, axis=0)
+        t = jnp.where(jnp.isfinite(t), t * (1.0 + 1e3 * eps) + 1e2 * eps * (t > 0), t)
+        conv = ok & (t <= cfg.cut_tol)
         stop = conv | ~ok | (st["rnd"] >= R)
-        need = (val / scale[None] > cfg.cut_tol) & ~stop[None]  # (k, B)
+        need = (val / scale[None] > 1e2 * eps) & ~stop[None]  # (k, B)
         nrm = jnp.sqrt(x * x + y * y)
         pos = nrm > 0
-        d1 = jnp.where(pos, x / jnp.where(pos, nrm, 1.0), 1.0)
-        d2 = jnp.where(pos, y / jnp.where(pos, nrm, 1.0), 0.0)
-        d1, d2 = jax.lax.stop_gradient(d1), jax.lax.stop_gradient(d2)
-        cn = _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G)
+        phi = jnp.arctan2(jnp.where(pos, y, 0.0), jnp.where(pos, x, 1.0))
+        # the cone's circle (radius nrm - v) seen from the worst point: half-angle acos(1 - v/nrm)
+        rel = jnp.clip(jnp.where(pos, val / jnp.where(pos, nrm, 1.0), 0.0), 0.0, 1.0)
+        delta = 0.5 * jnp.arccos(1.0 - rel)
+        offs = [0.0, 1.0, -1.0, 2.0, -2.0][:nc]
+        ang = jnp.stack([phi + o * delta for o in offs], axis=1)  # (k, nc, B)
+        d1 = jax.lax.stop_gradient(jnp.cos(ang))
+        d2 = jax.lax.stop_gradient(jnp.sin(ang))
+        if sub is not None and cfg.sub_cuts:
+            cn = _cut_offsets_sub(d1, d2, mu, W, cfg, sub)  # (k, nc, B)
+        else:
+            cn = _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G)
         rnd = jnp.minimum(st["rnd"], R - 1)
-        rep = lambda a: jnp.repeat(a, R, axis=0)  # noqa: E731 -- (k, B) -> (k R, B)
-        # slot s holds the cut of contact s // R from round s % R
-        put = ((jnp.asarray(np.arange(n_slots) % R)[:, None] == rnd) & rep(need)
-               & ~st["done"][None])
+        rep = lambda a: a.reshape(k, 1, nc, Bsz).repeat(R, axis=1).reshape(n_slots, Bsz)  # noqa: E731
+        put = ((slot_round == rnd) & jnp.repeat(need, per_c, axis=0) & ~st["done"][None])
         keep = st["done"]
+        fin = jnp.where(ok[None], (1.0 + jnp.where(jnp.isfinite(t), t, 0.0))[None] * f, jnp.nan)
         return dict(
             d1=jnp.where(put, rep(d1), st["d1"]), d2=jnp.where(put, rep(d2), st["d2"]),
             c=jnp.where(put, rep(cn), st["c"]), live=jnp.where(put, 1.0, st["live"]),
+            basis=jnp.where(keep[None], st["basis"], sol.basis),
+            Binv=jnp.where(keep[None, None], st["Binv"], Binv),
+            warm=jnp.where(keep, st["warm"], ok),
             done=keep | stop, conv=jnp.where(keep, st["conv"], conv),
+            lpst=jnp.where(keep, st["lpst"], sol.status),
+            f=jnp.where(keep[None], st["f"], fin),
+            gap=jnp.where(keep, st["gap"], t),
             viol=jnp.where(keep, st["viol"], vmax),
             rounds=jnp.where(keep, st["rounds"], st["rnd"]), rnd=st["rnd"] + 1,
         )
 
     z = jnp.zeros((n_slots, Bsz), dtype)
-    st0 = dict(d1=z, d2=z, c=z, live=z, done=~rank_ok, conv=jnp.zeros(Bsz, bool),
+    st0 = dict(d1=z, d2=z, c=z, live=z,
+               basis=jnp.zeros((n_var, Bsz), jnp.int32),
+               Binv=jnp.zeros((n_var, n_var, Bsz), dtype), warm=jnp.zeros(Bsz, bool),
+               done=~rank_ok, conv=jnp.zeros(Bsz, bool),
+               lpst=jnp.full(Bsz, NOT_CONVERGED, jnp.int32),
+               f=jnp.full((D, Bsz), jnp.nan, dtype), gap=jnp.full(Bsz, jnp.inf, dtype),
                viol=jnp.full(Bsz, jnp.inf, dtype), rounds=jnp.zeros(Bsz, jnp.int32),
                rnd=jnp.zeros((), jnp.int32))
     st = jax.lax.while_loop(cond, body, st0)
-    sol, f = lp(st["d1"], st["d2"], st["c"], st["live"])
-    status = jnp.where(sol.status == OPTIMAL,
-                       jnp.where(st["conv"], OPTIMAL, NOT_CONVERGED), sol.status)
+    f = st["f"]
+    status = jnp.where(st["lpst"] == OPTIMAL,
+                       jnp.where(st["conv"], OPTIMAL, NOT_CONVERGED), st["lpst"])
     status = jnp.where(~rank_ok, RANK_DEFICIENT, status).astype(jnp.int32)
     feasible = status == OPTIMAL
     fn = f[2::3]
     value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
     value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
     f = jnp.where(feasible[None], f, jnp.nan)
-    return value, feasible, f.T, status, st["viol"], st["rounds"]
+    gap = jnp.where(feasible, st["gap"], jnp.nan)
+    return value, feasible, f.T, status, st["viol"], st["rounds"], gap
 
 
 def _batch(points, frames, mu, W, cfg):
@@ -987,13 +1144,14 @@ def spatial_preload_batch(
     stiffness_ratio=math.inf,
     objective="sum",
     cone="pyramid",
-    facets=8,
+    facets=None,
     include_unloaded=True,
     *,
     block=None,
     chunk=None,
     cut_tol=None,
-    max_rounds=24,
+    max_rounds=None,
+    cuts=3,
 ) -> SpatialPreload:
     """The exact minimal robust preload of B spatial grasps with point contacts (Lemma 5.1, exact).
 
@@ -1011,15 +1169,18 @@ def spatial_preload_batch(
         stiffness_ratio: kappa >= 1 (static); math.inf is the paper's bound.
         objective: ``"sum"`` or ``"max"`` of the normal preloads [N].
         cone: ``"pyramid"`` (inscribed ``facets``-pyramid, an LP) or ``"exact"`` (Coulomb cones by
-            cutting planes until the worst exact-cone violation over the bound points is at most
-            ``cut_tol`` times the load scale; ``NOT_CONVERGED`` after ``max_rounds`` rounds).
-        facets: pyramid facets p >= 3 (for ``"exact"``: the initial circumscribed pyramid).
+            cutting planes until a feasible preload within the relative gap ``cut_tol`` of the
+            exact minimum is found; ``NOT_CONVERGED`` after ``max_rounds`` rounds).
+        facets: pyramid facets p >= 3 (default 8; for ``"exact"``: the initial circumscribed
+            pyramid, default 16).
         include_unloaded: also require f0 alone in the cones.
         block: grasps per batch-last block (static; default: ~16k support-grasps per block for
             kappa = inf, 32 (D >= 12) or 64 grasps for finite kappa).
         chunk: log2 of the corners per step (finite kappa; default 7 for D >= 12, else 6).
-        cut_tol: relative tolerance of the exact-cone test (default 1e-7 float64, 1e-4 float32).
-        max_rounds: cutting-plane rounds at most.
+        cut_tol: exact cones: the relative optimality gap at which a grasp stops (default 1e-6
+            float64, 1e-3 float32); the answer is feasible and at most (1 + gap) x the minimum.
+        max_rounds: cutting-plane rounds at most (default 12).
+        cuts: cutting planes added per violated contact and round (1 to 5, default 3).
 
     Returns:
         :class:`SpatialPreload`.
@@ -1029,15 +1190,15 @@ def spatial_preload_batch(
     """
     pts, frm, mu_a, Wd, cfg = _prepare(points, normals, frames, mu, wrenches, stiffness_ratio,
                                        objective, cone, facets, include_unloaded, block, chunk,
-                                       cut_tol, max_rounds)
+                                       cut_tol, max_rounds, cuts)
     fn = _batch_nested if is_traced(pts, frm, mu_a, Wd) else _batch_jit
-    value, feasible, forces, status, viol, rounds = fn(pts, frm, mu_a, Wd, cfg)
+    value, feasible, forces, status, viol, rounds, gap = fn(pts, frm, mu_a, Wd, cfg)
     return SpatialPreload(value=value, feasible=feasible, forces=forces, status=status,
-                          violation=viol, rounds=rounds)
+                          violation=viol, rounds=rounds, gap=gap)
 
 
 def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, cone, facets,
-             include_unloaded, block, chunk, cut_tol, max_rounds):
+             include_unloaded, block, chunk, cut_tol, max_rounds, cuts=3):
     """Validate and normalise the arguments: (points, frames, mu (B, k), W data, cfg)."""
     if wrenches is None or not isinstance(wrenches, WrenchSet):
         raise ValueError(f"wrenches: expected a robustgrasp.WrenchSet, got "
@@ -1096,6 +1257,14 @@ def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, 
         raise ValueError(f"objective: expected 'sum' or 'max', got {objective!r}")
     if cone not in ("pyramid", "exact"):
         raise ValueError(f"cone: expected 'pyramid' or 'exact', got {cone!r}")
+    if facets is None:
+        facets = 16 if cone == "exact" else 8
+    if max_rounds is None:
+        max_rounds = 12
+    if not (isinstance(max_rounds, int) and max_rounds >= 1):
+        raise ValueError(f"max_rounds: expected an int >= 1, got {max_rounds!r}")
+    if not (isinstance(cuts, int) and 1 <= cuts <= 5):
+        raise ValueError(f"cuts: expected an int from 1 to 5, got {cuts!r}")
     if not (isinstance(facets, int) and facets >= 3):
         raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
     try:
@@ -1129,10 +1298,10 @@ def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, 
     if chunk is None:
         chunk = 7 if D >= 12 else 6
     if cut_tol is None:
-        cut_tol = 1e-7 if dtype == jnp.float64 else 1e-4
+        cut_tol = 1e-6 if dtype == jnp.float64 else 1e-3
     cfg = _Cfg(k, kappa, objective, cone, int(facets), bool(include_unloaded), normal_rows,
                wkind, int(min(block, max(B, 1)) if B < block else block), int(chunk),
-               float(cut_tol), int(max_rounds))
+               float(cut_tol), int(max_rounds), int(cuts))
     return pts, frm, mu_a, Wd, cfg
 
 
