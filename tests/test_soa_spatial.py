@@ -307,11 +307,17 @@ def test_exact_cones_match_clarabel(rng):
 def test_exact_cones_more_match_clarabel(rng, k, kappa):
     """k = 4 (the benchmark's case: screened checks, cuts over the screened maps) and a finite
     kappa (every stiffness corner; k = 3 keeps Clarabel's 3 x 512 x 64 cones tractable)."""
-    B = (3 if os.environ.get("CI") else 5) if k == 4 else 2
+    B = (2 if os.environ.get("CI") else 3) if k == 4 else 8
     p, n, F = grasps(rng, B, k, spread=0.1)
-    mu = np.full((B, k), 0.8)
-    res = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="exact")
+    mu = np.full((B, k), 0.8 if k == 4 else 1.0)
     pyr = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="pyramid")
+    if k == 3:  # Clarabel is slow here: two grasps the inscribed pyramid holds, one it does not
+        ok = np.asarray(pyr.feasible)
+        keep = list(np.flatnonzero(ok)[:2]) + list(np.flatnonzero(~ok)[:1])
+        assert len(keep) >= 2
+        p, n, F, mu = p[keep], n[keep], F[keep], mu[keep]
+        pyr = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="pyramid")
+    res = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="exact")
     assert check_exact(p, n, F, mu, kappa, res, pyr, 1e-5) >= 1
 
 
@@ -406,8 +412,8 @@ def test_rank_flag_matches_svd(rng, kappa):
 
     def svd_rank(pp, FF):
         G = np_gbar(pp, FF)
-        G = G / np.linalg.norm(G, axis=1, keepdims=True)
-        s = np.linalg.svd(G, compute_uv=False)
+        nr = np.linalg.norm(G, axis=1, keepdims=True)  # a zero row (no torque about x) stays 0
+        s = np.linalg.svd(G / np.where(nr > 0, nr, 1.0), compute_uv=False)
         return int(np.sum(s > 1e-10 * s[0]))
 
     for unit in (1.0, 1000.0):
