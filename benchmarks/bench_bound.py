@@ -19,7 +19,8 @@ def appendix_c_route(Gbar_batch, W):
 
     For each grasp: the occupied quadrants once (they do not depend on the wrench), then the
     pieces for every wrench vertex, and the bound's points as the union of the pieces' vertices
-    (the same point set as the engine's basic solutions, F2).
+    (the same point set as the engine's basic solutions: for kappa = inf the vertices of P_w are
+    basic solutions of supports with G-bar_S invertible).
 
     Args:
         Gbar_batch: (B, r, D) grasp matrices.

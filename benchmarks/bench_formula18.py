@@ -1,9 +1,10 @@
-"""How much preload does the paper's formula (18) demand over the exact minimum? (issue 3, item 6)
+"""How much preload does the paper's formula (18) demand over the exact minimum?
 
 For each grasp, a preload direction d strictly inside the cones (the force-closure preload of
 ``rg.force_closure``) is scaled by
 
-* the corrected formula (18) (DESIGN.md errata): lambda_18 = max_i 2 max(-mu m_i, M_i) /
+* the corrected formula (18) (the paper prints it without the mu on m_i; see the errata
+  page of the documentation): lambda_18 = max_i 2 max(-mu m_i, M_i) /
   ((1 - s_i) mu d_i^n);
 * the printed formula (18): max(-m_i, M_i) — sufficient or not, checked by ``rg.certify``;
 * the exact minimal scale along d: ``rg.min_preload(direction=d)``;

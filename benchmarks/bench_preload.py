@@ -1,4 +1,4 @@
-"""Benchmark of the exact minimal preload (issue 3): LP solver candidates and scipy HiGHS.
+"""Benchmark of the exact minimal preload: LP solver candidates and scipy HiGHS.
 
 One run, same LPs: planar k = 3 grasps, |W| = 8 (a box of forces and torques), float64.
 
@@ -46,7 +46,8 @@ def _timed(fn, *args, repeats=3):
 
 
 def highs_loop(P, N, mu, W):
-    """Reference: the F4 LP per grasp with scipy HiGHS. The constraint data (C, c, G-bar) are
+    """Reference: the exact minimal-preload LP (cone rows at every bound point of
+    every wrench vertex) per grasp with scipy HiGHS. The constraint data (C, c, G-bar) are
     built beforehand in one vmapped call and not timed: the loop times the LP solver alone."""
     import jax
     import jax.numpy as jnp

@@ -17,12 +17,12 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 BENCHES = [
-    ("Bound engine (issue 2)", "bench_bound.py", [], ["--quick"]),
-    ("Minimal preload and LP solvers (issue 3)", "bench_preload.py", [], ["--quick"]),
-    ("Formula (18) vs the exact minimum (issue 3)", "bench_formula18.py", [], ["--quick"]),
-    ("Synthesis (issue 4)", "bench_synthesis.py", [], ["--budget", "3", "--batch", "1024"]),
+    ("Bound engine", "bench_bound.py", [], ["--quick"]),
+    ("Minimal preload and LP solvers", "bench_preload.py", [], ["--quick"]),
+    ("Formula (18) vs the exact minimum", "bench_formula18.py", [], ["--quick"]),
+    ("Synthesis", "bench_synthesis.py", [], ["--budget", "3", "--batch", "1024"]),
     ("Spatial preload kernels, batch last", "bench_spatial.py", [], ["--quick"]),
-    ("Physics: MJX vs C MuJoCo (issue 5)", "bench_sim.py", [], ["16"]),
+    ("Physics: MJX vs C MuJoCo", "bench_sim.py", [], ["16"]),
     ("Triangle meshes: loading, and synthesis on a mesh vs Sphere", "bench_mesh.py", [],
      ["--quick"]),
     ("Design-space sweeps: executors and store", "bench_sweep.py", [], ["--quick"]),

@@ -25,7 +25,7 @@ def _planar_batch(rng, B, k, mu):
 
 
 def highs_preload(p, n, mu, W, objective, kappa=math.inf):
-    """Reference: the F4 LP from numpy bound maps (cross-product G-bar), solved by HiGHS."""
+    """Reference: the exact preload LP from numpy bound maps (cross-product G-bar), by HiGHS."""
     c = rg.Contacts.planar(p, n, mu=mu)
     G = numpy_grasp_matrix(c)
     A, _, _ = numpy_bound_maps(G, kappa)

@@ -1,4 +1,4 @@
-"""The bound engine: linearity (F1), containment of stiffness solutions, gradients, dtypes, jit."""
+"""The bound engine: linearity in w, containment of stiffness solutions, gradients, dtypes, jit."""
 
 import math
 
@@ -32,7 +32,7 @@ def test_stiffness_solution_solves_equilibrium_and_is_linear(rng):
     np.testing.assert_allclose(G @ f1, -w1, atol=1e-10)
     f12 = rg.stiffness_solution(G, 2 * w1 - 3 * w2, sigma)
     np.testing.assert_allclose(f12, 2 * f1 - 3 * rg.stiffness_solution(G, w2, sigma), atol=1e-10)
-    # F1: it is in V, i.e. -Sigma G^T qdot for some qdot
+    # the stiffness form: it is in V, i.e. -Sigma G^T qdot for some qdot
     qdot = np.linalg.lstsq(-(sigma[:, None] * np.asarray(G).T), np.asarray(f1), rcond=None)[0]
     np.testing.assert_allclose(-(sigma[:, None] * np.asarray(G).T) @ qdot, f1, atol=1e-10)
 

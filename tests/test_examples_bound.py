@@ -2,7 +2,7 @@
 
 Both routes are checked: the batched engine (``polyhedral_bound``, basic solutions, F2) and the
 Appendix C analysis route (``bound_pieces``). References are the paper's closed forms, computed
-here by hand, and independent determinants / brute-force vertex enumeration (DESIGN.md errata
+here by hand, and independent determinants / brute-force vertex enumeration (the errata
 for Example 3: 16 vertices, not 18).
 """
 
@@ -46,7 +46,7 @@ def example2_grasp():
 def example3_grasp(rho=1.0, shift=0.0):
     """Three contacts at distance rho from the centre, 120 deg apart, normals through the centre
     (counter-clockwise order from the top, which makes the paper's E satisfy G E = 0).
-    ``shift`` moves contact 1 along its tangent (F5)."""
+    ``shift`` moves contact 1 along its tangent (finite kappa: corners)."""
     th = np.deg2rad(90.0 + 120.0 * np.arange(3))
     p = rho * np.stack([np.cos(th), np.sin(th)], axis=1)
     n = -p / rho
@@ -302,7 +302,7 @@ def test_example3_printed_K1_inequalities(ex3):
 
 
 def test_example3_perturbed_kappa(ex3):
-    """F5: moving one contact by 1e-6 leaves the kappa = 100 bound unchanged and makes the
+    """Finite kappa: moving one contact by 1e-6 leaves the kappa = 100 bound unchanged and makes the
     kappa = inf bound explode (a near-singular support, the near-concurrent normals)."""
     G, w, _ = ex3
     Gp = np.asarray(rg.grasp_matrix(example3_grasp(RHO, shift=1e-6)))
@@ -312,8 +312,8 @@ def test_example3_perturbed_kappa(ex3):
     assert m100 <= 2 / S3 * TAU / RHO + 1e-12  # corner solutions lie in P
     Bp = rg.polyhedral_bound(Gp, w)
     # The shift moves contact 1 along its own tangent line: the normal lines are no longer
-    # concurrent, so {n1, n2, n3} is kept (F6), while the two singular triples that use t1 but
-    # not n1 stay singular (the t1 line is unchanged).
+    # concurrent, so {n1, n2, n3} is kept (its Hadamard ratio is no longer ~0), while the two
+    # singular triples that use t1 but not n1 stay singular (the t1 line is unchanged).
     S_all = [tuple(S) for S in rg.support_indices(6, 3)]
     dropped = {S for S, d in zip(S_all, np.asarray(Bp.dropped)) if d}
     assert dropped == {(0, 2, 5), (0, 3, 4)}

@@ -5,6 +5,12 @@ file readers; a generalised winding number (solid angles, written here) for insi
 closed-form areas of boxes and L-brackets; brute-force distances to sharp edges found from
 trimesh's face adjacency; finite differences; the analytic ``shapes.Sphere``; and
 ``rg.min_preload`` on contacts built here from the points and trimesh's normals.
+
+The default run keeps the geometry checks (each a few seconds). The cases that compile a search, a
+preload or a 10^5-face mesh (about 5 minutes together on a shared 2-core machine) are ``slow``:
+``make test-slow`` and CI (``pytest -m slow`` under ``CI=true``) run them in the form below, which
+already uses the smallest budgets that still exercise every assertion (128 samples, 2 iterations,
+5 Adam steps), so CI checks exactly what the default run used to.
 """
 
 import json
@@ -219,6 +225,7 @@ def test_sampling_is_area_uniform(key):
     np.testing.assert_allclose(np.cov(p.T), cov_ref, atol=3e-5)
 
 
+@pytest.mark.slow
 def test_params_at_inverts_boundary(key):
     for name in ("icosphere", "lbracket", "union"):
         m = mesh(name)
@@ -244,6 +251,7 @@ def test_params_at_inverts_boundary(key):
         m.params_at([[0.05, 0.02, 0.005]])  # inside the part
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences_and_are_nan_free(key):
     m = mesh("icosphere")
     # interior points of cells: a, b away from 0, 1 and from the diagonal
@@ -291,6 +299,7 @@ def test_pytree_jit_and_float32(float32, key):
     assert np.all(np.min(np.abs(np.abs(q) - h), axis=1) < 1e-6)
 
 
+@pytest.mark.slow
 def test_large_mesh_loads_and_works(key):
     R, r = 0.05, 0.015
     tm = trimesh.creation.torus(R, r, major_sections=320, minor_sections=160)
@@ -384,6 +393,7 @@ def _dist_to_segments(P, S):
     return np.linalg.norm(P[:, None] - (a + t[..., None] * ab), axis=-1).min(1)
 
 
+@pytest.mark.slow
 def test_margin_keeps_contacts_off_sharp_edges(key):
     m_box = 0.004
     box = mesh("box", margin=m_box)
@@ -468,6 +478,7 @@ def _ray_hit(tm, d):
     return t[i] * d, -np.asarray(tm.face_normals)[i]
 
 
+@pytest.mark.slow
 def test_icosphere_preload_matches_sphere():
     # kappa = inf is discontinuous in the geometry: on a sphere every normal passes through the
     # centre (singular supports), on its icosphere they miss it slightly and near-singular
@@ -526,6 +537,7 @@ def design(part_stl):
     return rg.synthesize(m, 3, rg.WrenchSet.from_vertices(W8), **SYN)
 
 
+@pytest.mark.slow
 def test_synthesize_certify_on_mesh(design):
     m = design.shape
     assert design.certified, design.message
@@ -547,6 +559,7 @@ def test_synthesize_certify_on_mesh(design):
     np.testing.assert_allclose(m.center_of_mass, 0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_plot_mesh_design(design, tmp_path):
     import matplotlib
 
@@ -560,6 +573,7 @@ def test_plot_mesh_design(design, tmp_path):
     assert path.stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_cli_synthesize_mesh(part_stl, design, tmp_path, capsys):
     from robustgrasp.cli import main
 
@@ -580,6 +594,7 @@ def test_cli_synthesize_mesh(part_stl, design, tmp_path, capsys):
     np.testing.assert_allclose(d["value"], float(design.value), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_synthesize_regions_fixed_and_spacing():
     # per-contact regions on the L-bracket (origin at its centre of mass, 2 mm edge margin):
     # contact 0 fixed under the COM, 1 on the top of the base, 2 on the inner face of the

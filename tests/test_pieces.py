@@ -1,4 +1,5 @@
-"""Appendix C route (occupied quadrants, pieces, vertices); facts F2, F5, F7 on random grasps.
+"""Appendix C route (occupied quadrants, pieces, vertices); basic solutions, corners and counts on
+random grasps.
 
 Independent references: brute-force kernel LPs (Gordan: Z occupied iff ker G-bar meets cl K_Z
 only at 0), random sampling of qdot, scipy HiGHS convex-hull membership, and the closed-form
@@ -105,7 +106,7 @@ def test_quadrants_spatial_soft_match_bruteforce():
 
 @pytest.mark.parametrize("k", [2, 3, 4, 5])
 def test_f7_counts_generic_planar(k):
-    """F7: 2k(2k-1)+2 quadrants, C(2k,3) vertices, C(2k-1,2) pieces."""
+    """Generic counts: 2k(2k-1)+2 quadrants, C(2k,3) vertices, C(2k-1,2) pieces."""
     rng = np.random.default_rng(20 + k)
     G = planar_grasp(rng, k)
     w = rng.normal(size=3)
@@ -144,7 +145,7 @@ def test_quadrants_zero_column_and_bad_input():
         rg.bound_pieces(G[:, :2], np.zeros(3))
 
 
-# -------------------------------------------------------------------------------- pieces, F2
+# ------------------------------------------------------- pieces: vertices are basic solutions
 
 
 def _check_pieces_inequalities(P, rng):
@@ -206,7 +207,7 @@ def test_f2_stiffness_solutions_inside_bound(k):
     assert np.all((X @ C.T).max(0) <= bmax + 1e-9 * (1 + np.abs(bmax)))
 
 
-# ------------------------------------------------------------------------------------ F5
+# ---------------------------------------------------------- finite kappa: stiffness corners
 
 
 @pytest.mark.parametrize("k", [2, 3, 4])
@@ -242,7 +243,7 @@ def test_f5_kappa_to_infinity_recovers_basic_maxima():
 
 
 def test_corners_with_sigma1_fixed_are_not_enough():
-    """DESIGN.md F5 says 2^(D-1) corners suffice by scale invariance; scale invariance only
+    """An early design note said 2^(D-1) corners suffice by scale invariance; scale invariance only
     identifies the all-1 and all-kappa corners. Keeping only corners with sigma_1 = sigma_min
     misses maxima on random grasps (so rg.corner_patterns' 2^D - 1 are needed)."""
     rng = np.random.default_rng(8)

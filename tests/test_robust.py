@@ -445,7 +445,7 @@ def test_traced_mu_keeps_normal_rows_and_gradient_in_mu_matches_fd(rng):
 
 
 def test_float32_does_not_drop_genuinely_near_singular_supports():
-    """Regression (F6): coplanar spatial contacts have supports with Hadamard ratio ~2e-5. A
+    """Regression: coplanar spatial contacts have supports with Hadamard ratio ~2e-5. A
     float32 tolerance of 1.2e-4 dropped them and reported 2056 N where float64 needs 3186 N."""
     rng = np.random.default_rng(0)
     ang = np.deg2rad([0.0, 120.0, 240.0])

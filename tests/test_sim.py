@@ -431,7 +431,7 @@ def ref_cone_rows(contacts, facets=64):
 
 def ref_min_preload(contacts, V, maps):
     """HiGHS: min max_i f0_i^n s.t. G f0 = 0 and L (f0 + b) >= 0 for every bound point b and
-    the unloaded grasp (F4's exact LP, with the inscribed pyramid: a robust, near-minimal f0)."""
+    the unloaded grasp (the exact LP, with the inscribed pyramid: a robust, near-minimal f0)."""
     G = ref_gbar(contacts)
     r, D = G.shape
     pts = np.concatenate([np.einsum("ndr,jr->jnd", maps, V).reshape(-1, D), np.zeros((1, D))])

@@ -129,7 +129,7 @@ def test_disc_pure_torque_equal_spacing():
     disc = shapes.Ellipse(0.04, 0.04)
     W = rg.WrenchSet.box([0.0, 0.0, -0.01], [0.0, 0.0, 0.01])
     # kappa = 10, not inf: equally spaced disc contacts have concurrent normals (singular
-    # supports), where the kappa = inf bound is discontinuous (F5) and the optimum is an isolated
+    # supports), where the kappa = inf bound is discontinuous and the optimum is an isolated
     # point no search can approach; a finite stiffness ratio makes the objective continuous.
     d = rg.synthesize(disc, 3, W, mu=0.5, stiffness_ratio=10.0, seed=0)
     assert d.certified

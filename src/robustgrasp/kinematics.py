@@ -1,6 +1,7 @@
 """Contact kinematics on SO(2), SO(3), SE(2), SE(3): constraints, contact modes, Reuleaux.
 
-Dellaert's contacts note (seeds/000), section 1, in robustgrasp's conventions (``robustgrasp.lie``):
+F. Dellaert's lecture note *Contacts* (listed in the references of the documentation's theory
+page), section 1, in robustgrasp's conventions (``robustgrasp.lie``):
 twists are ordered (v, omega), so the planar twist is xi = (v_x, v_y, omega) and the spatial one
 xi = (v, omega); the rotation groups use omega alone (SO(2): a scalar, SO(3): a 3-vector). The
 velocity of the material point p of the object is
@@ -90,7 +91,12 @@ def _point_dim(group: str) -> int:
 
 
 def twist_dim(group: str) -> int:
-    """Number of twist coordinates: SO(2) 1, SO(3) 3, SE(2) 3, SE(3) 6."""
+    """Number of twist coordinates: SO(2) 1, SO(3) 3, SE(2) 3, SE(3) 6.
+
+    Examples:
+        >>> rg.kinematics.twist_dim("SE2"), rg.kinematics.twist_dim("SE3")
+        (3, 6)
+    """
     return {"SO2": 1, "SO3": 3, "SE2": 3, "SE3": 6}[_check_group(group)]
 
 
@@ -137,6 +143,13 @@ def point_velocity(xi, p, group: str = "SE2") -> jax.Array:
 
     Returns:
         (d,) velocity [m/s for xi in (m/s, rad/s)].
+
+    Examples:
+        A unit rotation rate (ccw) moves the point (1, 0) with velocity (0, 1):
+
+        >>> v = rg.kinematics.point_velocity(jnp.array([0.0, 0.0, 1.0]), jnp.array([1.0, 0.0]))
+        >>> (np.asarray(v) + 0.0).tolist()
+        [0.0, 1.0]
     """
     xi = _check_twist(xi, group)
     p = jnp.asarray(p, xi.dtype)
@@ -158,6 +171,12 @@ def constraint_matrix(contacts: Contacts, group: str | None = None) -> jax.Array
     Returns:
         (k, twist_dim): SO(2) (m_i,), SO(3) m_i, SE(2) (n_i, m_i), SE(3) (n_i, m_i);
         m_i = p_i x n_i, moment about the object origin.
+
+    Examples:
+        >>> from robustgrasp import kinematics as kin
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> (np.asarray(kin.constraint_matrix(c)) + 0.0).tolist()   # rows (n_i, p_i x n_i)
+        [[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
     """
     group = _default_group(contacts, group)
     p, n = contacts.points, contacts.normals
@@ -179,6 +198,15 @@ def contact_constraint(xi, contacts: Contacts, group: str | None = None) -> jax.
 
     Returns:
         (k,) normal separation velocities.
+
+    Examples:
+        >>> from robustgrasp import kinematics as kin
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> xi = jnp.array([0.0, 1.0, 0.0])          # translate along +y, between the fingers
+        >>> (np.asarray(kin.contact_constraint(xi, c)) + 0.0).tolist()
+        [0.0, 0.0]
+        >>> (np.asarray(kin.contact_constraint(jnp.array([1.0, 0.0, 0.0]), c)) + 0.0).tolist()
+        [-1.0, 1.0]
     """
     group = _default_group(contacts, group)
     xi = _check_twist(xi, group)
@@ -198,6 +226,14 @@ def classify(xi, contacts: Contacts, group: str | None = None, tol: float | None
     Returns:
         (k,) int32 codes: PENETRATING, ROLLING, BREAKING, SLIDING (spatial) or SLIDING_LEFT /
         SLIDING_RIGHT (planar). Jit/vmap-able (no gradient: piecewise constant).
+
+    Examples:
+        >>> from robustgrasp import kinematics as kin
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> [kin.MODE_NAMES[int(m)] for m in kin.classify(jnp.array([1.0, 0.0, 0.0]), c)]
+        ['penetrating', 'breaking']
+        >>> [kin.MODE_NAMES[int(m)] for m in kin.classify(jnp.array([0.0, 1.0, 0.0]), c)]
+        ['sliding right', 'sliding left']
     """
     group = _default_group(contacts, group)
     xi = _check_twist(xi, group)
@@ -230,6 +266,13 @@ def twist_cone(contacts: Contacts, group: str | None = None) -> cones.Cone:
 
     W = pos{(n_i, m_i)} (the frictionless contact wrenches, restricted to the group's
     coordinates); T = cap half((n_i, m_i)) in face form, exact. Analysis (numpy) object.
+
+    Examples:
+        >>> from robustgrasp import kinematics as kin
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> T = kin.twist_cone(c)                      # the twists both contacts allow
+        >>> bool(T.contains(np.array([0.0, 1.0, 0.0]))), bool(T.contains(np.array([1.0, 0.0, 0.0])))
+        (True, False)
     """
     a = np.asarray(constraint_matrix(contacts, group), dtype=np.float64)
     return cones.pos(a).polar()
@@ -237,7 +280,12 @@ def twist_cone(contacts: Contacts, group: str | None = None) -> cones.Cone:
 
 # ----------------------------------------------------------------------------- Reuleaux
 def irc_twist(c, omega) -> jax.Array:
-    """The planar twist (v, omega) with instantaneous rotation centre c: v = -omega J c."""
+    """The planar twist (v, omega) with instantaneous rotation centre c: v = -omega J c.
+
+    Examples:
+        >>> (np.asarray(rg.kinematics.irc_twist(jnp.array([1.0, 0.0]), 1.0)) + 0.0).tolist()
+        [0.0, -1.0, 1.0]
+    """
     c = jnp.asarray(c)
     omega = jnp.asarray(omega, c.dtype)
     v = -omega * jnp.array([-c[1], c[0]], c.dtype)
@@ -256,6 +304,12 @@ def irc_constraint(c, omega, contacts: Contacts) -> jax.Array:
 
     Returns:
         (k,).
+
+    Examples:
+        >>> from robustgrasp import kinematics as kin
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> (np.asarray(kin.irc_constraint(jnp.array([0.0, 1.0]), 1.0, c)) + 0.0).tolist()
+        [-1.0, 1.0]
     """
     if contacts.dim != 2:
         raise ValueError("contacts: the Reuleaux construction is planar (2-D contacts)")
@@ -278,6 +332,16 @@ def reuleaux(c, contacts: Contacts, tol: float | None = None):
         (ccw_ok, cw_ok): booleans, rotation with omega = +1 (resp. -1) about c allowed by all
         contacts (every contact breaking, sliding or rolling). Both hold only on all the contact
         lines at once.
+
+    Examples:
+        >>> from robustgrasp import kinematics as kin
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> ccw, cw = kin.reuleaux(jnp.array([0.0, 1.0]), c)   # rotations about (0, 1)
+        >>> bool(ccw), bool(cw)
+        (False, False)
+        >>> ccw, cw = kin.reuleaux(jnp.array([0.0, 0.0]), c)   # on both contact lines
+        >>> bool(ccw), bool(cw)
+        (True, True)
     """
     tol = feas_tol(contacts.points.dtype) if tol is None else tol
     g = irc_constraint(c, 1.0, contacts)

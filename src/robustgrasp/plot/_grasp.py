@@ -37,10 +37,20 @@ def _unpack(grasp):
 
 def worst_case_forces(contacts, preload, wrenches, stiffness_ratio=math.inf):
     """Per contact, the bound force f0 + b (b over all bound points at all wrench vertices) that
-    uses the most friction: the largest ||f^t|| - mu f^n (F3: a vertex attains it).
+    uses the most friction: the largest ||f^t|| - mu f^n (the bound is linear in the wrench,
+    so a vertex of W attains it).
 
     Returns:
         (k, c) contact-frame force coordinates of the worst force at each contact [N].
+
+    Examples:
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.0, 1 / 3, 2 / 3]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> f0 = np.asarray(rg.min_preload(c, W).forces)          # the exact minimal robust preload
+        >>> F = rg.plot.worst_case_forces(c, f0, W)                # (k, 2): (f^t, f^n) per contact
+        >>> F.shape, bool(np.all(np.abs(F[:, 0]) <= 0.8 * F[:, 1] + 1e-9))   # inside the cones
+        ((3, 2), True)
     """
     from .._certify import numpy_bound_maps, numpy_grasp_matrix
 
@@ -116,6 +126,15 @@ def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=T
 
     Returns:
         The axes.
+
+    Examples:
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.0, 1 / 3, 2 / 3]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> f0 = np.asarray(rg.min_preload(c, W).forces)          # the exact minimal robust preload
+        >>> ax = rg.plot.plot_grasp((ell, c, f0), wrenches=W)
+        >>> ax.get_aspect()
+        1.0
     """
     shape, contacts, f0, W, kappa = _unpack(grasp)
     dim = contacts.dim
@@ -228,6 +247,14 @@ def plot_history(design, ax=None):
 
     Returns:
         The axes.
+
+    Examples:
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> design = rg.synthesize(ell, 3, W, mu=0.8, n_samples=64, n_iters=2, steps=3, n_starts=2)
+        >>> ax = rg.plot.plot_history(design)
+        >>> ax.get_ylabel()
+        'best required preload [N]'
     """
     check_axes(ax, False, "the optimisation history")
     import matplotlib.pyplot as plt

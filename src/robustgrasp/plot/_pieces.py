@@ -60,6 +60,15 @@ def plot_pieces(pieces, ax=None, colors=None, alpha: float = 0.35, labels: bool 
 
     Returns:
         The Axes.
+
+    Examples:
+        Example 1 of the paper: two fingers on an ellipse pushed against them; P is one segment.
+
+        >>> c = rg.Contacts.planar([[0.9, -0.45], [0.9, 0.45]], [[-1, 1], [-1, -1]], mu=2.0)
+        >>> pieces = rg.bound_pieces(rg.grasp_matrix(c), np.array([1.0, 0.0, 0.0]))
+        >>> ax = rg.plot.plot_pieces(pieces)
+        >>> len(pieces), ax.get_xlabel().endswith("nu_1$")
+        (1, True)
     """
     import matplotlib.pyplot as plt
 

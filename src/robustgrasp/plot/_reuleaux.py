@@ -24,6 +24,15 @@ def reuleaux_grid(contacts: Contacts, xlim, ylim, resolution: int = 200):
     Returns:
         (X, Y, label): (resolution, resolution) arrays; label +1 where only ccw rotation is
         feasible, -1 only cw, 2 both (on all contact lines), 0 none.
+
+    Examples:
+        Two fingers pinching along x: a rotation about any point off their common contact line
+        (the x axis) pushes one finger in, about a point on it both senses are allowed:
+
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> X, Y, label = rg.plot.reuleaux_grid(c, (-2, 2), (-2, 2), resolution=5)
+        >>> label[2].tolist(), label[3].tolist()        # the rows y = 0 and y = 1
+        ([2, 2, 2, 2, 2], [0, 0, 0, 0, 0])
     """
     if contacts.dim != 2:
         raise ValueError("contacts: the Reuleaux construction is planar (2-D contacts)")
@@ -64,6 +73,12 @@ def plot_reuleaux(
 
     Returns:
         The Axes.
+
+    Examples:
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> ax = rg.plot.plot_reuleaux(c, xlim=(-2, 2), ylim=(-2, 2), resolution=50)
+        >>> ax.get_aspect()
+        1.0
     """
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap

@@ -45,6 +45,18 @@ def plot_sweep(ds, x, y=None, var="required_preload", kind=None, ax=None, log=No
     Returns:
         The matplotlib Axes. ``ax.sweep_values`` is the (y, x) or (x,) array drawn (NaN where
         blank), ``ax.sweep_best`` the index of the best y per x / best x per line.
+
+    Examples:
+        The least preload of four fixed three-finger grasps over a friction axis (a tiny sweep):
+
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> batch = jax.vmap(ell.contacts)(jax.random.uniform(jax.random.PRNGKey(0), (4, 3)))
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(wrenches=W, mu=[0.5, 1.0, 2.0])
+        >>> ds = rg.sweep.run(space, rg.sweep.Preload(batch))
+        >>> ax = rg.plot.sweep(ds, x="mu")
+        >>> ax.sweep_values.shape
+        (3,)
     """
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm, Normalize

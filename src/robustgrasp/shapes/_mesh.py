@@ -115,6 +115,16 @@ class MeshGeometry:
             times the unit scale).
         source: the file path, or None.
         coplanar_tol: angle below which adjacent faces count as coplanar [rad].
+
+    Examples:
+        >>> V = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 0.02
+        >>> F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+        ...               [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        >>> geo = shapes.Mesh(V, F, origin="com").geometry
+        >>> round(float(geo.area) * 1e4, 9), int(geo.facets.max()) + 1   # [cm^2], 6 flat facets
+        (24.0, 6)
+        >>> (np.round(geo.origin_offset, 12) + 0.0).tolist()   # the COM, file frame [m]
+        [0.01, 0.01, 0.01]
     """
 
     def __init__(self, **kw):
@@ -679,6 +689,22 @@ class Mesh(_Spatial):
         margin: the edge margin [m] (static). contact_area: [m^2] area of the contact surface.
         is_convex: whether the solid is convex (static).
         region_name: a description of the contact region (static).
+
+    Examples:
+        A 2 cm cube from its 8 vertices and 12 triangles, torques about its centre of mass:
+
+        >>> V = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 0.02
+        >>> F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+        ...               [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        >>> cube = shapes.Mesh(V, F, origin="com")
+        >>> cube.n_triangles, cube.is_convex, round(float(cube.volume) * 1e6, 9)   # [cm^3]
+        (12, True, 8.0)
+        >>> p, n = cube.boundary(jnp.array([0.3, 0.6]))
+        >>> bool(np.isclose(np.abs(p).max(), 0.01)), bool(np.isclose(np.linalg.norm(n), 1))
+        (True, True)
+        >>> c = cube.contacts(cube.random_params(jax.random.PRNGKey(0), 4), mu=0.5)
+        >>> c.k, c.dim
+        (4, 3)
     """
 
     _a: jax.Array = dataclasses.field(repr=False)

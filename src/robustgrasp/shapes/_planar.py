@@ -217,6 +217,19 @@ class Ellipse(_TableCurve):
         perimeter: the perimeter [m] (float64 table value, relative error ~1e-12).
         arc_length_error: measured max | |dp/ds| / perimeter - 1 | (static).
         is_convex: True (static).
+
+    Examples:
+        The paper's ellipse (semi-axes 5 cm and 2.5 cm): s = 0 is (a, 0), the normal points inward.
+
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> p, n = ell.boundary(0.0)
+        >>> (np.round(np.r_[p, n], 12) + 0.0).tolist()     # point [m], then normal
+        [0.05, 0.0, -1.0, 0.0]
+        >>> round(float(ell.perimeter), 6)                   # [m]
+        0.242211
+        >>> c = ell.contacts(jnp.array([0.0, 1 / 3, 2 / 3]), mu=0.5)   # three contacts
+        >>> c.k, c.n_coords
+        (3, 6)
     """
 
     a: jax.Array
@@ -256,6 +269,14 @@ class Superellipse(_TableCurve):
     Attributes:
         a, b: semi-axes [m] (> 0); exponent: n >= 2 (scalar leaves). perimeter,
         arc_length_error, is_convex (True) as :class:`Ellipse`.
+
+    Examples:
+        >>> sq = shapes.Superellipse(0.05, 0.03, 8.0)       # a rounded rectangle
+        >>> p, n = sq.boundary(0.0)
+        >>> (np.round(np.r_[p, n], 12) + 0.0).tolist()     # point [m], then normal
+        [0.05, 0.0, -1.0, 0.0]
+        >>> bool(float(sq.perimeter) < 2 * (0.1 + 0.06))    # shorter than the rectangle's
+        True
     """
 
     a: jax.Array
@@ -306,6 +327,16 @@ class FourierStar(_TableCurve):
 
     s = 0 is at theta = 0 (the point (r(0), 0)), counter-clockwise. ``is_convex`` is decided
     numerically from the turning of 4096 boundary samples.
+
+    Examples:
+        A four-lobed star r(theta) = 0.04 + 0.008 cos(4 theta) [m] (non-convex):
+
+        >>> star = shapes.FourierStar([0.04, 0, 0, 0, 0, 0, 0, 0.008, 0])
+        >>> p, n = star.boundary(0.0)                       # theta = 0: r = 0.048
+        >>> (np.round(np.asarray(p), 9) + 0.0).tolist()
+        [0.048, 0.0]
+        >>> star.is_convex
+        False
     """
 
     coefficients: jax.Array
@@ -358,6 +389,12 @@ class SplineCurve(_TableCurve):
         coefs: (4, n, 2) piecewise-polynomial coefficients (highest power first) as
             ``scipy.interpolate.CubicSpline(..., bc_type="periodic").c``.
         perimeter, arc_length_error, is_convex (decided numerically) as :class:`FourierStar`.
+
+    Examples:
+        >>> th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+        >>> curve = shapes.from_points(np.c_[0.05 * np.cos(th), 0.025 * np.sin(th)])
+        >>> type(curve).__name__, round(float(curve.perimeter), 5)   # the ellipse's, 0.242211
+        ('SplineCurve', 0.24221)
     """
 
     knots: jax.Array
@@ -408,6 +445,13 @@ def from_points(points) -> SplineCurve:
         A :class:`SplineCurve`. 64 samples (equal angle steps) of the ellipse with semi-axes
         2 x 1 reproduce it to 3.7e-6 in position, 6e-9 in the normal's cosine and 2.6e-7 in
         perimeter (measured; the tests assert 1e-3).
+
+    Examples:
+        >>> th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+        >>> curve = shapes.from_points(np.c_[0.05 * np.cos(th), 0.025 * np.sin(th)])
+        >>> p, n = curve.boundary(0.0)                      # s = 0 is the first sample
+        >>> (np.round(np.asarray(p), 9) + 0.0).tolist(), (np.round(np.asarray(n), 6) + 0.0).tolist()
+        ([0.05, 0.0], [-1.0, 0.0])
     """
     try:
         P = np.asarray(points, np.float64)
@@ -522,6 +566,16 @@ class Polygon(_Planar):
 
     Attributes:
         vertices: (n, 2) ccw vertices (leaf); rounding: scalar leaf; is_convex (static).
+
+    Examples:
+        A 4 cm x 2 cm rectangle; s runs along edge 0 from vertex 0, the normal is the edge's:
+
+        >>> rect = shapes.Polygon([[-0.02, -0.01], [0.02, -0.01], [0.02, 0.01], [-0.02, 0.01]])
+        >>> round(float(rect.perimeter), 12)               # [m]
+        0.12
+        >>> p, n = rect.boundary(0.25)                      # 3 cm along edge 0
+        >>> (np.round(np.r_[p, n], 12) + 0.0).tolist()     # point [m], then normal
+        [0.01, -0.01, 0.0, 1.0]
     """
 
     vertices: jax.Array

@@ -149,6 +149,17 @@ class Sphere(_Spatial):
 
     Attributes:
         radius: [m] (> 0), scalar leaf. is_convex: True (static).
+
+    Examples:
+        u = (longitude, colatitude): u2 = 0 is the +z pole; the normal points to the centre.
+
+        >>> ball = shapes.Sphere(0.05)
+        >>> p, n = ball.boundary(jnp.array([0.0, 0.5]))     # on the equator, along +x
+        >>> (np.round(np.r_[p, n], 12) + 0.0).tolist()     # point [m], then normal
+        [0.05, 0.0, 0.0, -1.0, 0.0, 0.0]
+        >>> c = ball.contacts(ball.random_params(jax.random.PRNGKey(0), 3), mu=0.5)
+        >>> c.k, c.n_coords, c.wrench_dim
+        (3, 9, 6)
     """
 
     radius: jax.Array
@@ -183,6 +194,12 @@ class Ellipsoid(_Spatial):
 
     Attributes:
         radii: (3,) semi-axes [m] (> 0), leaf. is_convex: True (static).
+
+    Examples:
+        >>> egg = shapes.Ellipsoid([0.06, 0.04, 0.03])
+        >>> p, n = egg.boundary(jnp.array([0.0, 0.0]))      # the +z pole
+        >>> (np.round(np.r_[p, n], 12) + 0.0).tolist()     # point [m], then normal
+        [0.0, 0.0, 0.03, 0.0, 0.0, -1.0]
     """
 
     radii: jax.Array
@@ -246,6 +263,12 @@ class Box(_Spatial):
     Args:
         half_extents: (3,) h [m] (> 0).
         rounding: r [m], 0 <= r <= min(h).
+
+    Examples:
+        >>> box = shapes.Box([0.04, 0.03, 0.02], rounding=0.005)
+        >>> p, n = box.boundary(jnp.array([0.25, 0.5]))     # the ray along +y hits the +y face
+        >>> (np.round(np.r_[p, n], 12) + 0.0).tolist()     # point [m], then normal
+        [0.0, 0.03, 0.0, 0.0, -1.0, 0.0]
     """
 
     half_extents: jax.Array
@@ -303,6 +326,12 @@ class Superquadric(_Spatial):
     Args:
         radii: (3,) (a, b, c) [m] (> 0).
         exponents: (2,) (n1, n2), each >= 2.
+
+    Examples:
+        >>> sq = shapes.Superquadric([0.05, 0.04, 0.03], [4.0, 4.0])
+        >>> p, n = sq.boundary(jnp.array([0.0, 0.5]))       # along +x
+        >>> (np.round(np.r_[p, n], 12) + 0.0).tolist()     # point [m], then normal
+        [0.05, 0.0, 0.0, -1.0, 0.0, 0.0]
     """
 
     radii: jax.Array

@@ -72,6 +72,17 @@ def convex_pieces(mesh, threshold: float = 0.05, **coacd_options) -> list:
     Returns:
         list of (vertices (n, 3) [m], faces (f, 3)) convex pieces in the object frame. A convex
         mesh is returned as itself (one piece), without running CoACD.
+
+    Examples:
+        A convex mesh is its own single piece (CoACD, the ``[sim-mesh]`` extra, runs only for a
+        non-convex one):
+
+        >>> V = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 0.02
+        >>> F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+        ...               [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        >>> pieces = rg.sim.convex_pieces(shapes.Mesh(V, F))
+        >>> len(pieces), pieces[0][0].shape
+        (1, (8, 3))
     """
     if not is_mesh(mesh):
         raise ValueError(f"mesh: expected a shapes.Mesh, got {type(mesh).__name__}")
@@ -114,6 +125,19 @@ def mass_properties(vertices, faces):
     (0, a, b, c); each has volume v = a . (b x c) / 6 and second moment
     v / 20 (a a^T + b b^T + c c^T + s s^T), s = a + b + c. The inertia about the centre of mass
     is tr(C) 1 - C with C the central second moment.
+
+    Examples:
+        A 2 cm cube: volume 8e-6 m^3, centre (1, 1, 1) cm, inertia a^5 / 6 about it
+        (unit density):
+
+        >>> V = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) * 0.02
+        >>> F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+        ...               [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        >>> vol, com, inertia = rg.sim.mesh_mass_properties(V, F)
+        >>> round(vol * 1e6, 12), (com.round(12) + 0.0).tolist()
+        (8.0, [0.01, 0.01, 0.01])
+        >>> bool(np.allclose(inertia, 0.02 ** 5 / 6 * np.eye(3)))
+        True
     """
     V = np.asarray(vertices, float)
     F = np.asarray(faces, np.int64)

@@ -141,6 +141,11 @@ class SimSettings:
             Either way its centre of mass and inertia tensor are the mesh's. A physical mass
             makes MuJoCo's contacts softer and creepy next to the heavy numerical fingers
             (measured in ``robustgrasp.sim._mesh``): keep None to label cases.
+
+    Examples:
+        >>> s = rg.sim.SimSettings(finger_radius=0.002)
+        >>> s.finger_radius, s.timestep
+        (0.002, 0.001)
     """
 
     timestep: float = 1e-3
@@ -206,6 +211,11 @@ class Disc:
 
     The full shape library is ``robustgrasp.shapes``; this class only lets the simulator run on a
     disc without it. Interface as there: ``dim``, ``is_convex``, ``sample_boundary(n)``.
+
+    Examples:
+        >>> disc = rg.sim.Disc(0.05)
+        >>> disc.sample_boundary(4).round(12).tolist()[0], disc.dim
+        ([0.05, 0.0], 2)
     """
 
     radius: float
@@ -237,6 +247,11 @@ def shape_from_dict(spec: dict):
     Uses ``robustgrasp.shapes`` (any class there, keyword arguments passed through); ``"Disc"``
     works without it; ``"Mesh"`` reads its file (``shapes.Mesh.from_dict``: ``file``,
     ``units``, ``origin``, ``margin``).
+
+    Examples:
+        >>> ell = rg.sim.shape_from_dict({"type": "Ellipse", "a": 0.05, "b": 0.025})
+        >>> type(ell).__name__, float(ell.a)
+        ('Ellipse', 0.05)
     """
     spec = dict(spec)
     kind = spec.pop("type", None)
@@ -395,6 +410,16 @@ class Scene:
         contacts: ``rg.Contacts`` (planar or spatial, model "point" or "frictionless").
         preload: (D,) preload f0 in the contact coordinates (Gbar f0 = 0) [N].
         shape: the object's shape (``robustgrasp.shapes`` or :class:`Disc`), in the object frame.
+
+    Examples:
+        >>> from robustgrasp import sim
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-0.5, -0.5, -0.005], [0.5, 0.5, 0.005])
+        >>> f0 = np.asarray(rg.min_preload(c, W, stiffness_ratio=10.0).forces)   # kappa = 10
+        >>> scene = sim.Scene.from_design((c, f0, ell))
+        >>> scene.contacts.k, scene.preload.shape
+        (3, (6,))
     """
 
     contacts: object
@@ -479,6 +504,16 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
 
     Returns:
         ``(xml, layout)``.
+
+    Examples:
+        >>> from robustgrasp import sim
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-0.5, -0.5, -0.005], [0.5, 0.5, 0.005])
+        >>> f0 = np.asarray(rg.min_preload(c, W, stiffness_ratio=10.0).forces)   # kappa = 10
+        >>> xml, layout = sim.build_mjcf(sim.Scene.from_design((c, f0, ell)), np.full(6, 1e5))
+        >>> xml.startswith("<mujoco"), layout["k"]
+        (True, 3)
     """
     c = scene.contacts
     dim, k = c.dim, c.k
@@ -647,6 +682,16 @@ def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = Sim
 
     Returns:
         ``(model, layout)``: an ``mujoco.MjModel`` and a :class:`_Layout` with the indices.
+
+    Examples:
+        >>> from robustgrasp import sim
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-0.5, -0.5, -0.005], [0.5, 0.5, 0.005])
+        >>> f0 = np.asarray(rg.min_preload(c, W, stiffness_ratio=10.0).forces)   # kappa = 10
+        >>> model, layout = sim.build_model(sim.Scene.from_design((c, f0, ell)), np.full(6, 1e5))
+        >>> type(model).__name__, layout.k, layout.D
+        ('MjModel', 3, 6)
     """
     import mujoco
 

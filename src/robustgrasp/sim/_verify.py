@@ -70,6 +70,11 @@ def sample_stiffness(n, n_coords, stiffness, stiffness_ratio, seed=0) -> np.ndar
 
     sigma_j = s * kappa^u_j, u_j ~ U(0, 1) independent: every ratio sigma_i / sigma_j lies within
     kappa (Corollary 3.2's stiffness box).
+
+    Examples:
+        >>> sig = rg.sim.sample_stiffness(100, 6, stiffness=1e5, stiffness_ratio=10.0, seed=0)
+        >>> sig.shape, bool(sig.min() >= 1e5 and sig.max() <= 1e6)        # [N/m]
+        ((100, 6), True)
     """
     kappa = float(stiffness_ratio)
     if not (kappa >= 1.0) or math.isinf(kappa):
@@ -83,7 +88,15 @@ def sample_stiffness(n, n_coords, stiffness, stiffness_ratio, seed=0) -> np.ndar
 
 
 def hull_distance(points, x) -> float:
-    """min over the convex hull of ``points`` (N, D) of ||y - x||_inf, by an LP (scipy HiGHS)."""
+    """min over the convex hull of ``points`` (N, D) of ||y - x||_inf, by an LP (scipy HiGHS).
+
+    Examples:
+        >>> square = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+        >>> round(rg.sim.hull_distance(square, np.array([0.5, 0.5])), 12)   # inside
+        0.0
+        >>> round(rg.sim.hull_distance(square, np.array([2.0, 0.5])), 12)   # 1 to the right
+        1.0
+    """
     from scipy.optimize import linprog
 
     P = np.asarray(points, float)
@@ -139,6 +152,19 @@ class VerifyReport:
         stiffness_ratio: kappa of the draws; bound_ratio: kappa used for the bound (inf if D > 12).
         backend: "mujoco" or "mjx"; settings: the SimSettings; timings: dict with compile_s,
             run_s, cases_per_s, n_cases.
+
+    Examples:
+        >>> from robustgrasp import sim
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-0.5, -0.5, -0.005], [0.5, 0.5, 0.005])
+        >>> f0 = np.asarray(rg.min_preload(c, W, stiffness_ratio=10.0).forces)   # kappa = 10
+        >>> rep = sim.verify((c, 1.2 * f0, ell), W, n_stiffness=1, n_worst=1, n_interior=0,
+        ...                  stiffness_ratio=10.0)
+        >>> rep.status.shape, rep.all_held                     # (stiffness draws, wrenches)
+        ((2, 8), True)
+        >>> sorted(rep.agreement())[:2]
+        ['fail/failed', 'fail/held']
     """
 
     held: np.ndarray
@@ -353,6 +379,11 @@ def cone_slack(contacts, forces) -> np.ndarray:
 
     min(mu f^n - ||f^t||, f^n) per contact (f^n alone if frictionless), and for soft fingers also
     gamma f^n - |tau^n|. Negative: the force is outside the cone (the contact slips or breaks).
+
+    Examples:
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> rg.sim.cone_slack(c, np.array([0.2, 1.0, 0.8, 1.0])).round(12).tolist()
+        [0.3, -0.3]
     """
     f = np.asarray(forces, float)
     ni, ti, si = contacts.normal_index, contacts.tangent_index, contacts.torsion_index
@@ -367,7 +398,8 @@ def cone_slack(contacts, forces) -> np.ndarray:
 
 
 def _stiffness_maps(G, sig):
-    """(n, D, r) maps w -> -Sigma G^T (G Sigma G^T)^{-1} w for stiffness rows sig (n, D) (F1)."""
+    """(n, D, r) maps w -> -Sigma G^T (G Sigma G^T)^{-1} w for stiffness rows sig (n, D): the
+    quasi-rigid force change at stiffnesses sigma (the stiffness form of the proof of Lemma 3.3)."""
     SGt = sig[:, :, None] * G.T[None]
     return -np.einsum("ndr,nrq->ndq", SGt, np.linalg.inv(np.einsum("rd,ndq->nrq", G, SGt)))
 
@@ -398,6 +430,16 @@ def worst_stiffness(
 
     Returns:
         (n', D) corners (entries c_j and kappa c_j), n' <= n, sorted by their smallest slack.
+
+    Examples:
+        >>> from robustgrasp import sim
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-0.5, -0.5, -0.005], [0.5, 0.5, 0.005])
+        >>> f0 = np.asarray(rg.min_preload(c, W, stiffness_ratio=10.0).forces)   # kappa = 10
+        >>> corners = sim.worst_stiffness(c, f0, np.asarray(W.vertices), 10.0, n=2)
+        >>> corners.shape, sorted(set(corners.ravel().tolist()))   # corners of [1, 10]^6
+        ((2, 6), [1.0, 10.0])
     """
     import robustgrasp as rg
 
@@ -627,6 +669,25 @@ def verify(
 
     Returns:
         :class:`VerifyReport`.
+
+    Examples:
+        The minimal kappa = 10 preload of a three-finger grasp holds in MuJoCo at 1.2x (every wrench
+        vertex, one random stiffness draw and the worst corner), and the steady force changes lie in
+        the bound; at 0.8x the worst corner fails:
+
+        >>> from robustgrasp import sim
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> c = ell.contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> W = rg.WrenchSet.box([-0.5, -0.5, -0.005], [0.5, 0.5, 0.005])
+        >>> f0 = np.asarray(rg.min_preload(c, W, stiffness_ratio=10.0).forces)   # kappa = 10
+        >>> rep = sim.verify((c, f0, ell), W, n_stiffness=1, n_worst=1, n_interior=0,
+        ...                  stiffness_ratio=10.0, preload_scale=1.2)
+        >>> rep.all_held, bool(rep.in_bound.all())
+        (True, True)
+        >>> low = sim.verify((c, f0, ell), W, n_stiffness=1, n_worst=1, n_interior=0,
+        ...                  stiffness_ratio=10.0, preload_scale=0.8)
+        >>> low.all_held
+        False
     """
     import robustgrasp as rg
 
@@ -787,7 +848,7 @@ def verify(
     status = np.full(n_cases, HELD)
     status[np.any(slipped, axis=1)] = SLIPPED
     status[np.any(fn < settings.break_tol, axis=1)] = BROKE
-    # F1, in numpy (no JAX compile): -Sigma G^T (G Sigma G^T)^{-1} w per case
+    # the stiffness form, in numpy (no JAX compile): -Sigma G^T (G Sigma G^T)^{-1} w per case
     SGt = sig[case_draw][:, :, None] * G.T[None]
     y = np.linalg.solve(np.einsum("rd,cdq->crq", G, SGt), case_w[:, :, None])[:, :, 0]
     predicted = -np.einsum("cdr,cr->cd", SGt, y)

@@ -57,7 +57,20 @@ _SECTIONS = ("space", "task", "store", "executor")
 
 
 def read_config(path) -> dict:
-    """The TOML file at ``path`` as a dict (``tomllib``; ``tomli`` before Python 3.11)."""
+    """The TOML file at ``path`` as a dict (``tomllib``; ``tomli`` before Python 3.11).
+
+    Examples:
+        >>> import tempfile, os
+        >>> path = os.path.join(tempfile.mkdtemp(), "sweep.toml")
+        >>> with open(path, "w") as fh:
+        ...     _ = fh.write('[space]\nmu = [0.3, 0.5]\nn_contacts = 3\n'
+        ...                  '[space.shape]\ntype = "Ellipse"\na = 0.05\nb = 0.025\n'
+        ...                  '[space.wrenches]\nbox = [-1, -1, -0.02, 1, 1, 0.02]\n'
+        ...                  '[task]\nkind = "synthesize"\nn_samples = 64\n')
+        >>> cfg = rg.sweep.read_config(path)
+        >>> cfg["space"]["mu"], cfg["task"]["kind"]
+        ([0.3, 0.5], 'synthesize')
+    """
     if sys.version_info >= (3, 11):
         import tomllib
     else:  # pragma: no cover
@@ -110,7 +123,17 @@ def _grasps(task: dict, base: str):
 def from_config(cfg: Mapping, base: str = ".", overrides: Mapping | None = None) -> dict:
     """``dict(space=, task=, store=, executor=, chunk=)`` for :func:`robustgrasp.sweep.run` from
     a config (see the module docstring); relative paths are taken from ``base``.
-    ``overrides`` (the command line's) replace store / executor entries."""
+    ``overrides`` (the command line's) replace store / executor entries.
+
+    Examples:
+        >>> cfg = {"space": {"mu": [0.3, 0.5], "n_contacts": 3,
+        ...                  "shape": {"type": "Ellipse", "a": 0.05, "b": 0.025},
+        ...                  "wrenches": {"box": [-1, -1, -0.02, 1, 1, 0.02]}},
+        ...        "task": {"kind": "synthesize", "n_samples": 64}}
+        >>> kw = rg.sweep.from_config(cfg)
+        >>> kw["space"].dims, type(kw["task"]).__name__
+        (('mu',), 'Synthesize')
+    """
     cfg = {k: dict(v) if isinstance(v, Mapping) else v for k, v in cfg.items()}
     bad = [k for k in cfg if k not in _SECTIONS]
     if bad:

@@ -26,7 +26,14 @@ __all__ = ["Executor", "InProcess", "Processes", "Dask", "resolve_executor"]
 
 
 class Executor:
-    """Base: ``session(setup)`` is a context manager giving ``submit_all(fn, payloads)``."""
+    """Base: ``session(setup)`` is a context manager giving ``submit_all(fn, payloads)``.
+
+    Examples:
+        >>> [cls().describe() for cls in (rg.sweep.InProcess,)]
+        ['in-process']
+        >>> issubclass(rg.sweep.Processes, rg.sweep.Executor)
+        True
+    """
 
     workers = 1
 
@@ -40,7 +47,17 @@ class Executor:
 
 
 class InProcess(Executor):
-    """Run every chunk in this process, in order (no process start-up, no pickling)."""
+    """Run every chunk in this process, in order (no process start-up, no pickling).
+
+    Examples:
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> batch = jax.vmap(ell.contacts)(jax.random.uniform(jax.random.PRNGKey(0), (4, 3)))
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(wrenches=W, mu=[0.5, 1.0, 2.0], load_scale=[1.0, 2.0])
+        >>> ds = rg.sweep.run(space, rg.sweep.Preload(batch), executor=rg.sweep.InProcess())
+        >>> int(ds.feasible.sum()) >= 1
+        True
+    """
 
     def describe(self):
         return "in-process"
@@ -75,6 +92,13 @@ class Processes(Executor):
 
     A worker that dies breaks the pool: the run stops with an error and ``resume=True``
     continues it (use :class:`Dask` to have lost chunks rerun automatically).
+
+    Examples:
+        Spawned workers (each imports JAX: worth it for sweeps of minutes, not for this example):
+
+        >>> ex = rg.sweep.Processes(n_workers=2)
+        >>> ex.workers, ex.describe()
+        (2, '2 spawned processes')
     """
 
     def __init__(self, n_workers=None, threads_per_worker=1, cache_dir=None, max_in_flight=None):
@@ -147,6 +171,13 @@ class Dask(Executor):
         retries: extra attempts of a chunk whose function raised (a cell that raises is
             already recorded; this is for failures outside the cells). A chunk whose worker
             died is rerun by the scheduler regardless (up to its ``allowed-failures``).
+
+    Examples:
+        A local cluster is started by the run itself; pass a scheduler address for a real cluster:
+
+        >>> ex = rg.sweep.Dask(n_workers=2)
+        >>> ex.describe()
+        'dask LocalCluster, 2 workers'
     """
 
     def __init__(self, client=None, n_workers=None, threads_per_worker=1, cache_dir=None,

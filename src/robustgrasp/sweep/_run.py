@@ -18,7 +18,17 @@ __all__ = ["run", "best", "plan"]
 
 def plan(space: Space, task="synthesize", chunk=None, store=None):
     """(task, layout, definition, chunks) of a sweep, without running it. ``chunks`` lists every
-    ``Chunk`` (cells, keys) in block order; nothing is computed."""
+    ``Chunk`` (cells, keys) in block order; nothing is computed.
+
+    Examples:
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> batch = jax.vmap(ell.contacts)(jax.random.uniform(jax.random.PRNGKey(0), (4, 3)))
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(wrenches=W, mu=[0.5, 1.0, 2.0], load_scale=[1.0, 2.0])
+        >>> task, layout, definition, chunks = rg.sweep.plan(space, rg.sweep.Preload(batch))
+        >>> layout.dims, layout.shape, len(chunks) >= 1
+        (('grasp', 'mu', 'load_scale'), (4, 3, 2), True)
+    """
     task = resolve_task(task)
     if not isinstance(space, Space):
         raise ValueError(f"space: expected a robustgrasp.sweep.Space, got {type(space).__name__}")
@@ -82,6 +92,21 @@ def run(space: Space, task="synthesize", store=None, executor=None, resume=False
     Raises:
         ValueError: bad space, task, chunk or executor; a store that exists (without
             ``resume``) or holds another sweep.
+
+    Examples:
+        The exact minimal preload of four fixed three-finger grasps over friction x load scale (a
+        ``Preload`` task; ``rg.sweep.Synthesize`` runs a search per cell instead):
+
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> batch = jax.vmap(ell.contacts)(jax.random.uniform(jax.random.PRNGKey(0), (4, 3)))
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(wrenches=W, mu=[0.5, 1.0, 2.0], load_scale=[1.0, 2.0])
+        >>> ds = rg.sweep.run(space, rg.sweep.Preload(batch))
+        >>> ds.required_preload.dims, ds.required_preload.shape
+        (('grasp', 'mu', 'load_scale'), (4, 3, 2))
+        >>> least = ds.required_preload.min("grasp")                  # [N]
+        >>> bool(np.allclose(least.sel(load_scale=2.0), 2 * least.sel(load_scale=1.0)))
+        True
     """
     store = None if store is None else os.fspath(store)
     task, layout, defn, chunks = plan(space, task, chunk, store)
@@ -171,6 +196,16 @@ def best(ds, over, var="required_preload"):
         coordinates of ``over`` as coordinates of the same name, and ``found`` (False where no
         cell of the slice is certified / feasible; its variables are then those of the first
         cell).
+
+    Examples:
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> batch = jax.vmap(ell.contacts)(jax.random.uniform(jax.random.PRNGKey(0), (4, 3)))
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(wrenches=W, mu=[0.5, 1.0, 2.0], load_scale=[1.0, 2.0])
+        >>> ds = rg.sweep.run(space, rg.sweep.Preload(batch))
+        >>> top = rg.sweep.best(ds, over="grasp")              # the best grasp per (mu, load_scale)
+        >>> top.required_preload.dims, bool(top.found.all())
+        (('mu', 'load_scale'), True)
     """
     import xarray as xr
 

@@ -84,6 +84,13 @@ def task_key(cell: Mapping, context: Mapping | None = None) -> str:
 
     Equal parameters give equal keys in any process (numpy or Python numbers alike); any change
     of a value changes the key.
+
+    Examples:
+        >>> a = rg.sweep.task_key({"mu": 0.5, "seed": 0}, {"kind": "synthesize"})
+        >>> a == rg.sweep.task_key({"mu": np.float64(0.5), "seed": 0}, {"kind": "synthesize"})
+        True
+        >>> a == rg.sweep.task_key({"mu": 0.6, "seed": 0}, {"kind": "synthesize"})
+        False
     """
     return digest({"format": FORMAT, "context": dict(context or {}), "cell": dict(cell)})
 
@@ -219,9 +226,14 @@ class Space:
         seed: PRNG seed(s) of the search.
         objective: ``"max"`` or ``"sum"`` of the normal preloads [N].
 
-    Example:
-        >>> Space(shape={"type": "Ellipse", "a": 0.05, "b": [0.02, 0.03]}, mu=[0.3, 0.5, 1.0],
-        ...       load_scale=[1, 2], seed=[0, 1], wrenches=W)       # dims (b, mu, load_scale, seed)
+    Examples:
+        Two swept axes (the ellipse's b and mu) and fixed values; the axes keep the keywords' order:
+
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(shape={"type": "Ellipse", "a": 0.05, "b": [0.02, 0.03]},
+        ...                        mu=[0.3, 0.5, 1.0], wrenches=W, n_contacts=3)
+        >>> space.dims, space.shape
+        (('b', 'mu'), (2, 3))
     """
 
     def __init__(self, **params):

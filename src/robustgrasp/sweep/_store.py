@@ -316,5 +316,20 @@ def open_store(path, defn, static, resume: bool):
 
 def load(path):
     """The xarray Dataset of the sweep stored at ``path`` (committed cells; ``done`` marks
-    them). It can be read while the sweep runs."""
+    them). It can be read while the sweep runs.
+
+    Examples:
+        A sweep streamed into a store on disk and read back (also possible while it runs):
+
+        >>> import tempfile, os
+        >>> ell = shapes.Ellipse(0.05, 0.025)
+        >>> batch = jax.vmap(ell.contacts)(jax.random.uniform(jax.random.PRNGKey(0), (4, 3)))
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(wrenches=W, mu=[0.5, 1.0, 2.0], load_scale=[1.0, 2.0])
+        >>> path = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> ds = rg.sweep.run(space, rg.sweep.Preload(batch), store=path)
+        >>> again = rg.sweep.load(path)
+        >>> bool(again.done.all()), bool((again.required_preload == ds.required_preload).all())
+        (True, True)
+    """
     return ParquetStore.open(path).dataset()
