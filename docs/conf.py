@@ -34,8 +34,6 @@ root_doc = "index"
 exclude_patterns = [
     "_build",
     "**.ipynb_checkpoints",
-    # sweeps notebook: stored without outputs until the sweeps work lands (rendered then)
-    "notebooks/06_*",
 ]
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist", "attrs_inline"]
 myst_heading_anchors = 3
@@ -65,19 +63,14 @@ nitpick_ignore_regex = [
     ("py:class", r"(int|float|bool|str|tuple|list|dict|object|None|Any|Callable|Sequence)"),
 ]
 nitpick_ignore = [
+    # private helpers that the engine's and design's docstrings name (their owners rewrite them)
     ("py:func", "robustgrasp._lp.solve_lp"),
     ("py:func", "robustgrasp._numerics.soa_jit"),
-    ("py:mod", "robustgrasp._batched"),
-    ("py:mod", "._lp"),
-    ("py:mod", "robustgrasp.sim._model"),
-    ("py:class", "_Layout"),
+    ("py:func", "robustgrasp._numerics.load_rtol"),
+    ("py:func", "robustgrasp._numerics.equilibrium_tol"),
+    ("py:func", "support_hadamard"),  # robustgrasp._bound's private Hadamard ratios
     ("py:func", "default_cache_dir"),  # robustgrasp._cache.default_cache_dir, private
     ("py:func", "wrench_set"),  # epsilon_metric's docstring names a function that does not exist
-    ("py:meth", "wrap"),  # the shapes' common interface (every shape has .wrap)
-    # shapes' Attributes entries "is_convex (decided numerically)" / "is_convex: True" read by
-    # napoleon as types
-    ("py:class", "decided numerically"),
-    ("py:class", "True"),
     ("py:class", "robustgrasp.sweep._tasks.Chunk"),  # the private unit of work a Task computes
 ]
 

@@ -18,7 +18,9 @@ import robustgrasp as rg
 
 ROOT = Path(__file__).parent.parent
 DOCS = ROOT / "docs"
-NOTEBOOKS = [ROOT / "notebooks" / n for n in ("01_the_bound.ipynb", "02_robust_preloads.ipynb")]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+#: figures each stored notebook must show (the sweeps notebook has one study)
+MIN_FIGURES = {"06_sweeps.ipynb": 1}
 PAGES = sorted(DOCS.glob("*.md")) + sorted((DOCS / "api").glob("*.md"))
 
 
@@ -105,8 +107,14 @@ def test_theory_page_has_an_anchor_per_fact():
         assert f"(errata-{label})=" in errata, label
 
 
+def test_every_notebook_is_rendered_in_the_site():
+    index = (DOCS / "index.md").read_text()
+    for path in NOTEBOOKS:
+        assert f"notebooks/{path.stem}\n" in index, f"{path.name} is not in the index's toctree"
+
+
 def test_pages_cite_nothing_a_reader_cannot_open():
-    for page in PAGES:
+    for page in PAGES + NOTEBOOKS:
         text = page.read_text()
         # internal notes the users do not have (spelled apart so that this file does not match)
         assert "DESIGN" + ".md" not in text and "seeds" + "/" not in text, page.name
@@ -121,7 +129,7 @@ def test_notebook_stored_executed_with_figures(path):
     assert counts == list(range(1, len(code) + 1)), "execute top to bottom and save the outputs"
     outputs = [o for c in code for o in c["outputs"]]
     assert not [o for o in outputs if o["output_type"] == "error"]
-    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= MIN_FIGURES.get(path.name, 3)
     text = "".join("".join(o.get("text", "")) for o in outputs)
     assert "Traceback" not in text and "Warning" not in text
 

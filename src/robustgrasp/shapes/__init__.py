@@ -33,7 +33,7 @@ Spatial shapes (``dim = 3``, ``param_dim = 2``)
     d(u) meets the surface (all spatial shapes here are convex and centred at the origin).
     d(u) is analytic on all of R^2 (no arccos, no division), so gradients exist everywhere,
     including the poles, where d p / d u1 = 0 (the longitude degenerates; no NaN). Parameters
-    outside the fundamental domain [0, 1) x [0, 1] are valid and :meth:`wrap` maps them back:
+    outside the fundamental domain [0, 1) x [0, 1] are valid and ``wrap`` maps them back:
     d(u1, -u2) = d(u1 + 1/2, u2) and period 2 in u2.
 
 Common interface (all shapes)

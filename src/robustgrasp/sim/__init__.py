@@ -5,7 +5,8 @@ does not. MuJoCo is imported lazily inside the functions that need it.
 
 * :class:`Scene` (contacts, preload, shape) and :func:`build_model` / :func:`build_mjcf`: the
   grasp as a MuJoCo model (object on planar / free joints, spring-loaded sphere fingers, stiff
-  explicit contact pairs); the settings and their reasons are in :mod:`robustgrasp.sim._model`.
+  explicit contact pairs); the settings and their reasons are in the private module
+  ``robustgrasp.sim._model`` and on the documentation's theory page (physics checks).
 * Triangle meshes (``shapes.Mesh``): a convex part is one mesh geom of its own vertices; a
   non-convex one is a CoACD decomposition (:func:`convex_pieces`, the ``[sim-mesh]`` extra)
   with an exact contact pad at each contact; inertia from the mesh

@@ -681,7 +681,8 @@ def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = Sim
     half its radius means the contact point is not on the shape's boundary: ``ValueError``.
 
     Returns:
-        ``(model, layout)``: an ``mujoco.MjModel`` and a :class:`_Layout` with the indices.
+        ``(model, layout)``: an ``mujoco.MjModel`` and a layout record (``k``, ``D``, the
+        fingers' joint and body indices, masses).
 
     Examples:
         >>> from robustgrasp import sim

@@ -6,7 +6,7 @@ the quasi-rigid model's force change is linear-fractional along each sigma_j, so
 slack over the box is at a corner, and random draws almost never come near one (measured on a
 3-D sphere grasp at 0.8x its minimal preload: the model itself predicts every random draw holds,
 while its worst corners slip). Without them a check cannot tell a robust preload from one 20 %
-too small. The simulation (both backends run the same model, :mod:`robustgrasp.sim._model`):
+too small. The simulation (both backends run the same model, ``robustgrasp.sim._model``):
 
 1. settle ``settle_time`` with no load (the steady state of the preload; forces and poses are
    measured from here, so the residual preload error of the initial placement cancels);

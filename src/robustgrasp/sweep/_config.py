@@ -62,11 +62,13 @@ def read_config(path) -> dict:
     Examples:
         >>> import tempfile, os
         >>> path = os.path.join(tempfile.mkdtemp(), "sweep.toml")
+        >>> lines = ["[space]", "mu = [0.3, 0.5]", "n_contacts = 3",
+        ...          "[space.shape]", 'type = "Ellipse"', "a = 0.05", "b = 0.025",
+        ...          "[space.wrenches]", "box = [-1, -1, -0.02, 1, 1, 0.02]",
+        ...          "[task]", 'kind = "synthesize"', "n_samples = 64"]
         >>> with open(path, "w") as fh:
-        ...     _ = fh.write('[space]\nmu = [0.3, 0.5]\nn_contacts = 3\n'
-        ...                  '[space.shape]\ntype = "Ellipse"\na = 0.05\nb = 0.025\n'
-        ...                  '[space.wrenches]\nbox = [-1, -1, -0.02, 1, 1, 0.02]\n'
-        ...                  '[task]\nkind = "synthesize"\nn_samples = 64\n')
+        ...     for line in lines:
+        ...         print(line, file=fh)
         >>> cfg = rg.sweep.read_config(path)
         >>> cfg["space"]["mu"], cfg["task"]["kind"]
         ([0.3, 0.5], 'synthesize')
