@@ -267,8 +267,9 @@ class Superellipse(_TableCurve):
     s = 0 is (a, 0), counter-clockwise.
 
     Attributes:
-        a, b: semi-axes [m] (> 0); exponent: n >= 2 (scalar leaves). perimeter,
-        arc_length_error and is_convex as for :class:`Ellipse` (is_convex is always True).
+        a, b: semi-axes [m] (> 0); exponent: n >= 2 (scalar leaves).
+        perimeter, arc_length_error: as for :class:`Ellipse`.
+        is_convex: always True (static).
 
     Examples:
         >>> sq = shapes.Superellipse(0.05, 0.03, 8.0)       # a rounded rectangle
@@ -388,8 +389,8 @@ class SplineCurve(_TableCurve):
         knots: (n + 1,) increasing native parameters in [0, 1] of the samples (centripetal).
         coefs: (4, n, 2) piecewise-polynomial coefficients (highest power first) as
             ``scipy.interpolate.CubicSpline(..., bc_type="periodic").c``.
-        perimeter, arc_length_error and is_convex as for :class:`FourierStar` (is_convex is
-            decided numerically).
+        perimeter, arc_length_error: as for :class:`FourierStar`.
+        is_convex: decided numerically (static).
 
     Examples:
         >>> th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
