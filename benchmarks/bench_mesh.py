@@ -84,18 +84,20 @@ def synth_rows(quick):
     ico = shapes.Mesh.from_trimesh(trimesh.creation.icosphere(subdivisions=4, radius=0.05))
     rows = []
     for k in (3, 4):
-        opts = (dict(n_samples=256, n_iters=3, steps=10) if k == 3 else
-                dict(n_samples=128, n_iters=2, steps=5, n_starts=4))
+        H, C, A = rg.Hybrid, rg.CEM, rg.Adam
+        opts = dict(search=H(C(256, 3), A(steps=10)) if k == 3 else
+                    H(C(128, 2), A(steps=5, n_starts=4)))
         if not quick:
-            opts = (dict(n_samples=1024, n_iters=6, steps=40) if k == 3 else
-                    dict(n_samples=512, n_iters=4, steps=20, n_starts=8))
+            opts = dict(search=H(C(1024, 6), A(steps=40)) if k == 3 else
+                        H(C(512, 4), A(steps=20, n_starts=8)))
         res = {}
         for name, shape in (("Sphere", sphere), ("icosphere (5120 faces)", ico)):
             cfg = S._make_config(shape, k, "point", math.inf, "max", "pyramid", 8, True, mu)
             mu_j = jnp.full(k, mu)
 
             def kernel(u, sh, w, cfg=cfg, mu_j=mu_j):  # shape and W traced, as in synthesis
-                return S._evaluate(u, sh, mu_j, w, cfg)[0]
+                return S._evaluate(lambda q: S._make_contacts(sh, q, None, mu_j, "point"), u, w,
+                                   cfg)[0]
 
             f = soa_jit(kernel)
             B = 1024 if k == 3 else 256

@@ -51,7 +51,8 @@ def main(n_cases: int = 64, chunk_size: int = 32, print_table: bool = True,
     rows = []
     for backend in ("mujoco", "mjx"):
         rep = sim.verify(
-            (c, f0, shape), None, wrenches=ws, n_stiffness=n_s, n_worst=0, stiffness_ratio=10.0,
+            (c, f0, shape), None, wrench_points=ws, n_stiffness=n_s, n_worst=0,
+            stiffness_ratio=10.0,
             backend=backend, settings=settings, check_bound=False, chunk_size=chunk_size,
         )
         t = rep.timings
@@ -115,7 +116,8 @@ def _spatial_rows(n_cases):
         worst_s = time.perf_counter() - t0
         rep = sim.verify((c, f0, shape), W, n_stiffness=n_draws, n_worst=0, n_interior=0,
                          stiffness_ratio=10.0, check_bound=False, **kw)
-        chk = dict(wrenches=rep.wrenches[:8], sigmas=rep.sigmas[:1], stiffness_ratio=10.0, **kw)
+        chk = dict(wrench_points=rep.wrenches[:8], sigmas=rep.sigmas[:1], stiffness_ratio=10.0,
+                   **kw)
         sim.verify((c, f0, shape), None, check_bound=True, **chk)  # compiles the bound
         t0 = time.perf_counter()
         sim.verify((c, f0, shape), None, check_bound=True, **chk)

@@ -98,7 +98,9 @@ def main(argv=None):
     nb, m = Bt._lp_bases(cfg).shape
 
     def kernel(p):
-        return S._evaluate(p, shape, mu_j, W, cfg)[0]  # blocks of S._CHUNK
+        # blocks of _batched._CHUNK candidates
+        return S._evaluate(lambda q: S._make_contacts(shape, q, None, mu_j, "point"), p, W,
+                           cfg)[0]
 
     soa_rates = []
     for label, f in (("", soa_jit(kernel)), (", XLA default options", jax.jit(kernel))):

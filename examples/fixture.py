@@ -254,10 +254,10 @@ def main(argv=None):
                                                              3: b_top})
 
     # 4. synthesis and certificate (steel pads on aluminium: mu = 0.3)
-    opts = dict(n_samples=256, n_iters=3, steps=10) if args.quick else dict(
-        n_samples=1024, n_iters=8, steps=60)
-    design = rg.synthesize(shape, 4, W, mu=0.3, constraints=cons, seed=0,
-                           stiffness_ratio=KAPPA, **opts)
+    search = rg.Hybrid(rg.CEM(256, 3), rg.Adam(steps=10)) if args.quick else rg.Hybrid(
+        rg.CEM(1024, 8), rg.Adam(steps=60))
+    problem = rg.GraspProblem(shape, 4, W, mu=0.3, stiffness_ratio=KAPPA, constraints=cons)
+    design = rg.synthesize(problem, search=search, seed=0)
     print(design.message)
     physics_ok = True
     if design.contacts is not None:

@@ -114,7 +114,8 @@ def test_plots_planar_and_spatial(tmp_path):
     ax = plot_grasp((sph, cs, None))
     assert ax.name == "3d"
     plt.close("all")
-    d = rg.synthesize(ell, 3, W, mu=0.5, seed=0, n_iters=2, steps=5)
+    d = rg.synthesize(ell, 3, W, mu=0.5, seed=0, search=rg.Hybrid(rg.CEM(n_iters=2),
+                                                                  rg.Adam(steps=5)))
     ax = plot_history(d)
     assert len(ax.lines) == 2
     plt.close("all")

@@ -497,7 +497,7 @@ def test_icosphere_preload_matches_sphere():
 
 # --------------------------------------------------------------------- synthesis on a mesh
 
-SYN = dict(mu=0.5, n_samples=128, n_iters=2, steps=5, n_starts=4, seed=0)
+SYN = dict(mu=0.5, search=rg.Hybrid(rg.CEM(128, 2), rg.Adam(steps=5, n_starts=4)), seed=0)
 
 
 def _faces_containing(V, F, p, tol=1e-9):
@@ -596,7 +596,8 @@ def test_synthesize_regions_fixed_and_spacing():
     cons = rg.Constraints(min_spacing=0.02, fixed={0: tuple(u0)},
                           contact_regions={1: b_top, 2: b_inner})
     W = rg.WrenchSet.from_vertices(W8 * [1, 1, 1, 0.5, 0.5, 0.5])
-    d = rg.synthesize(shape, 3, W, constraints=cons, **dict(SYN, n_samples=256, n_iters=3))
+    search = rg.Hybrid(rg.CEM(256, 3), rg.Adam(steps=5, n_starts=4))
+    d = rg.synthesize(shape, 3, W, constraints=cons, **dict(SYN, search=search))
     assert d.certified, d.message
     P = np.asarray(d.contacts.points) + off  # in the file frame
     N = np.asarray(d.contacts.normals)

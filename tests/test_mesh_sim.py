@@ -294,7 +294,7 @@ def test_mesh_contact_errors():
 def test_mesh_grasp_settles_on_its_preload(name):
     """No load: the settled spring forces are the preload (both scene kinds)."""
     m, c, f, _, _ = mesh_design(name)
-    rep = sim.verify((c, 1.1 * f, m), None, wrenches=np.zeros((1, 6)), n_stiffness=1,
+    rep = sim.verify((c, 1.1 * f, m), None, wrench_points=np.zeros((1, 6)), n_stiffness=1,
                      n_worst=0, stiffness_ratio=KAPPA, check_bound=False,
                      settings=SPATIAL_SETTINGS)
     assert rep.all_held
@@ -348,7 +348,8 @@ def test_mesh_converse_witness_slips_or_breaks(name):
     L = float(np.max(np.linalg.norm(np.asarray(c.points), axis=1)))
     base = np.max(np.abs(f08)) / (1e-3 * L)
     rep = sim.verify((c, f08, m), None, sigmas=[sig / sig.min() * base],
-                     wrenches=[cert.witness_w], stiffness_ratio=KAPPA, check_bound=False,
+                     wrench_points=[cert.witness_w], stiffness_ratio=KAPPA,
+                     check_bound=False,
                      settings=SPATIAL_SETTINGS)
     G = ref_gbar(c)
     S = sig[:, None] * G.T
@@ -379,7 +380,7 @@ def test_mesh_scenes_agree_with_mujoco_primitives():
     V = np.asarray(W.vertices)[:: 8 if CI else 2]
     L = float(np.max(np.linalg.norm(np.asarray(c.points), axis=1)))
     sig = 1.1 * np.max(np.abs(f)) / (1e-3 * L) * sim.worst_stiffness(c, 1.1 * f, V, KAPPA, n=2)
-    kw = dict(wrenches=V, sigmas=sig, stiffness_ratio=KAPPA, check_bound=False)
+    kw = dict(wrench_points=V, sigmas=sig, stiffness_ratio=KAPPA, check_bound=False)
     runs = {
         "primitive": sim.verify((ca, 1.1 * f, box), None, **kw),
         "convex": sim.verify((c, 1.1 * f, m), None, **kw),

@@ -227,7 +227,7 @@ def test_example1_segment_from_the_paper():
     np.testing.assert_allclose(G @ end_n, -w, atol=1e-12)
     f0 = chord_preload(c, 2.0)
     rep = sim.verify(
-        (c, f0, shapes.Ellipse(A, B)), None, wrenches=[w], n_stiffness=3 if CI else 8,
+        (c, f0, shapes.Ellipse(A, B)), None, wrench_points=[w], n_stiffness=3 if CI else 8,
         stiffness_ratio=KAPPA,
     )
     assert rep.all_held
@@ -281,14 +281,15 @@ def test_converse_witness_slips_or_breaks():
     ws = np.asarray(cert.witness_sigma, float)
     ws = ws / ws.min() * 1e5
     rep = sim.verify(
-        (c, f0, shapes.Ellipse(A, B)), W, sigmas=[ws], wrenches=[cert.witness_w],
+        (c, f0, shapes.Ellipse(A, B)), W, sigmas=[ws], wrench_points=[cert.witness_w],
         stiffness_ratio=KAPPA,
     )
     assert not rep.held[0, 0]
     assert rep.slipped[0, 0] or rep.broke[0, 0]
     # and the same stiffnesses at the certified 1.25x preload hold
     rep2 = sim.verify(
-        (c, 1.25 / 0.8 * f0, shapes.Ellipse(A, B)), W, sigmas=[ws], wrenches=[cert.witness_w],
+        (c, 1.25 / 0.8 * f0, shapes.Ellipse(A, B)), W, sigmas=[ws],
+        wrench_points=[cert.witness_w],
         stiffness_ratio=KAPPA,
     )
     assert rep2.all_held
@@ -304,7 +305,7 @@ def test_mujoco_and_mjx_agree():
     ws = np.array([[-1.0, 0.0, 0.0], [0.3, -0.2, 0.005], [0.0, 1.0, 0.0]])
     settings = sim.SimSettings(object_geom="mesh", mesh_points=48)
     kw = dict(
-        wrenches=ws, n_stiffness=1, n_worst=0, stiffness_ratio=KAPPA, settings=settings,
+        wrench_points=ws, n_stiffness=1, n_worst=0, stiffness_ratio=KAPPA, settings=settings,
         check_bound=False, seed=3,
     )
     scene = (c, f0, shapes.Ellipse(A, B))
@@ -558,7 +559,8 @@ def test_spatial_converse_witness_slips_or_breaks(name):
     sig = np.asarray(cert.witness_sigma, float)
     base = np.max(np.abs(f08)) / (1e-3 * 0.04)  # quasi-rigid: f0 / (sigma L) = 1e-3
     rep = sim.verify(
-        (c, f08, shape), None, sigmas=[sig / sig.min() * base], wrenches=[cert.witness_w],
+        (c, f08, shape), None, sigmas=[sig / sig.min() * base],
+        wrench_points=[cert.witness_w],
         stiffness_ratio=kappa, check_bound=False, settings=SPATIAL_SETTINGS,
     )
     assert rep.sigma_kind.tolist() == ["given"]
@@ -624,7 +626,8 @@ def test_soft_fingers_hold_slip_and_theorem1():
     assert slack[n_, j] < 0
     bits = np.array(list(itertools.product((1.0, kappa), repeat=12)))[n_]
     base = np.max(np.abs(f08)) / (1e-3 * 0.04)
-    rep = sim.verify((c, f08, shape), None, sigmas=[bits * scale * base], wrenches=[V[j]],
+    rep = sim.verify((c, f08, shape), None, sigmas=[bits * scale * base],
+                     wrench_points=[V[j]],
                      settings=SPATIAL_SETTINGS, **kw)
     assert rep.predicted_slack[0, 0] < 0
     assert rep.slipped[0, 0] or rep.broke[0, 0], rep.summary()
@@ -688,7 +691,7 @@ def test_stiffness_frames_are_the_fingers_axes():
         assert dist_model > 0.01  # [N]; the bound's size is ~1.5 N
         base = 1.1 * np.max(np.abs(f)) / (1e-3 * 0.04)
         rep = sim.verify((c, 1.1 * f, shape), None, sigmas=[corners[n_] * base],
-                         wrenches=[V[j]], stiffness_ratio=kappa, check_bound=False,
+                         wrench_points=[V[j]], stiffness_ratio=kappa, check_bound=False,
                          settings=SPATIAL_SETTINGS)
         assert rep.all_held
         df = rep.force_change[0, 0]

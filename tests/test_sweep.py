@@ -143,7 +143,8 @@ def test_synthesize_sweep_cells_equal_single_calls_and_best_per_slice(tmp_path):
     shape = shapes.Ellipse(0.05, 0.025)
     for seed in (0, 1):
         for s in (1.0, 2.0):
-            d = rg.synthesize(shape, 3, W1.scale(s), mu=0.5, seed=seed, **TINY)
+            d = rg.synthesize(shape, 3, W1.scale(s), mu=0.5, seed=seed,
+                              search=rg.Hybrid(rg.CEM(64, 2), rg.Adam(steps=5)))
             cell = ds.sel(mu=0.5, seed=seed, load_scale=s)
             assert float(cell.required_preload) == pytest.approx(float(d.value), rel=1e-12)
             np.testing.assert_allclose(cell.points.values, np.asarray(d.contacts.points),

@@ -50,7 +50,8 @@ def test_toml_config_runs_resumes_and_refuses_to_overwrite(tmp_path, capsys):
     shape = rg.shapes.Ellipse(0.05, 0.025)
     W = rg.WrenchSet.box([-1, -1, -0.02], [1, 1, 0.02])
     for s in (1.0, 2.0):
-        d = rg.synthesize(shape, 3, W.scale(s), mu=0.5, n_samples=64, n_iters=2, steps=5)
+        d = rg.synthesize(shape, 3, W.scale(s), mu=0.5,
+                          search=rg.Hybrid(rg.CEM(64, 2), rg.Adam(steps=5)))
         assert float(ds.required_preload.sel(mu=0.5, load_scale=s)) == pytest.approx(
             float(d.value), rel=1e-12)
     rows = json.loads(js.read_text())["rows"]

@@ -1,6 +1,8 @@
 """Grasp synthesis: the objective against independent LPs and finite differences, designs against
 random search, known optima, constraints, infeasible problems and jit-cache reuse."""
 
+import dataclasses
+import itertools
 import math
 import os
 
@@ -119,8 +121,8 @@ def test_design_certified_and_beats_random_search(shape):
 
 
 def test_gradient_and_sampling_agree():
-    a = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, method="sampling", seed=0)
-    b = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, method="gradient", seed=0)
+    a = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, search=rg.CEM(), seed=0)
+    b = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, search="gradient", seed=0)
     assert a.certified and b.certified
     assert float(a.value) == pytest.approx(float(b.value), rel=0.01)
 
@@ -161,7 +163,7 @@ def test_constraints_respected():
 
 
 def test_infeasible_problems_have_infeasible_status():
-    d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.0, seed=0, method="sampling", n_iters=2)
+    d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.0, seed=0, search=rg.CEM(n_iters=2))
     assert d.status == "infeasible" and d.contacts is None and d.certificate is None
     assert not np.isfinite(float(d.value))
     d2 = rg.synthesize(ELLIPSE, 2, W_BOX, mu=0.5, model="frictionless", seed=0)
@@ -169,12 +171,13 @@ def test_infeasible_problems_have_infeasible_status():
 
 
 def test_no_retracing_on_second_call():
-    rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, n_iters=3, steps=25)
+    quick = rg.Hybrid(rg.CEM(n_iters=3), rg.Adam(steps=25, n_starts=16))
+    rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, search=quick)
     before = S._cache_size()
     # same shape type and table size (a traced leaf), other W, mu and seed: no new compile
     other = shapes.Ellipse(0.05, 0.025)
     assert other._table.shape == ELLIPSE._table.shape
-    rg.synthesize(other, 3, 2.0 * W_BOX, mu=0.6, seed=1, n_iters=3, steps=25)
+    rg.synthesize(rg.GraspProblem(other, 3, 2.0 * W_BOX, mu=0.6), seed=1, search=quick)
     assert S._cache_size() == before
 
 
@@ -182,16 +185,18 @@ def test_no_retracing_on_second_call():
 def test_spatial_sphere_design_certified():
     sph = shapes.Sphere(0.04)
     W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
-    d = rg.synthesize(sph, 3, W, mu=0.8, seed=0, facets=4, n_samples=512, n_iters=4, steps=20,
-                      n_starts=4)
+    d = rg.synthesize(sph, 3, W, mu=0.8, seed=0, facets=4,
+                      search=rg.Hybrid(rg.CEM(512, 4), rg.Adam(steps=20, n_starts=4)))
     assert d.certified, d.message
     best, _ = _random_feasible_best(sph, 3, W, 0.8, 512)
     assert float(d.value) <= best * (1 + 1e-9)
 
 
 def test_bad_input():
-    with pytest.raises(ValueError, match="method"):
-        rg.synthesize(ELLIPSE, 3, W_BOX, method="magic")
+    with pytest.raises(ValueError, match="^search: "):
+        rg.synthesize(ELLIPSE, 3, W_BOX, search="magic")
+    with pytest.raises(TypeError, match="method"):
+        rg.synthesize(ELLIPSE, 3, W_BOX, method="hybrid")
     with pytest.raises(ValueError, match="wrenches"):
         rg.synthesize(ELLIPSE, 3, rg.WrenchSet.box([0] * 6, [1] * 6))
     with pytest.raises(ValueError, match="params"):
@@ -267,7 +272,8 @@ def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
     mu = jnp.full(3, 0.5)
 
     def kernel(p):
-        return S._evaluate(p, ELLIPSE, mu, W_BOX, cfg)[0]
+        return S._evaluate(lambda q: S._make_contacts(ELLIPSE, q, None, mu, "point"), p, W_BOX,
+                           cfg)[0]
 
     P = jnp.asarray(np.random.default_rng(0).uniform(size=(512, 3)))
     ours = soa_jit(kernel).lower(P).compile().as_text()
@@ -293,10 +299,170 @@ def test_float32_synthesis_is_certified_in_float64(float32):
     # (shape and W built in float32, as a float32 user builds them)
     e32 = shapes.Ellipse(0.05, 0.025)
     w32 = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
-    d32 = rg.synthesize(e32, 3, w32, mu=0.5, seed=0, n_iters=6 if CI else 10)
+    search = rg.Hybrid(rg.CEM(n_iters=6 if CI else 10))
+    d32 = rg.synthesize(e32, 3, w32, mu=0.5, seed=0, search=search)
     assert jnp.asarray(d32.params).dtype == jnp.float32
     assert d32.certified, d32.message
     jax.config.update("jax_enable_x64", True)
-    d64 = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, n_iters=6 if CI else 10)
+    d64 = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, search=search)
     assert d64.certified
     assert float(d32.value) == pytest.approx(float(d64.value), rel=2e-2)
+
+
+# ======================================================================== problem and search API
+def test_grasp_problem_validates_every_argument():
+    ok = dict(shape=ELLIPSE, n_contacts=3, wrenches=W_BOX, mu=0.5)
+    bad = [("shape", dict(shape="ellipse")), ("n_contacts", dict(n_contacts=0)),
+           ("n_contacts", dict(n_contacts=2.5)), ("wrenches", dict(wrenches=np.ones((4, 3)))),
+           ("wrenches", dict(wrenches=rg.WrenchSet.box([0] * 6, [1] * 6))),
+           ("mu", dict(mu=[0.5, 0.5])), ("mu", dict(mu=math.nan)),
+           ("stiffness_ratio", dict(stiffness_ratio=0.5)), ("objective", dict(objective="min")),
+           ("model", dict(model="soft")), ("cone", dict(cone="coulomb")),
+           ("facets", dict(facets=2)), ("include_unloaded", dict(include_unloaded="yes")),
+           ("frames", dict(frames="optimize")), ("constraints", dict(constraints={}))]
+    for name, change in bad:
+        with pytest.raises(ValueError, match=f"^{name}: "):
+            rg.GraspProblem(**{**ok, **change})
+    sph = shapes.Sphere(0.04)
+    W6 = rg.WrenchSet.box([-1.0] * 6, [1.0] * 6)
+    for frames in ("spin", [0.0, 1.0], [0.0, math.inf, 1.0]):
+        with pytest.raises(ValueError, match="^frames: "):
+            rg.GraspProblem(sph, 3, W6, frames=frames)
+    with pytest.raises(ValueError, match="^cone: "):
+        rg.GraspProblem(sph, 3, W6, cone="exact")
+    p = rg.GraspProblem(**ok)
+    with pytest.raises(ValueError, match="^mu: "):
+        rg.synthesize(p, mu=0.3)  # problem fields go into the problem, not beside it
+    with pytest.raises(ValueError, match="^n_contacts: "):
+        rg.synthesize(ELLIPSE)
+    for name, kw in (("seed", dict(seed=1.5)), ("progress", dict(progress="no")),
+                     ("callback", dict(callback=3)), ("solver", dict(solver="simplex"))):
+        with pytest.raises(ValueError, match=f"^{name}: "):
+            rg.synthesize(p, **kw)
+
+
+def test_strategies_validate_hyper_parameters():
+    for name, make in (("n_samples", lambda: rg.CEM(n_samples=1)),
+                       ("n_iters", lambda: rg.CEM(n_iters=0)),
+                       ("elite_fraction", lambda: rg.CEM(elite_fraction=1.5)),
+                       ("steps", lambda: rg.Adam(steps=-1)), ("lr", lambda: rg.Adam(lr=math.nan)),
+                       ("n_starts", lambda: rg.Adam(n_starts=0)),
+                       ("jump", lambda: rg.Adam(jump=0.5)),
+                       ("search", lambda: rg.Hybrid(rg.Adam(), rg.CEM()))):
+        with pytest.raises(ValueError, match=f"^{name}: "):
+            make()
+    assert rg.Hybrid() == rg.Hybrid(rg.CEM(), rg.Adam(n_starts=16))
+    assert hash(rg.CEM()) == hash(rg.CEM())  # hashable, frozen
+
+
+def test_both_call_forms_and_strategy_names_give_the_same_design():
+    search = rg.Hybrid(rg.CEM(n_samples=256, n_iters=3), rg.Adam(steps=10, n_starts=4))
+    a = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=3, search=search)
+    b = rg.synthesize(rg.GraspProblem(ELLIPSE, 3, W_BOX, mu=0.5), search=search, seed=3)
+    np.testing.assert_array_equal(a.params, b.params)
+    assert a.value == b.value and a.certified
+    c = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=3, search="sampling")
+    d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=3, search=rg.CEM())
+    np.testing.assert_array_equal(c.params, d.params)
+    # the design's value is the independent float64 LP at its contacts
+    assert a.value == pytest.approx(highs_max_preload(a.contacts, W_BOX), rel=1e-7)
+    assert a.problem.n_contacts == 3 and a.shape is ELLIPSE and a.wrenches is W_BOX
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.value = 0.0
+
+
+def test_callback_reports_every_iteration_and_step():
+    calls = []
+    search = rg.Hybrid(rg.CEM(n_samples=128, n_iters=3), rg.Adam(steps=12, n_starts=4, chunk=5))
+    d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, search=search,
+                      callback=lambda *a: calls.append(a))
+    assert [c[:3] for c in calls] == [("cem", 1, 3), ("cem", 2, 3), ("cem", 3, 3),
+                                      ("adam", 5, 12), ("adam", 10, 12), ("adam", 12, 12)]
+    best = [c[3] for c in calls]
+    assert all(b1 <= b0 for b0, b1 in zip(best, best[1:]))  # best so far never increases
+    # the history has one entry per iteration / step and ends at the design's search value
+    assert len(d.history["best"]) == 3 + 12
+    assert np.all(np.diff(d.history["evaluations"]) > 0)
+
+
+def test_design_to_dict_is_json_with_frames():
+    import json
+
+    d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, search=rg.CEM(n_samples=128, n_iters=2))
+    out = json.loads(json.dumps(d.to_dict()))
+    np.testing.assert_allclose(out["frames"], np.asarray(d.contacts.frames))
+    assert out["search"] == "cem" and out["n_contacts"] == 3 and out["frame_angles"] is None
+
+
+# ============================================================================ finger frames
+def _turned(frames, angles):
+    """Independent numpy: frames (k, 3, 3) (columns t1 t2 n) turned by angles about n."""
+    out = np.array(frames, float)
+    for i, a in enumerate(angles):
+        t1, t2 = out[i, :, 0].copy(), out[i, :, 1].copy()
+        out[i, :, 0] = math.cos(a) * t1 + math.sin(a) * t2
+        out[i, :, 1] = np.cross(out[i, :, 2], out[i, :, 0])
+    return out
+
+
+def _ref_value(contacts, W, kappa=math.inf):
+    import reference as ref  # tests/reference.py: float64 numpy + HiGHS, no library internals
+
+    g = ref.Grasp.from_contacts(contacts)
+    r = ref.preload_lp(ref.Problem(g, ref.Wrenches.from_wrenchset(W), kappa=kappa,
+                                   cone="pyramid", facets=8), "max")
+    return r.value if r.status == "optimal" else math.inf
+
+
+SPH = shapes.Sphere(0.04)
+W6 = rg.WrenchSet.box([-2.0] * 3 + [-0.05] * 3, [2.0] * 3 + [0.05] * 3)
+U3 = np.array([[0.0, 0.3], [0.33, 0.6], [0.66, 0.45]])
+
+
+def test_fixed_frame_angles_turn_the_fingers():
+    angles = np.array([0.3, -1.0, 2.0])
+    cons = rg.Constraints(fixed={i: tuple(U3[i]) for i in range(2)})
+    p = rg.GraspProblem(SPH, 3, W6, mu=0.5, frames=angles, constraints=cons)
+    d = rg.synthesize(p, search=rg.CEM(n_samples=128, n_iters=2))
+    assert d.certified, d.message
+    default = rg.Contacts.spatial(d.contacts.points, d.contacts.normals, mu=0.5)
+    np.testing.assert_allclose(np.asarray(d.contacts.frames),
+                               _turned(default.frames, angles), atol=1e-12)
+    np.testing.assert_allclose(d.frame_angles, angles)
+    assert d.value == pytest.approx(_ref_value(d.contacts, W6), rel=1e-6)
+    out = d.to_dict()
+    np.testing.assert_allclose(out["tangents"], np.asarray(d.contacts.frames)[:, :, 0])
+
+
+@pytest.mark.slow
+def test_optimised_frames_match_brute_force_over_angles():
+    # at kappa = inf the per-coordinate stiffness model makes the answer depend on the finger
+    # frames: with the contacts fixed, the frame angles are the only design variables; the
+    # design must match HiGHS at its own frames and be no worse than a brute-force grid of
+    # angles (period pi: a finger turned by pi is the same finger)
+    cons = rg.Constraints(fixed={i: tuple(U3[i]) for i in range(3)})
+    p = rg.GraspProblem(SPH, 3, W6, mu=0.5, frames="optimize", constraints=cons)
+    d = rg.synthesize(p, seed=0, search=rg.Hybrid(rg.CEM(n_samples=256, n_iters=4),
+                                                 rg.Adam(steps=30, n_starts=8)))
+    assert d.certified, d.message
+    assert d.value == pytest.approx(_ref_value(d.contacts, W6), rel=1e-6)
+    base = SPH.contacts(jnp.asarray(U3), 0.5)
+    n = 4 if CI else 6
+    grid = np.arange(n) * math.pi / n
+    best = math.inf
+    for a in itertools.product(grid, repeat=3):
+        best = min(best, _ref_value(base.replace(frames=jnp.asarray(_turned(base.frames, a))),
+                                    W6))
+    default = _ref_value(base, W6)
+    print(f"optimised frames {d.value:.5g} N, best of {n}^3 grid {best:.5g} N, "
+          f"default {default:.5g} N")
+    assert best < 0.9 * default  # the frames matter here (else this test checks nothing)
+    assert d.value <= best * (1 + 1e-6)
+    # the simulated fingers slide along the design's (optimised) frames
+    pytest.importorskip("mujoco")
+    from robustgrasp.sim._model import Scene, build_model
+
+    model, lay = build_model(Scene.from_design(d), np.full(d.contacts.n_coords, 1e4))
+    axes = np.asarray(model.jnt_axis[lay.finger_joint])
+    want = np.asarray(d.contacts.frames).transpose(0, 2, 1).reshape(-1, 3)
+    np.testing.assert_allclose(axes, want, atol=1e-9)

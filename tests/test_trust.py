@@ -506,26 +506,24 @@ def test_gradient_search_rejects_steps_that_jump():
     """Item 12: at kappa = inf the value jumps by orders of magnitude at degenerate placements;
     the safeguarded Adam treats a step whose value exceeds 10x the start's best as a rejection
     (back to the best point, moments cleared, step halved)."""
+    from robustgrasp import _search, shapes
     from robustgrasp import _synthesis as S
-    from robustgrasp import shapes
 
     disc = shapes.Ellipse(0.05, 0.03)
     W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
-    cfg = S._make_config(disc, 3, "point", math.inf, "max", "pyramid", 8, True, 0.5)
-    space = S._build_space(disc, 3, rg.Constraints())
+    obj, data = S._search_objective(rg.GraspProblem(disc, 3, W, mu=0.5), None)
     z = jnp.array([[0.1, 0.45, 0.75]])
-    mu = jnp.full(3, 0.5)
-    v, ok = S._score_jit(z, disc, mu, W, cfg, space)
+    v, ok = _search._score_jit(z, data, obj)
     assert bool(ok[0])
-    state = S._adam().init(z)
     best_v = v / 100  # every step now "jumps" by > 10x against this best
-    out = S._adam_chunk(z, z, best_v, state, jnp.ones(1), jnp.asarray(0), jnp.asarray(0.003),
-                        jnp.asarray(3e-5), jnp.asarray(3), disc, mu, W, cfg, space, 3)
-    z1, _, bv1, _, lrs = out[:5]
+    state = (z, z, best_v, _search._adam().init(z), jnp.ones(1))
+    lr = jnp.asarray([0.003, 3e-5, rg.Adam().jump])
+    (z1, _, bv1, _, lrs), _, _ = _search._adam_chunk(state, jnp.asarray(0), jnp.asarray(3), lr,
+                                                     data, obj, 3)
     np.testing.assert_allclose(np.asarray(lrs), [0.125])  # three rejections
     np.testing.assert_allclose(np.asarray(z1), np.asarray(z))  # back at the best point
     assert float(bv1[0]) == float(best_v[0])
-    assert S._JUMP == 10.0
+    assert rg.Adam().jump == 10.0
 
 
 # ============================================================================ pyramid convention
@@ -680,8 +678,8 @@ BAD = [
     ("tol", lambda: rg.force_closure(C3, tol=-1)),
     ("tol", lambda: rg.force_closure(C3, tol=math.nan)),
     ("seed", lambda: rg.synthesize(ELL, 3, W3, seed="a")),
-    ("lr", lambda: rg.synthesize(ELL, 3, W3, lr=math.nan)),
-    ("elite_fraction", lambda: rg.synthesize(ELL, 3, W3, elite_fraction=-1)),
+    ("lr", lambda: rg.synthesize(ELL, 3, W3, search=rg.Adam(lr=math.nan))),
+    ("elite_fraction", lambda: rg.synthesize(ELL, 3, W3, search=rg.CEM(elite_fraction=-1))),
     ("points", lambda: rg.Contacts.planar("abc", -TRI)),
     ("mu", lambda: rg.Contacts.planar(TRI, -TRI, mu="a")),
     ("w", lambda: rg.polyhedral_bound(rg.grasp_matrix(C3), "w")),

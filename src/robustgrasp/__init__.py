@@ -32,6 +32,9 @@ from ._closure import force_closure as force_closure
 from ._closure import form_closure as form_closure
 from ._closure import task_wrench_quality as task_wrench_quality
 from ._contacts import Contacts as Contacts
+from ._design import Constraints as Constraints
+from ._design import GraspDesign as GraspDesign
+from ._design import GraspProblem as GraspProblem
 from ._grasp import equilibrium_residual as equilibrium_residual
 from ._grasp import grasp_matrix as grasp_matrix
 from ._grasp import null_space as null_space
@@ -53,14 +56,15 @@ from ._robust import min_preload as min_preload
 from ._robust import robust_constraints as robust_constraints
 from ._robust import robust_margin as robust_margin
 from ._robust import smooth_robust_margin as smooth_robust_margin
-from ._synthesis import Constraints as Constraints
-from ._synthesis import GraspDesign as GraspDesign
+from ._search import CEM as CEM
+from ._search import Adam as Adam
+from ._search import Hybrid as Hybrid
 from ._synthesis import grasp_preload as grasp_preload
 from ._synthesis import required_preload as required_preload
 from ._synthesis import synthesize as synthesize
 from ._wrenches import WrenchSet as WrenchSet
 
-__version__ = "0.1.0"
+__version__ = "0.1.0"  # the one place the version is written (pyproject reads it: hatch)
 
 __all__ = [
     "sim",
@@ -68,6 +72,10 @@ __all__ = [
     "plot",
     "Constraints",
     "GraspDesign",
+    "GraspProblem",
+    "CEM",
+    "Adam",
+    "Hybrid",
     "grasp_preload",
     "required_preload",
     "synthesize",

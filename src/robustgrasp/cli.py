@@ -144,6 +144,24 @@ def _kappa(x) -> float:
     return k
 
 
+def search_to_dict(search) -> dict:
+    from ._search import search_to_dict as to_dict
+
+    return to_dict(search)
+
+
+def search_from_flags(args):
+    """The search strategy of ``--search --samples --iters --steps --starts``."""
+    import robustgrasp as rg
+
+    cem = rg.CEM(n_samples=args.samples, n_iters=args.iters)
+    if args.search == "cem":
+        return cem
+    adam = rg.Adam(steps=args.steps, n_starts=args.starts or (64 if args.search == "adam"
+                                                             else 16))
+    return adam if args.search == "adam" else rg.Hybrid(cem, adam)
+
+
 def design_json(design, spec) -> dict:
     """The design as the JSON that ``robustgrasp verify`` and ``robustgrasp bound`` read."""
     d = design.to_dict()
@@ -268,7 +286,7 @@ def cmd_demo(args) -> int:
     print("robustgrasp demo: 3 contacts on the ellipse a = 0.05 m, b = 0.025 m, mu = 0.5,")
     print("kappa = inf (arbitrary stiffnesses), W = box |f_x|, |f_y| <= 1 N, |tau| <= 0.02 N m")
     t0 = time.perf_counter()
-    design = rg.synthesize(shape, 3, W, mu=0.5, method="hybrid", seed=args.seed,
+    design = rg.synthesize(rg.GraspProblem(shape, 3, W, mu=0.5), seed=args.seed,
                            progress=not args.no_progress)
     print_design(design)
     if design.contacts is not None:
@@ -321,11 +339,11 @@ def cmd_synthesize(args) -> int:
         _check_plot_path(args.plot)
     cons = rg.Constraints(min_spacing=args.min_spacing)
     with _eta_progress(not args.no_progress):
-        design = rg.synthesize(shape, args.contacts, W, mu=args.mu,
-                               stiffness_ratio=_kappa(args.kappa), method=args.method,
-                               objective=args.objective, seed=args.seed, constraints=cons,
-                               n_samples=args.samples, n_iters=args.iters, steps=args.steps,
-                               n_starts=args.starts, model=args.model,
+        problem = rg.GraspProblem(shape, args.n_contacts, W, mu=args.mu,
+                                  stiffness_ratio=_kappa(args.kappa), objective=args.objective,
+                                  model=args.model, constraints=cons,
+                                  frames="optimize" if args.optimize_frames else None)
+        design = rg.synthesize(problem, search=search_from_flags(args), seed=args.seed,
                                progress=not args.no_progress)
     print_design(design)
     if args.json:
@@ -369,8 +387,9 @@ def load_grasp(path):
     try:
         if P.shape[1] == 2:
             c = rg.Contacts.planar(P, d["normals"], mu=mu, model=model)
-        else:
-            c = rg.Contacts.spatial(P, d["normals"], mu=mu, model=model)
+        else:  # the fingers' frames (their stiffness axes) are part of the grasp
+            c = rg.Contacts.spatial(P, d["normals"], mu=mu, model=model,
+                                    torsion=d.get("torsion") or 0.0, tangents=d.get("tangents"))
         W = rg.WrenchSet.from_vertices(d["wrench_vertices"])
     except ValueError as e:
         raise ValueError(f"grasp file: {e}") from None
@@ -431,13 +450,11 @@ def _sweep_config_from_flags(args) -> dict:
     W = _wrench_set(args, make_shape(spec).dim)
     if not args.scale or any(not (x > 0 and math.isfinite(x)) for x in args.scale):
         raise ValueError(f"--scale: expected positive finite load scales, got {args.scale}")
-    task = dict(kind="synthesize", method=args.method, n_samples=args.samples,
-                n_iters=args.iters, steps=args.steps, model=args.model)
-    if args.starts is not None:
-        task["n_starts"] = args.starts
+    task = dict(kind="synthesize", search=search_to_dict(search_from_flags(args)),
+                model=args.model)
     return dict(
         space=dict(shape=spec, wrenches={"vertices": np.asarray(W.vertices, float).tolist()},
-                   mu=list(args.mu), load_scale=list(args.scale), n_contacts=args.contacts,
+                   mu=list(args.mu), load_scale=list(args.scale), n_contacts=args.n_contacts,
                    stiffness_ratio=_kappa(args.kappa), objective=args.objective,
                    seed=args.seed),
         task=task)
@@ -487,12 +504,14 @@ def cmd_sweep(args) -> int:
 
     flags = build_parser().parse_args(["sweep"])  # the defaults of every flag
     if args.config:
-        given = [k for k in ("shape", "dims", "rounding", "contacts", "mu", "scale", "kappa",
-                             "model", "force", "torque", "box", "vertices", "method",
-                             "objective", "samples", "iters", "steps", "starts", "seed")
+        given = [k for k in ("shape", "dims", "rounding", "n_contacts", "mu", "scale", "kappa",
+                             "model", "force", "torque", "box", "vertices", "search",
+                             "objective", "samples", "iters", "steps", "starts", "seed",
+                             "optimize_frames")
                  if getattr(args, k) != getattr(flags, k)]
         if given:
-            raise ValueError(f"--{given[0]}: the problem comes from {args.config}; drop the flag "
+            flag = given[0].replace("_", "-")
+            raise ValueError(f"--{flag}: the problem comes from {args.config}; drop the flag "
                              "or edit the config")
         cfg = rg.sweep.read_config(args.config)
         base = os.path.dirname(os.path.abspath(args.config))
@@ -537,7 +556,7 @@ def _add_problem_arguments(p, sweep: bool):
                    help="shape sizes [m]: ellipse a b; disc r; superellipse a b exponent; "
                    "polygon x1 y1 x2 y2 ...; sphere r; ellipsoid a b c; box hx hy hz")
     p.add_argument("--rounding", type=float, default=0.0, help="polygon / box corner radius [m]")
-    p.add_argument("-k", "--contacts", type=int, default=3, help="number of contacts")
+    p.add_argument("-k", "--n-contacts", type=int, default=3, help="number of contacts")
     if sweep:
         p.add_argument("--mu", type=float, nargs="+", default=[0.3, 0.5, 1.0],
                        help="friction coefficients to sweep")
@@ -551,11 +570,14 @@ def _add_problem_arguments(p, sweep: bool):
     p.add_argument("--torque", type=float, default=0.02, help="torque half-width [N m]")
     p.add_argument("--box", type=float, nargs="+", default=None, help="lower... upper...")
     p.add_argument("--vertices", default=None, help="file of wrench vertices (m, r)")
-    p.add_argument("--method", default="hybrid", choices=["hybrid", "sampling", "gradient"])
+    p.add_argument("--search", default="hybrid", choices=["hybrid", "cem", "adam"],
+                   help="search strategy: CEM then Adam (hybrid), CEM only, Adam only")
     p.add_argument("--objective", default="max", choices=["max", "sum"])
     p.add_argument("--samples", type=int, default=1024, help="CEM candidates per batch")
     p.add_argument("--iters", type=int, default=10, help="CEM iterations")
     p.add_argument("--steps", type=int, default=150, help="Adam steps")
+    p.add_argument("--optimize-frames", action="store_true",
+                   help="spatial: optimise each finger's frame angle about its normal too")
     p.add_argument("--starts", type=int, default=None,
                    help="gradient starts (default 64 gradient, 16 hybrid)")
     p.add_argument("--seed", type=int, default=0)

@@ -263,7 +263,7 @@ def _wrench_vertices(W, r) -> np.ndarray:
     if V.ndim == 1:
         V = V[None, :]
     if V.ndim != 2 or V.shape[1] != r:
-        raise ValueError(f"W: expected wrench vertices of shape (m, {r}), got {V.shape}")
+        raise ValueError(f"wrenches: expected wrench vertices of shape (m, {r}), got {V.shape}")
     return V
 
 
@@ -560,7 +560,7 @@ def _run_mjx(base_model, stiff, spring, damp, wrenches_case, settings, layout, c
 # ---------------------------------------------------------------------------------- verify
 def verify(
     design,
-    W,
+    wrenches,
     n_stiffness: int = 8,
     stiffness_ratio: float = 10.0,
     backend: str = "auto",
@@ -572,7 +572,7 @@ def verify(
     torsion_scale: float = 1.0,
     stiffness: float | None = None,
     sigmas=None,
-    wrenches=None,
+    wrench_points=None,
     settings: SimSettings = SimSettings(),
     bound_rtol: float = 0.05,
     bound_atol: float = 1e-4,
@@ -586,7 +586,8 @@ def verify(
     Args:
         design: a :class:`Scene`, a (contacts, preload, shape) tuple, or an object with
             ``.contacts``, ``.preload`` (D,) and ``.shape`` (a synthesis ``GraspDesign``).
-        W: the wrench set: ``rg.WrenchSet`` (its vertices are used) or vertices (m, r).
+        wrenches: the wrench set W: a ``rg.WrenchSet`` (its vertices are used), vertices
+            (m, r), or None with ``wrench_points``.
         n_stiffness: number of random stiffness draws.
         stiffness_ratio: kappa; draws are log-uniform in [s, kappa s]^D (finite). The box holds
             every coordinate in SI units: N/m for forces, N m/rad for a soft finger's torsion.
@@ -616,8 +617,8 @@ def verify(
             the object's size (and at least the wrench's force scale over 1e-3 L).
         sigmas: explicit (S, D) stiffness draws (overrides n_stiffness / stiffness); each row's
             ratio must be within ``stiffness_ratio``.
-        wrenches: explicit (M, r) wrenches (overrides W's vertices and n_interior; all are
-            reported as vertices).
+        wrench_points: explicit (M, r) wrenches to simulate instead of W's vertices and
+            interior points (all are reported as vertices).
         settings: :class:`SimSettings` (time step, phases, contact parameters, slip / break tol).
         bound_rtol, bound_atol: tolerance of the bound check (module docstring).
         check_bound: run the LP check (else in_bound is all True and distances 0).
@@ -655,11 +656,14 @@ def verify(
     rng = np.random.default_rng(seed)
 
     # wrenches: vertices of W, then interior points
-    if wrenches is not None:
-        ws = np.asarray(wrenches, float).reshape(-1, r)
+    if wrench_points is not None:
+        ws = np.asarray(wrench_points, float).reshape(-1, r)
         is_vertex = np.ones(len(ws), bool)
     else:
-        V = _wrench_vertices(W, r)
+        if wrenches is None:
+            raise ValueError("wrenches: expected a WrenchSet or vertices (m, r), or "
+                             "wrench_points")
+        V = _wrench_vertices(wrenches, r)
         n_int = int(n_interior) if len(V) > 1 else 0
         lam = rng.dirichlet(np.ones(len(V)), size=n_int) if n_int else np.zeros((0, len(V)))
         ws = np.concatenate([V, lam @ V])

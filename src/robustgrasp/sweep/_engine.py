@@ -19,7 +19,7 @@ import os
 import numpy as np
 
 __all__ = ["setup_process", "shape_dim", "make_shape", "make_wrenches", "synthesize_row",
-           "preload_rows", "coords_per_contact", "THREAD_FLAGS"]
+           "make_problem", "preload_rows", "coords_per_contact", "THREAD_FLAGS"]
 
 THREAD_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 _SETUP = None
@@ -130,19 +130,28 @@ def coords_per_contact(dim: int, model: str) -> int:
 
 
 # ----------------------------------------------------------------------------- synthesis
+def make_problem(cell: dict, options: dict):
+    """The :class:`robustgrasp.GraspProblem` of a sweep cell (problem options from the task)."""
+    from .._design import Constraints, GraspProblem
+
+    opts = {k: v for k, v in options.items()
+            if k in ("model", "include_unloaded", "facets", "cone", "frames")}
+    return GraspProblem(make_shape(cell["shape"]), int(cell["n_contacts"]),
+                        make_wrenches(cell["wrenches"], cell["load_scale"]), mu=cell["mu"],
+                        stiffness_ratio=cell["stiffness_ratio"], objective=cell["objective"],
+                        constraints=Constraints(min_spacing=options.get("min_spacing", 0.0)),
+                        **opts)
+
+
 def synthesize_row(cell: dict, options: dict, k_max: int, dim: int) -> dict:
     """One :func:`robustgrasp.synthesize` for a cell; the row of results (numpy, padded to
     ``k_max`` contacts with NaN)."""
-    from .._synthesis import Constraints, synthesize
+    from .._search import search_from_dict
+    from .._synthesis import synthesize
 
-    opts = dict(options)
-    min_spacing = opts.pop("min_spacing", 0.0)
-    shape = make_shape(cell["shape"])
-    W = make_wrenches(cell["wrenches"], cell["load_scale"])
     k = int(cell["n_contacts"])
-    d = synthesize(shape, k, W, mu=cell["mu"], stiffness_ratio=cell["stiffness_ratio"],
-                   objective=cell["objective"], seed=int(cell["seed"]),
-                   constraints=Constraints(min_spacing=min_spacing), **opts)
+    d = synthesize(make_problem(cell, options), search=search_from_dict(options.get(
+        "search", "hybrid")), seed=int(cell["seed"]))
     p = 1 if dim == 2 else 2
     cpc = coords_per_contact(dim, options.get("model", "point"))
     row = empty_synthesis_row(k_max, dim, cpc)

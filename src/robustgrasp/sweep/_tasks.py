@@ -117,18 +117,44 @@ def execute(setup, task: Task, chunk: Chunk) -> dict:
 
 
 # ----------------------------------------------------------------------------- synthesis
-_SYNTH_OPTIONS = ("method", "n_samples", "n_iters", "steps", "n_starts", "elite_fraction", "lr",
-                  "model", "min_spacing", "include_unloaded", "facets", "cone")
+_SYNTH_OPTIONS = ("search", "model", "min_spacing", "include_unloaded", "facets", "cone",
+                  "frames")
+#: shorthands folded into ``search`` (a config's ``n_iters = 4``): strategy field by name
+_SEARCH_SHORTHANDS = {"n_samples": ("cem", "n_samples"), "n_iters": ("cem", "n_iters"),
+                      "elite_fraction": ("cem", "elite_fraction"), "steps": ("adam", "steps"),
+                      "lr": ("adam", "lr"), "n_starts": ("adam", "n_starts")}
+
+
+def _fold_search(options: dict) -> dict:
+    """``options`` with ``search`` as its JSON dict, the shorthands folded into it."""
+    from .._search import search_from_dict, search_to_dict
+
+    opts = dict(options)
+    d = search_to_dict(search_from_dict(opts.pop("search", "hybrid")))
+    for name, (part, field) in _SEARCH_SHORTHANDS.items():
+        if name in opts:
+            v = opts.pop(name)
+            if d["name"] == "hybrid":
+                d[part][field] = v
+            elif (part == "cem") == (d["name"] == "cem"):
+                d[field] = v
+            else:
+                raise ValueError(f"{name}: not a field of the {d['name']!r} search")
+    return dict(opts, search=search_to_dict(search_from_dict(d)))
 
 
 class Synthesize(Task):
-    """One :func:`robustgrasp.synthesize` per cell, certified in float64.
+    """One :func:`robustgrasp.synthesize` per cell, certified in float64: each cell is a
+    :class:`robustgrasp.GraspProblem` (shape, n_contacts, wrenches x load_scale, mu,
+    stiffness_ratio, objective from the cell; the options below from the task).
 
     Args:
-        **options: ``method``, ``n_samples``, ``n_iters``, ``steps``, ``n_starts``,
-            ``elite_fraction``, ``lr``, ``model``, ``include_unloaded``, ``facets``, ``cone``, as
-            :func:`robustgrasp.synthesize` (the same for every cell; the engine's defaults for
-            those not given).
+        **options: ``search`` (a strategy such as ``robustgrasp.Hybrid(...)``, a name, or its
+            JSON dict ``{"name": "hybrid", "cem": {...}, "adam": {...}}``), and the problem
+            fields ``model``, ``include_unloaded``, ``facets``, ``cone``, ``frames`` (the same
+            for every cell; the defaults of :class:`robustgrasp.GraspProblem` for those not
+            given).  ``n_samples``, ``n_iters``, ``elite_fraction`` (CEM) and ``steps``, ``lr``,
+            ``n_starts`` (Adam) are shorthands for those fields of ``search``.
         min_spacing: least distance between contacts [m] (``robustgrasp.Constraints``).
 
     The result's variables (dims: the space's axes, then the extra dims named here) are
@@ -145,18 +171,14 @@ class Synthesize(Task):
                 "seed": 0, "objective": "max"}  # those of robustgrasp.synthesize
 
     def __init__(self, **options):
-        bad = [k for k in options if k not in _SYNTH_OPTIONS]
+        bad = [k for k in options if k not in _SYNTH_OPTIONS + tuple(_SEARCH_SHORTHANDS)]
         if bad:
             raise ValueError(f"{bad[0]}: not an option of the synthesize task; expected one of "
                              f"{sorted(_SYNTH_OPTIONS)}")
         if options.get("model", "point") not in ("point", "frictionless"):
             raise ValueError(f"model: expected 'point' or 'frictionless', got "
                              f"{options['model']!r}")
-        for name in ("n_samples", "n_iters", "steps", "n_starts"):
-            v = options.get(name)
-            if v is not None and (not isinstance(v, (int, np.integer)) or v < (name != "steps")):
-                raise ValueError(f"{name}: expected a positive int, got {v!r}")
-        self._options = canonical(options)
+        self._options = canonical(_fold_search(options))  # validated, stored as JSON
 
     def options(self):
         return dict(self._options)
