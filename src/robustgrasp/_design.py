@@ -206,7 +206,8 @@ class GraspProblem:
         return isinstance(self.frames, str)
 
     def replace(self, **changes) -> GraspProblem:
-        """A copy with some fields replaced (validated again).
+        """A copy with some fields replaced (validated again). A common friction coefficient
+        follows a change of ``n_contacts``; per-contact ``mu`` and ``frames`` must be given anew.
 
         Examples:
             >>> import robustgrasp as rg
@@ -215,6 +216,8 @@ class GraspProblem:
             >>> p.replace(n_contacts=4).n_contacts
             4
         """
+        if "n_contacts" in changes and "mu" not in changes and np.all(self.mu == self.mu[0]):
+            changes["mu"] = float(self.mu[0])  # one friction coefficient for every contact
         return dataclasses.replace(self, **changes)
 
     def __repr__(self):
@@ -237,7 +240,9 @@ class GraspDesign:
             infeasible).
         preload: (D,) the minimal robust preload f0 [N], float64.
         value: the required preload: max (or sum) of the normal preloads [N]; inf if infeasible.
-        margin: :func:`robustgrasp.robust_margin` of ``preload`` (>= 0: robust).
+        margin: the float64 certificate's margin of ``preload``: the worst exact-cone slack
+            over the bound and W, over the largest normal preload (>= 0: robust; the value
+            :func:`robustgrasp.robust_margin` computes in the JAX dtype).
         status: ``"certified"`` (the float64 certificate holds), ``"uncertified"`` (it failed;
             should not happen) or ``"infeasible"`` (no feasible placement was found).
         message: a readable summary.

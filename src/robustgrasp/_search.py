@@ -30,13 +30,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from ._numerics import soa_jit
 
@@ -130,18 +130,17 @@ class CEM:
         n_first = n_first or self.n_samples
         n_elite = n_elite or self.n_elite(n_first)
         n_iters = self.n_iters if n_iters is None else n_iters
-        mean = std = None
+        # host-side state is numpy: an eager jnp operation compiles a kernel of its own
+        dt = jnp.zeros(()).dtype
+        mean = np.zeros(objective.latent_shape, dt)
+        std = np.ones(objective.latent_shape, dt)
         best_z, best_v, evals = None, math.inf, 0
         hist = dict(best=[], phase=[], feasible_fraction=[], evaluations=[])
         for it in range(n_iters):
-            key, sub = jax.random.split(key)
             n = n_first if it == 0 else self.n_samples
-            if it == 0:
-                mean = jnp.zeros(objective.latent_shape)
-                std = jnp.ones(objective.latent_shape)
-            mean, std, el, ev, n_ok = _cem_step(sub, mean, std, data, objective, n, n_elite,
-                                                jnp.asarray(it == 0))
-            std = jnp.maximum(std, self.min_std)
+            mean, std, el, ev, n_ok = _cem_step(key, np.int32(it), mean, std, dt.type(
+                self.min_std), data, objective, n, n_elite)
+            el, ev = np.asarray(el), np.asarray(ev)
             evals += n
             if float(ev[0]) < best_v:
                 best_v, best_z = float(ev[0]), el[0]
@@ -155,12 +154,13 @@ class CEM:
 
 
 @soa_jit(static_argnames=("objective", "n", "n_elite"))
-def _cem_step(key, mean, std, data, objective, n, n_elite, first):
-    """One CEM batch: sample n points, score them, refit the Gaussian to the n_elite best.
+def _cem_step(key, it, mean, std, min_std, data, objective, n, n_elite):
+    """CEM batch ``it``: sample n points, score them, refit the Gaussian to the n_elite best.
 
-    ``first`` (traced, so the first and later batches share one compile): the uniform draw.
+    ``it`` is traced, so every batch shares one compile; batch 0 is the uniform draw.
     """
-    k1, k2 = jax.random.split(key)
+    k1, k2 = jax.random.split(jax.random.fold_in(key, it))
+    first = it == 0
     z0 = objective.sample(k1, n, data).astype(mean.dtype)
     eps = jax.random.normal(k2, (n,) + mean.shape, mean.dtype)
     z = jnp.where(first, z0, mean[None] + std[None] * eps)
@@ -175,7 +175,7 @@ def _cem_step(key, mean, std, data, objective, n, n_elite, first):
     delta = objective.delta(elite, anchor[None])
     m = jnp.sum(w * delta, axis=0)
     var = jnp.sum(w * (delta - m[None]) ** 2, axis=0)
-    return anchor + m, jnp.sqrt(var), elite, ev, jnp.sum(ok)
+    return anchor + m, jnp.maximum(jnp.sqrt(var), min_std), elite, ev, jnp.sum(ok)
 
 
 # =============================================================================== Adam
@@ -228,20 +228,19 @@ class Adam:
             if not math.isfinite(screen.value):
                 return screen
             starts, start_values = screen.elites, screen.elite_values
-        z0, v0 = starts[: self.n_starts], start_values[: self.n_starts]
-        fin = jnp.isfinite(v0)
-        z0 = jnp.where(fin.reshape((-1,) + (1,) * (z0.ndim - 1)), z0, z0[0][None])
-        v0 = jnp.where(fin, v0, v0[0])
-        B = z0.shape[0]
-        state = (z0, z0, v0, _adam().init(z0), jnp.ones(B, z0.dtype))
+        z0 = np.asarray(starts[: self.n_starts])
+        v0 = np.asarray(start_values[: self.n_starts])
+        fin = np.isfinite(v0)  # an infeasible start restarts from the best one
+        z0 = np.where(fin.reshape((-1,) + (1,) * (z0.ndim - 1)), z0, z0[:1])
+        v0 = np.where(fin, v0, v0[0])
+        state = self._init(z0, v0)
         done, evals = 0, screen.evaluations if screen else 0
         hist = dict(best=[], phase=[], feasible_fraction=[], evaluations=[])
-        best0 = float(jnp.min(v0))
+        best0, B = float(np.min(v0)), z0.shape[0]
         while done < self.steps:
             n = min(self.chunk, self.steps - done)
-            lr = jnp.asarray([self.lr, self.lr * self.lr_decay, self.jump], z0.dtype)
-            state, hb, hok = _adam_chunk(state, jnp.asarray(done), jnp.asarray(self.steps), lr,
-                                         data, objective, n)
+            state, hb, hok = _adam_chunk(state, np.int32(done), np.int32(self.steps),
+                                         self._rates(z0.dtype), data, objective, n)
             hist["best"] += np.minimum(np.asarray(hb), best0).tolist()
             hist["phase"] += [1] * n
             hist["feasible_fraction"] += np.asarray(hok).tolist()
@@ -249,16 +248,49 @@ class Adam:
             done, evals = done + n, evals + n * B
             if report is not None:
                 report("adam", done, self.steps, min(float(np.min(hb)), best0))
-        # the last step is not scored yet: score the final and the best points
-        zz = jnp.concatenate([state[1], state[0]])
-        vv, _ = _score_jit(zz, data, objective)
-        i = int(jnp.argmin(vv))
+        # every start's best scored point (the last step, at the decayed step size, is not
+        # scored: scoring it would compile the scorer once more for this batch size)
+        best_z, best_v = np.asarray(state[1]), np.asarray(state[2])
+        order = np.argsort(best_v, kind="stable")
+        i = int(order[0])
         parts = [screen.history] if screen else []
-        return SearchResult(zz[i], float(vv[i]), zz, vv, _history(*parts, hist),
-                            evals + zz.shape[0])
+        return SearchResult(best_z[i], float(best_v[i]), best_z[order], best_v[order],
+                            _history(*parts, hist), evals)
+
+
+    def _init(self, z0, v0):
+        """(z, best z, best value, Adam state, step factors) as numpy (no eager compiles)."""
+        from optax import ScaleByAdamState
+
+        opt = ScaleByAdamState(count=np.zeros((), np.int32), mu=np.zeros_like(z0),
+                               nu=np.zeros_like(z0))
+        return (z0, z0, v0, opt, np.ones(z0.shape[0], z0.dtype))
+
+    def _rates(self, dtype):
+        return np.array([self.lr, self.lr * self.lr_decay, self.jump], dtype)
+
+    def warm(self, objective, data, n_starts):
+        """Compile the Adam kernels for ``n_starts`` starts (run on a background thread while
+        the CEM phase compiles and runs: XLA compiles the two on different cores)."""
+        dt = jnp.zeros(()).dtype
+        z0 = np.full((n_starts,) + tuple(objective.latent_shape), 0.5, dt)
+        sizes = {min(self.chunk, self.steps)} | ({self.steps % self.chunk} - {0})
+        for n in sorted(sizes):
+            _adam_chunk(self._init(z0, np.full(n_starts, np.inf, dt)), np.int32(0),
+                        np.int32(self.steps), self._rates(dt), data, objective, n)
+
+
+def _quietly(fn, *args):
+    """Run a warm-up; any failure is left to the real call (which compiles by itself)."""
+    try:
+        fn(*args)
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def _adam():
+    import optax  # here: importing optax costs ~0.2 s, and only Adam needs it
+
     # eps well below the gradients' scale: preload gradients are O(1-100) N per latent unit
     return optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-12)
 
@@ -329,14 +361,22 @@ class Hybrid:
             raise ValueError("search: Hybrid(cem, adam) takes a CEM and an Adam")
 
     def run(self, objective, data, key, *, report: Report | None = None) -> SearchResult:
-        k1, k2 = jax.random.split(key)
-        first = self.cem.run(objective, data, k1, report=report)
+        warm = None
+        if self.adam.steps:  # compile Adam's kernel on another core while CEM runs
+            n = min(self.adam.n_starts, self.cem.n_elite())
+            warm = threading.Thread(target=_quietly, args=(self.adam.warm, objective, data, n),
+                                    daemon=True)
+            warm.start()
+        first = self.cem.run(objective, data, key, report=report)
+        if warm is not None:
+            warm.join()
         if not math.isfinite(first.value) or self.adam.steps == 0:
             return first
+
         def report2(phase, done, total, best):  # the best so far includes the CEM phase
             report(phase, done, total, min(best, first.value))
 
-        second = self.adam.run(objective, data, k2, starts=first.elites,
+        second = self.adam.run(objective, data, key, starts=first.elites,
                                start_values=first.elite_values,
                                report=None if report is None else report2)
         h = _history(first.history, second.history)

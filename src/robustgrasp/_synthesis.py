@@ -583,7 +583,7 @@ def synthesize(
                            "placement can resist a nonzero wrench set")
     objective_, data = _search_objective(problem, solver)
     with _reporter(search, progress, callback) as report:
-        found = search.run(objective_, data, jax.random.PRNGKey(seed), report=report)
+        found = search.run(objective_, data, _prng_key(seed), report=report)
     if found.z is None or not math.isfinite(found.value):
         return _infeasible(problem, search, found.history, found.evaluations, t0,
                            f"infeasible: none of {found.evaluations} sampled placements of "
@@ -625,6 +625,13 @@ def _as_problem(problem, n_contacts, wrenches, mu, stiffness_ratio, **options) -
     if wrenches is None:
         raise ValueError("wrenches: required with a shape (or pass a GraspProblem)")
     return GraspProblem(problem, **given)
+
+
+def _prng_key(seed: int):
+    """``jax.random.PRNGKey(seed)`` (threefry: the words (0, seed)) without an eager compile."""
+    if 0 <= seed < 2**32 and jax.config.jax_default_prng_impl == "threefry2x32":
+        return np.array([0, seed], np.uint32)
+    return jax.random.PRNGKey(seed)
 
 
 def _check_run_options(seed, progress, callback):
@@ -694,7 +701,6 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
     when the check accepts it.
     """
     from ._certify import certify
-    from ._robust import robust_margin
 
     W, p = problem.wrenches, problem
     f0, value = _highs_preload(contacts, W, cfg)
@@ -713,9 +719,9 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
                 fn = f1[contacts.normal_index]
                 f0, cert = f1, cert1
                 value = float(np.max(fn) if p.objective == "max" else np.sum(fn))
-    margin = float(robust_margin(contacts, jnp.asarray(f0, default_float()), W,
-                                 p.stiffness_ratio, p.include_unloaded, "exact", p.facets))
-    return f0, value, cert, margin
+    # the float64 certificate's margin: worst exact-cone slack over the bound / max normal preload
+    # (what robust_margin computes in the JAX dtype; no extra compile)
+    return f0, value, cert, float(cert.margin)
 
 
 def _message(status, value, problem: GraspProblem, cert) -> str:
@@ -741,6 +747,12 @@ def _cache_size() -> dict:
             "score": _search._score_jit._cache_size()}
 
 
+@functools.partial(jax.jit, static_argnames=("facets", "normal_rows"))
+def _pyramid_rows(contacts, facets, normal_rows):
+    """The cone rows (planar cones, spatial pyramid) in one compile (eagerly: ~100 tiny ones)."""
+    return _cone_rows(contacts, "pyramid", facets, normal_rows)[0]
+
+
 def _highs_preload(contacts: Contacts, W: WrenchSet, cfg: _Config):
     """Float64 re-solve of the preload LP with scipy HiGHS (independent of the JAX engine).
 
@@ -756,8 +768,7 @@ def _highs_preload(contacts: Contacts, W: WrenchSet, cfg: _Config):
     A, _, _ = numpy_bound_maps(G, cfg.stiffness_ratio)
     if A.shape[0] == 0:
         return None, math.inf
-    C, _ = _cone_rows(contacts, "pyramid", cfg.facets, cfg.normal_rows)
-    C = np.asarray(C, np.float64)
+    C = np.asarray(_pyramid_rows(contacts, cfg.facets, cfg.normal_rows), np.float64)
     if W.is_polytope:
         V = np.asarray(W.vertices, np.float64)
         pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, D)
