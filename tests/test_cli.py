@@ -123,3 +123,33 @@ def test_plots_planar_and_spatial(tmp_path):
 
     leaves = jax.tree_util.tree_leaves(d)  # GraspDesign is a pytree
     assert any(np.asarray(x).shape == (3,) for x in leaves)
+
+
+def test_n_contacts_flag_and_search_flags():
+    p = build_parser()
+    assert p.parse_args(["synthesize", "--n-contacts", "4"]).n_contacts == 4
+    assert p.parse_args(["synthesize", "-k", "5"]).n_contacts == 5
+    import robustgrasp as rg
+    from robustgrasp.cli import search_from_flags
+
+    a = p.parse_args(["synthesize", "--search", "cem", "--samples", "64", "--iters", "2"])
+    assert search_from_flags(a) == rg.CEM(n_samples=64, n_iters=2)
+    a = p.parse_args(["synthesize", "--steps", "7", "--starts", "3"])
+    assert search_from_flags(a) == rg.Hybrid(rg.CEM(), rg.Adam(steps=7, n_starts=3))
+
+
+def test_load_grasp_honours_the_finger_frames(tmp_path):
+    from robustgrasp.cli import load_grasp
+
+    P = np.array([[0.04, 0.0, 0.0], [-0.02, 0.0346, 0.0], [-0.02, -0.0346, 0.0]])
+    N = -P / np.linalg.norm(P, axis=1, keepdims=True)
+    T = np.array([[0.0, 1.0, 1.0], [0.0, 0.0, 1.0], [1.0, 1.0, 0.3]])
+    f = tmp_path / "g.json"
+    f.write_text(json.dumps(dict(points=P.tolist(), normals=N.tolist(), tangents=T.tolist(),
+                                 torsion=[0.0, 0.01, 0.0], model="soft",
+                                 wrench_vertices=np.eye(6).tolist())))
+    c, *_ = load_grasp(str(f))
+    t1 = T - np.sum(T * N, axis=1, keepdims=True) * N  # t1: the reference projected
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.asarray(c.frames)[:, :, 0], t1, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(c.torsion), [0.0, 0.01, 0.0])

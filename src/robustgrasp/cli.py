@@ -165,10 +165,7 @@ def search_from_flags(args):
 def design_json(design, spec) -> dict:
     """The design as the JSON that ``robustgrasp verify`` and ``robustgrasp bound`` read."""
     d = design.to_dict()
-    d["dim"] = int(design.shape.dim)
-    if design.contacts is not None and design.contacts.dim == 3:
-        # the first tangent t1 of each contact frame: the stiffness axes of the fingers
-        d["tangents"] = np.asarray(design.contacts.tangents, float).tolist()
+    d["dim"] = int(design.shape.dim)  # to_dict has the frames: t1 = the fingers' stiffness axes
     d["shape"] = spec
     d["wrench_vertices"] = np.asarray(design.wrenches.vertices, float).tolist() \
         if design.wrenches.is_polytope else None
