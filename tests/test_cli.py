@@ -121,8 +121,9 @@ def test_plots_planar_and_spatial(tmp_path):
     plt.close("all")
     import jax
 
-    leaves = jax.tree_util.tree_leaves(d)  # GraspDesign is a pytree
-    assert any(np.asarray(x).shape == (3,) for x in leaves)
+    # GraspDesign is a plain result record (one leaf); its contacts are a pytree
+    assert jax.tree_util.tree_leaves(d) == [d]
+    assert any(np.asarray(x).shape == (3,) for x in jax.tree_util.tree_leaves(d.contacts))
 
 
 def test_n_contacts_flag_and_search_flags():
