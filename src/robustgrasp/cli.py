@@ -215,6 +215,25 @@ def _check_plot_path(path):
         raise ValueError(f"--plot: {path} is a directory; give a file name such as out.png")
 
 
+def _import_plotting():
+    """Import matplotlib (Agg) and the plot module on a thread: ~1 s that overlaps the
+    synthesis's compiles (XLA releases the GIL)."""
+    import threading
+
+    def run():
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot  # noqa: F401
+
+            from . import plot  # noqa: F401
+        except Exception:  # noqa: BLE001  (the plot step reports a missing matplotlib)
+            pass
+
+    threading.Thread(target=run, daemon=True).start()
+
+
 def _save_plot(design, path, history=True):
     """The grasp (2-D axes for a planar design, 3-D for a spatial one) and its history."""
     import matplotlib
@@ -283,6 +302,7 @@ def cmd_demo(args) -> int:
     print("robustgrasp demo: 3 contacts on the ellipse a = 0.05 m, b = 0.025 m, mu = 0.5,")
     print("kappa = inf (arbitrary stiffnesses), W = box |f_x|, |f_y| <= 1 N, |tau| <= 0.02 N m")
     t0 = time.perf_counter()
+    _import_plotting()
     design = rg.synthesize(rg.GraspProblem(shape, 3, W, mu=0.5), seed=args.seed,
                            progress=not args.no_progress)
     print_design(design)
@@ -334,6 +354,7 @@ def cmd_synthesize(args) -> int:
     W = _wrench_set(args, shape.dim)
     if args.plot:
         _check_plot_path(args.plot)
+        _import_plotting()
     cons = rg.Constraints(min_spacing=args.min_spacing)
     with _eta_progress(not args.no_progress):
         problem = rg.GraspProblem(shape, args.n_contacts, W, mu=args.mu,
