@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 import jax
@@ -56,6 +57,29 @@ def _scipy_candidate(shape, u, W_vertices, mu):
     return res.fun if res.status == 0 else math.inf
 
 
+def _fresh_process_rows(repeats=2):
+    import subprocess
+    import sys
+    import tempfile
+
+    demo = ("from robustgrasp.cli import main; import sys; sys.exit(main(['demo', "
+            "'--no-progress', '--out', sys.argv[1]]))")
+    walls, imports = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, ROBUSTGRASP_JAX_CACHE=tmp)
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-c", "import robustgrasp"], env=env, check=True)
+            imports.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-c", demo, os.path.join(tmp, "demo.png")], env=env,
+                           check=True, stdout=subprocess.DEVNULL)
+            walls.append(time.perf_counter() - t)
+    return [("first design in a fresh process (`robustgrasp demo`, empty cache; min of "
+             f"{repeats})", f"{min(walls):.2f} s", "target <= 4 s"),
+            ("  of which: python + import robustgrasp", f"{min(imports):.2f} s", "")]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--budget", type=float, default=40.0, help="scipy baseline time budget [s]")
@@ -73,6 +97,10 @@ def main(argv=None):
     W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
     mu = 0.5
     rows = []
+
+    # the first design in a fresh process: `robustgrasp demo` with an empty compile cache
+    # (import, trace, compile, search, float64 certificate, plot), and the import alone
+    rows.extend(_fresh_process_rows())
 
     t = time.perf_counter()
     cold = rg.synthesize(shape, 3, W, mu=mu, seed=0)
