@@ -146,7 +146,9 @@ def test_disc_pure_torque_equal_spacing():
 
 
 def test_constraints_respected():
-    cons = rg.Constraints(min_spacing=0.06, regions=[(0.0, 0.6)], fixed={0: 0.25})
+    # spacing 0.04 m = 0.165 in s: admissible s in [0, 0.085] and [0.415, 0.6] (at 0.06 m the
+    # admissible set is 0.1 % of the region, and finding it is luck of the seed)
+    cons = rg.Constraints(min_spacing=0.04, regions=[(0.0, 0.6)], fixed={0: 0.25})
     d = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0, constraints=cons)
     assert d.certified
     s = np.asarray(d.params)
@@ -156,7 +158,7 @@ def test_constraints_respected():
     for i in range(3):
         for j in range(i + 1, 3):
             dd = abs(s[i] - s[j])
-            assert min(dd, 1 - dd) * per >= 0.06 * (1 - 1e-6)
+            assert min(dd, 1 - dd) * per >= 0.04 * (1 - 1e-6)
     # the unconstrained optimum is better or equal
     free = rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, seed=0)
     assert float(free.value) <= float(d.value) * (1 + 1e-9)
