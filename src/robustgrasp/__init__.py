@@ -38,6 +38,9 @@ from ._grasp import null_space as null_space
 from ._grasp import particular_solution as particular_solution
 from ._grasp import plucker_lines as plucker_lines
 from ._grasp import wrench_basis as wrench_basis
+from ._margins import Margins as Margins
+from ._margins import MarginSpec as MarginSpec
+from ._margins import margins as margins
 from ._numerics import feas_tol as feas_tol
 from ._numerics import singular_tol as singular_tol
 from ._pieces import Piece as Piece
@@ -81,6 +84,9 @@ __all__ = [
     "PreloadResult",
     "PreloadStatus",
     "WrenchSet",
+    "Margins",
+    "MarginSpec",
+    "margins",
     "force_bounds",
     "is_robust",
     "lemma51_preload",

@@ -82,6 +82,11 @@ def _contacts_batch(shape, params, mu, model):
 def _evaluate(params, shape, mu, wrenches, cfg):
     """(value, feasible, forces, status, violation, tol_newton, safety_factor) for a batch of
     contact parameters (B, k[, 2])."""
+    # margins hook: a shape wrapped by robustgrasp._margins.PlacementSamples scores the worst
+    # of its perturbed placements per candidate
+    worst = getattr(shape, "evaluate_worst", None)
+    if worst is not None:
+        return worst(params, mu, wrenches, cfg, _evaluate)
     return evaluate_blocks(lambda q: _contacts_batch(shape, q, mu, cfg.model), params, wrenches,
                            cfg)
 
@@ -560,6 +565,7 @@ class GraspDesign:
     model: str = dataclasses.field(default="point", metadata=dict(static=True))
     time: float = dataclasses.field(default=0.0, metadata=dict(static=True))
     evaluations: int = dataclasses.field(default=0, metadata=dict(static=True))
+    margins: Any = dataclasses.field(default=None, metadata=dict(static=True))  # margins hook
 
     @property
     def feasible(self) -> bool:
@@ -587,6 +593,8 @@ class GraspDesign:
             d["preload"] = tolist(self.preload)
         d["certificate"] = None if self.certificate is None else self.certificate.to_dict()
         d["history"] = {key: tolist(v) for key, v in (self.history or {}).items()}
+        if self.margins is not None:  # margins hook
+            d["margins"] = self.margins.to_dict()
         return d
 
     def __repr__(self):
@@ -599,7 +607,7 @@ jax.tree_util.register_dataclass(
     data_fields=["params", "contacts", "preload", "value", "margin", "history", "shape",
                  "wrenches", "mu"],
     meta_fields=["status", "certificate", "message", "method", "objective", "stiffness_ratio",
-                 "model", "time", "evaluations"],
+                 "model", "time", "evaluations", "margins"],
 )
 
 
@@ -701,6 +709,7 @@ def synthesize(
     facets: int = 8,
     cone: str = "pyramid",
     progress: bool = False,
+    margins=None,
 ) -> GraspDesign:
     """Choose k contact placements and their preloads to resist all of W with the least preload.
 
@@ -722,11 +731,22 @@ def synthesize(
         steps, lr: Adam steps and initial step size (in parameter units; cosine-decayed 100x).
         include_unloaded, facets, cone: as :func:`required_preload`.
         progress: show a tqdm progress bar.
+        margins: safety margins the design must meet: a :class:`robustgrasp.MarginSpec`, a dict
+            of its fields (``load_factor``, ``friction_factor``, ``placement_tolerance`` [m],
+            ...), or True for :meth:`robustgrasp.MarginSpec.recommended` (load x1.5, friction
+            mu / 1.25). The search then optimises against load_factor * W and
+            mu / friction_factor (and the worst of perturbed placements for a placement
+            tolerance), and the returned design carries ``design.margins``, a
+            :class:`robustgrasp.Margins` against the given W and mu.
 
     Returns:
         A :class:`GraspDesign`. Its ``status`` is ``"certified"`` when the float64 certificate
         holds, ``"infeasible"`` when no sampled or refined placement could resist W.
     """
+    if margins is not None and margins is not False:  # margins hook (robustgrasp._margins)
+        from ._margins import synthesize_with_margins
+
+        return synthesize_with_margins(synthesize, dict(locals()))
     t0 = time.perf_counter()
     if method not in ("hybrid", "sampling", "gradient"):
         raise ValueError(f"method: expected 'hybrid', 'sampling' or 'gradient', got {method!r}")
