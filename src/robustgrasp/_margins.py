@@ -359,6 +359,20 @@ def _path_intervals(contacts: Contacts, U, V, cone: str, facets: int):
     return lo, hi
 
 
+def _path_ends(contacts: Contacts, U, V, cone: str, facets: int):
+    """The upper ends of the paths t -> U + t V per cone *row* (P, L[+k]) (and per exact
+    spatial cone): each a smooth function of the geometry, unlike their minimum per contact."""
+    C, _ = _linear_rows(contacts, cone, facets)
+    _, hi = _linear_interval(U @ C.T, V @ C.T)
+    ti = contacts.tangent_index
+    if ti.shape[1] == 2 and cone == "exact":
+        ni = contacts.normal_index
+        mu = jnp.asarray(contacts.mu)
+        _, qh = _quadratic_interval(U[:, ni], U[:, ti], V[:, ni], V[:, ti], mu[None])
+        hi = jnp.concatenate([hi, qh], axis=1)
+    return hi
+
+
 def _bound_points(contacts: Contacts, vertices, kappa):
     """(P, D) bound points A_n w_j over all wrench vertices j and supports / corners n, and the
     vertex index of each (P,)."""
@@ -477,7 +491,8 @@ def perturb_params(shape, params, offsets, delta):
     """
     offsets = jnp.asarray(offsets, params.dtype)
     if shape.dim == 2:
-        return params[..., None, :] + offsets * (delta / shape.perimeter)
+        off = offsets.reshape((1,) * (params.ndim - 1) + offsets.shape)
+        return params[..., None, :] + off * (delta / shape.perimeter)
 
     # offsets (M, k, 2): contact i uses offsets[:, i]
     lead = params.shape[:-2]
@@ -738,33 +753,42 @@ def _placement(shape, params, c, f0, V, kappa, cone, facets, include_unloaded, d
 
 @functools.partial(jax.jit, static_argnames=("model", "kappa", "cone", "facets",
                                              "include_unloaded"))
-def _capacity_grad(shape, p, mu, model, f0, V, kappa, cone, facets, include_unloaded):
+def _capacity_jac(shape, p, mu, model, f0, V, kappa, cone, facets, include_unloaded):
+    """Every path end lambda_a (a = bound point x contact) and its derivative with respect to
+    the placement offsets (forward mode: few offsets, many ends)."""
     k = p.shape[0]
     zero = jnp.zeros((1, k) if shape.dim == 2 else (1, k, 2), p.dtype)
 
-    def lam(e):
+    def ends(e):
         pp = perturb_params(shape, p, e, 1.0)[0]
         c = shape.contacts(pp, mu, model)
-        return _capacity(c, _project(c, f0), V, kappa, cone, facets, include_unloaded)[1]
+        f = _project(c, f0)
+        P, _ = _bound_points(c, V, kappa)
+        return _path_ends(c, jnp.broadcast_to(f, P.shape), P, cone, facets).reshape(-1)
 
-    return jax.grad(lam)(zero)[0]
+    return ends(zero), jax.jacfwd(ends)(zero)[:, 0]
 
 
 def _first_order(shape, p, mu, model, f0, V, kappa, cone, facets, include_unloaded, load_hi):
-    """(lambda* - 1) / ||grad||_*: planar l1 norm of d lambda* / d (arc length_i); spatial sum
-    of the tangent-gradient norms (gradient in the tangent-plane offset coordinates)."""
+    """(lambda* - 1) / max_a ||grad lambda_a||_* over the active ends a (those within 1e-6 of
+    lambda*): lambda* is a minimum of smooth ends, so its first-order decrease along an offset
+    u is max_a -grad lambda_a . u, and over the offset set (planar box: l1 dual norm of the
+    arc-length derivatives; spatial discs: sum of the tangent-gradient norms) the worst is the
+    largest active dual norm."""
     if not math.isfinite(load_hi):
         return math.inf
     if load_hi < 1.0:
         return 0.0
-    # d lambda* / d offset [1/m]
-    g = np.asarray(_capacity_grad(shape, p, mu, model, f0, V, kappa, cone, facets,
-                                  include_unloaded))
-    if not np.all(np.isfinite(g)):
+    hi, J = _capacity_jac(shape, p, mu, model, f0, V, kappa, cone, facets, include_unloaded)
+    hi, J = np.asarray(hi), np.asarray(J)  # J: (A, k) planar / (A, k, 2) spatial [1/m]
+    active = hi <= load_hi * (1 + 1e-6) + 1e-12
+    Ja = J[active]
+    if not np.all(np.isfinite(Ja)):
         return None
-    dual = float(np.sum(np.abs(g))) if shape.dim == 2 else float(
-        np.sum(np.linalg.norm(g, axis=-1)))
-    return math.inf if dual == 0 else (load_hi - 1.0) / dual
+    dual = np.sum(np.abs(Ja), axis=1) if shape.dim == 2 else np.sum(
+        np.linalg.norm(Ja, axis=-1), axis=1)
+    worst = float(np.max(dual)) if dual.size else 0.0
+    return math.inf if worst == 0 else (load_hi - 1.0) / worst
 
 
 # ============================================================================ synthesis hook
