@@ -954,9 +954,25 @@ def finish_design(design, spec, wrenches, mu, synthesize_kwargs):
                                              mu_nom / spec.friction_factor, spec, kappa,
                                              design.objective, cone, facets, inc)
         if f0 is not None:
+            from ._robust import robust_margin
+
             cert = certify(cd, f0, Wd, stiffness_ratio=kappa, include_unloaded=inc)
-            changes.update(preload=f0, value=np.float64(value), certificate=cert,
-                           status="certified" if cert.robust else "uncertified")
+            status = "certified" if cert.robust else "uncertified"
+            margin = float(robust_margin(cd, jnp.asarray(f0), Wd, kappa, inc, "exact", facets))
+            changes.update(preload=f0, value=np.float64(value), certificate=cert, status=status,
+                           margin=np.float64(margin))
+            design = dataclasses.replace(design, message=(
+                f"{status}: required preload {value:.6g} N ({design.objective} of normal "
+                f"preloads) with {design.contacts.k} contacts, re-solved to hold at "
+                f"{2 * spec.placement_samples} perturbed placements within "
+                f"{spec.placement_tolerance * 1e3:.3g} mm (scipy HiGHS) and certified at "
+                f"{spec.load_factor:g} x W, mu / {spec.friction_factor:g}; float64 margin "
+                f"{cert.margin:.3g}"))
+        else:
+            changes.update(status="uncertified")
+            design = dataclasses.replace(design, message=(
+                "uncertified: no preload holds at every perturbed placement (HiGHS); the "
+                "search's placement is kept with its nominal preload"))
     contacts = design.contacts.replace(mu=jnp.asarray(mu_nom, design.contacts.mu.dtype))
     changes["contacts"] = contacts
     changes["mu"] = mu_nom

@@ -185,6 +185,8 @@ def print_design(design, out=None):
         print(f"certificate (float64): robust={cert.robust} margin={cert.margin:.3g} "
               f"tol={cert.tol:.1g} conditional={getattr(cert, 'conditional', False)}", file=out)
     print(f"time {design.time:.2f} s, {design.evaluations} LP evaluations", file=out)
+    if getattr(design, "margins", None) is not None:  # margins hook
+        print(design.margins.table(), file=out)
 
 
 def _check_plot_path(path):
@@ -276,8 +278,30 @@ def cmd_demo(args) -> int:
         print(f"wrote {args.out}")
     if args.json:
         _write_json(design_json(design, spec), args.json)
+    ok = design.certified and _demo_margins(design, shape, W, args)  # margins hook
     print(f"total {time.perf_counter() - t0:.2f} s")
-    return 0 if design.certified else 1
+    return 0 if ok else 1
+
+
+def _demo_margins(design, shape, W, args) -> bool:
+    """The demo's margins section: the minimal design has none; one made with margins."""
+    import robustgrasp as rg
+
+    delta = 1e-3
+    print("\n--- margins: the minimal design sits on the edge (1 mm placement error checked)")
+    m0 = rg.margins(design.contacts, design.preload, W, shape=design.shape,
+                    params=design.params, placement_tolerance=delta)
+    print(m0.table())
+    spec = rg.MarginSpec(load_factor=1.5, friction_factor=1.25, placement_tolerance=delta)
+    print(f"\n--- a design with margins: load x{spec.load_factor}, mu / "
+          f"{spec.friction_factor}, contacts anywhere within {delta * 1e3:g} mm")
+    dm = rg.synthesize(shape, 3, W, mu=0.5, method="hybrid", seed=args.seed,
+                       progress=not args.no_progress, margins=spec)
+    print_design(dm)
+    if dm.feasible:
+        print(f"preload {float(dm.value):.4g} N vs {float(design.value):.4g} N without margins "
+              f"(x{float(dm.value) / float(design.value):.2f})")
+    return dm.certified
 
 
 def _write_json(d, path):
@@ -326,7 +350,7 @@ def cmd_synthesize(args) -> int:
                                objective=args.objective, seed=args.seed, constraints=cons,
                                n_samples=args.samples, n_iters=args.iters, steps=args.steps,
                                n_starts=args.starts, model=args.model,
-                               progress=not args.no_progress)
+                               progress=not args.no_progress, margins=_margin_spec(args))
     print_design(design)
     if args.json:
         _write_json(design_json(design, spec), args.json)
@@ -334,6 +358,18 @@ def cmd_synthesize(args) -> int:
         _save_plot(design, args.plot)
         print(f"wrote {args.plot}")
     return 0 if design.certified else (2 if design.status == "infeasible" else 1)
+
+
+def _margin_spec(args):
+    """margins hook: a MarginSpec from --margins / --load-factor / --friction-factor /
+    --placement (None when none is given: a plain design)."""
+    import robustgrasp as rg
+
+    if not (args.margins or args.load_factor or args.friction_factor or args.placement):
+        return None
+    return rg.MarginSpec(load_factor=args.load_factor or 1.0,
+                         friction_factor=args.friction_factor or 1.0,
+                         placement_tolerance=(args.placement or 0.0) * 1e-3)
 
 
 def load_grasp(path):
@@ -595,6 +631,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--margin", type=float, default=0.0,
                    help="keep --mesh contacts this far from sharp edges [m]")
     s.add_argument("--min-spacing", type=float, default=0.0, help="contact spacing [m]")
+    # margins hook
+    s.add_argument("--margins", action="store_true",
+                   help="compute and print the design's margins (load capacity, friction, "
+                   "preload band, stiffness ratio, placement); implied by the three below")
+    s.add_argument("--load-factor", type=float, default=None,
+                   help="design for this multiple of W (the load capacity is then >= it)")
+    s.add_argument("--friction-factor", type=float, default=None,
+                   help="design for mu divided by this factor")
+    s.add_argument("--placement", type=float, default=None, metavar="MM",
+                   help="design to hold with every contact moved up to this far along the "
+                   "surface [mm] (checked by sampling)")
     s.add_argument("--json", default=None, help="write the design JSON here")
     s.add_argument("--plot", default=None, help="write a PNG of the grasp here")
     s.add_argument("--no-progress", action="store_true")
