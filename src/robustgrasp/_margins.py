@@ -233,11 +233,13 @@ class Margins:
                 "holds" if self.placement_holds else "FAILS",
                 f"sampled ({self.placement_samples} offsets, worst lambda* "
                 f"{num(self.placement_worst)}); not exact"))
+        if self.placement_max is not None:
+            fo = self.placement_first_order
             rows.append((
-                "placement tolerance", f"{num(self.placement_max and self.placement_max * 1e3)} mm",
+                "placement tolerance", f"{num(self.placement_max * 1e3)} mm",
                 f"largest delta holding at all {self.placement_samples} sampled offsets (an "
-                f"upper estimate); first order "
-                f"{num(self.placement_first_order and self.placement_first_order * 1e3)} mm"))
+                f"upper estimate, not exact); first-order estimate "
+                f"{num(None if fo is None else fo * 1e3)} mm"))
         cone = self.cone + ("" if self.include_unloaded else ", preload alone not required")
         lines = [f"margins ({cone}; {'robust' if self.robust else 'NOT robust'} for W)",
                  "| margin | value | meaning |", "|---|---|---|"]
