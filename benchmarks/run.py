@@ -26,6 +26,8 @@ BENCHES = [
     ("Triangle meshes: loading, and synthesis on a mesh vs Sphere", "bench_mesh.py", [],
      ["--quick"]),
     ("Design-space sweeps: executors and store", "bench_sweep.py", [], ["--quick"]),
+    ("Margins: designing with load, friction and placement margins vs plain", "bench_margins.py",
+     [], ["--quick"]),
 ]
 
 

@@ -528,7 +528,9 @@ def _placement_capacity(shape, params, mu, model, f0, vertices, kappa, cone, fac
         c = shape.contacts(p, mu, model)
         return _capacity(c, _project(c, f0), vertices, kappa, cone, facets, include_unloaded)[1]
 
-    return jax.vmap(one)(pp)
+    # one placement at a time: a spatial grasp has ~1e4-1e5 bound points per placement, and a
+    # vmap over hundreds of placements would hold them all at once
+    return jax.lax.map(one, pp)
 
 
 # ============================================================================ margins
