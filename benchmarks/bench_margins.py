@@ -11,7 +11,8 @@ k = 3, |W| = 64, pyramid cones with 8 facets), kappa = inf, mu = 0.5, hybrid sea
   ``placement_samples`` perturbed placements per candidate (each candidate costs that many
   LPs), the robust preload re-solve (HiGHS) and the sampled placement check.
 
-Columns: wall time to the certified design, candidates scored per second (LP solves per second
+Columns: wall time of the search and of the whole call (the margin step -- preload re-solve and
+margins report -- included), candidates scored per second by the search (LP solves per second
 in brackets), the required preload and its increase over the plain design, and the time spent
 in the margins report alone (``rg.margins`` on the final design with 64 placement samples at the
 same delta, the sampled-tolerance bisection included; the placement column is from it).
@@ -53,7 +54,7 @@ def main(argv=None):
          rg.WrenchSet.box([-1.0] * 3 + [-0.02] * 3, [1.0] * 3 + [0.02] * 3), 2e-3,
          dict(cone="pyramid", facets=8)),
     ]
-    print("| problem | design | time s | candidates / s (LP / s) | preload N | x plain | "
+    print("| problem | design | search / total s | candidates / s (LP / s) | preload N | x plain | "
           "load capacity | friction factor | placement (sampled) | margins report s |", flush=True)
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, shape, k, W, delta, extra in problems:
@@ -66,10 +67,13 @@ def main(argv=None):
         ]
         base = None
         for label, spec, lp_per in specs:
-            run(shape, k, W, spec, {**kw, **extra})  # warm the compile caches
-            d, dt = run(shape, k, W, spec, {**kw, **extra})
+            kws = {**kw, **extra}
+            d, _ = run(shape, k, W, spec, kws)  # warm the compile caches (search and report)
+            rg.margins(d.contacts, d.preload, W, shape=d.shape, params=d.params,
+                       placement_tolerance=delta, placement_samples=64)
+            d, dt = run(shape, k, W, spec, kws)
             lp_per = spec.placement_samples if spec is not None and lp_per is None else 1
-            cand = d.evaluations / dt
+            cand = d.evaluations / d.time  # the search alone (d.time excludes the margin step)
             if base is None:
                 base = float(d.value)
             t = time.perf_counter()
@@ -78,12 +82,11 @@ def main(argv=None):
             t_m = time.perf_counter() - t
             place = (f"{m.placement_tolerance * 1e3:g} mm "
                      f"{'holds' if m.placement_holds else 'fails'} (worst "
-                     f"{m.placement_worst:.3g})") if m.placement_tolerance is not None else "-"
-            print(f"| {name} | {label} | {dt:.2f} | {cand:.3g} ({cand * lp_per:.3g}) | "
-                  f"{float(d.value):.4g} | {float(d.value) / base:.2f} | "
-                  f"{m.load_capacity:.3g} | {m.friction_factor:.3g} | {place} | "
-                  f"{t_m:.2f} |", flush=True)
-
+                     f"{m.placement_worst:.3g})")
+            print(f"| {name} | {label} | {d.time:.2f} / {dt:.2f} | {cand:.3g} "
+                  f"({cand * lp_per:.3g}) | {float(d.value):.4g} | {float(d.value) / base:.2f} | "
+                  f"{m.load_capacity:.3g} | {m.friction_factor:.3g} | {place} | {t_m:.2f} |",
+                  flush=True)
 
 if __name__ == "__main__":
     main()

@@ -83,6 +83,12 @@ class MarginSpec:
         check_samples: fresh offsets of the sampled check of the returned design.
         seed: seeds the offsets.
 
+    Examples:
+        >>> import robustgrasp as rg
+        >>> spec = rg.MarginSpec(load_factor=1.5, friction_factor=1.25, placement_tolerance=1e-3)
+        >>> spec.placement_samples, rg.MarginSpec.coerce(True) == rg.MarginSpec.recommended()
+        (16, True)
+
     ``MarginSpec()`` asks for nothing (a plain design with its margins reported);
     :meth:`recommended` is the default of ``synthesize(margins=True)``: load factor 1.5,
     friction factor 1.25 (mu = 0.5 designed as 0.4), no placement tolerance -- a placement
@@ -172,6 +178,16 @@ class Margins:
         cone: ``"exact"`` or ``"pyramid"`` (spatial inscribed pyramid with ``facets`` facets).
         include_unloaded: the preload alone was required in the cones.
         robust: the preload is robust for W (load_lower <= 1 <= load_capacity).
+
+    Examples:
+        >>> import jax
+        >>> jax.config.update("jax_enable_x64", True)
+        >>> import robustgrasp as rg
+        >>> c = rg.shapes.Ellipse(0.05, 0.025).contacts([0.07, 0.41, 0.74], mu=0.5)
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+        >>> m = rg.margins(c, 1.5 * rg.min_preload(c, W).forces, W)
+        >>> print(m.table().splitlines()[3])
+        | load capacity lambda* | 1.5 | holds lambda * W for lambda <= lambda* (exact) |
     """
 
     load_capacity: float
@@ -575,19 +591,23 @@ def margins(
         ValueError: wrong types or shapes, an ellipsoidal W, params without a shape.
 
     Examples:
-        >>> import math, jax
+        >>> import jax
         >>> jax.config.update("jax_enable_x64", True)
         >>> import robustgrasp as rg
-        >>> c = rg.Contacts.planar([[0.05, 0.0], [-0.025, 0.0433], [-0.025, -0.0433]],
-        ...                        [[-1.0, 0.0], [0.5, -0.866], [0.5, 0.866]], mu=0.5)
+        >>> shape = rg.shapes.Ellipse(0.05, 0.025)
+        >>> c = shape.contacts([0.07, 0.41, 0.74], mu=0.5)
         >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
         >>> f0 = rg.min_preload(c, W).forces
         >>> m = rg.margins(c, f0, W)
-        >>> round(m.load_capacity, 6)  # the minimal preload sits on the edge
-        1.0
-        >>> m2 = rg.margins(c, 2 * f0, W)  # twice the preload: twice the load
-        >>> round(m2.load_capacity, 6), m2.preload_band[1]
-        (2.0, inf)
+        >>> round(m.load_capacity, 6), round(m.friction_common, 6)  # a minimum is on the edge
+        (1.0, 0.5)
+        >>> m2 = rg.margins(c, 2 * f0, W)  # twice the preload holds twice the load
+        >>> round(m2.load_capacity, 6), round(m2.preload_band[0], 6), m2.preload_band[1]
+        (2.0, 0.5, inf)
+        >>> m3 = rg.margins(c, 2 * f0, W, shape=shape, params=[0.07, 0.41, 0.74],
+        ...                 placement_tolerance=2e-5, placement_samples=16)
+        >>> m3.placement_holds, m3.placement_samples  # sampled, not exact
+        (True, 16)
     """
     kappa, f0_np = _check_inputs(contacts, preload, wrenches, stiffness_ratio, cone, facets,
                                  include_unloaded)
@@ -647,9 +667,13 @@ def _margins64(contacts, f0_np, wrenches, kappa, cone, facets, include_unloaded,
         else:
             tn = np.linalg.norm(ft, axis=-1)
         tn = np.maximum(tn, 0.0)
+        # a force at the cone's apex (f^n and f^t zero up to round-off of the load scale, a
+        # contact that just unloads) holds for any mu; below that scale the ratio is noise
+        tol = 1e-9 * max(float(np.max(np.abs(F))), 1e-300)
+        apex = (np.abs(fn) <= tol) & (tn <= tol)
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(fn > 0, tn / np.where(fn > 0, fn, 1.0),
-                             np.where((fn == 0) & (tn == 0), 0.0, np.inf))
+            ratio = np.where(apex, 0.0, np.where(fn > tol, tn / np.where(fn > tol, fn, 1.0),
+                                                 np.inf))
         fric = np.max(ratio, axis=0)
     fric_common = float(np.max(fric))
     with np.errstate(divide="ignore", invalid="ignore"):
