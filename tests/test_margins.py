@@ -393,3 +393,19 @@ def test_not_robust_preload_reports_it(grasp):
     assert not m.robust
     assert m.load_capacity == pytest.approx(0.5, rel=1e-6)
     assert "NOT robust" in m.table()
+
+
+def test_cli_synthesize_prints_margins(tmp_path, capsys):
+    import json
+
+    from robustgrasp.cli import main
+
+    js = tmp_path / "d.json"
+    code = main(["synthesize", "--shape", "ellipse", "--dims", "0.05", "0.025", "-k", "3",
+                 "--method", "sampling", "--samples", "256", "--iters", "3",
+                 "--load-factor", "1.3", "--no-progress", "--json", str(js)])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "| load capacity lambda* |" in out and "placement tolerance" in out
+    d = json.loads(js.read_text())
+    assert d["margins"]["load_capacity"] >= 1.3 * (1 - 1e-6)
