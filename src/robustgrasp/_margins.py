@@ -53,9 +53,10 @@ from ._wrenches import WrenchSet
 
 __all__ = ["Margins", "MarginSpec", "margins"]
 
-#: relative tolerance of the exact tests used for the stiffness bisection and the sampled
-#: placement check: a load capacity >= 1 - _RTOL holds (the certificate's own load tolerance is
-#: 1e-8 of the load scale; this is of the same order, on the dimensionless lambda)
+#: tolerance of the robust verdicts read from the load capacity (``robust``, the sampled
+#: placement check): lambda* >= 1 - _RTOL holds (the certificate's own tolerance is 1e-8 of the
+#: load scale; this is of the same order, on the dimensionless lambda). The stiffness bisection
+#: uses :func:`robustgrasp.certify` itself.
 _RTOL = 1e-7
 #: the largest finite stiffness ratio the bisection tries (2^D - 1 corners each)
 _KAPPA_MAX = 1e8
