@@ -252,6 +252,8 @@ class GraspDesign:
             ``phase`` (0 sampling, 1 gradient), ``feasible_fraction``, ``evaluations``.
         evaluations: LP evaluations spent.
         time: wall time [s].
+        margins: the design's :class:`robustgrasp.Margins` against the problem's W and mu when
+            it was made with ``synthesize(..., margins=...)``; None otherwise.
     """
 
     problem: GraspProblem
@@ -268,6 +270,7 @@ class GraspDesign:
     history: dict
     evaluations: int
     time: float
+    margins: Any = None
 
     # the problem's fields, read through the design (plots, sim and the CLI use them)
     shape = property(lambda self: self.problem.shape, doc="The problem's shape.")
@@ -316,6 +319,8 @@ class GraspDesign:
             d["preload"] = tolist(self.preload)
         d["certificate"] = None if self.certificate is None else self.certificate.to_dict()
         d["history"] = {key: tolist(v) for key, v in (self.history or {}).items()}
+        if self.margins is not None:
+            d["margins"] = self.margins.to_dict()
         return d
 
     def __repr__(self):

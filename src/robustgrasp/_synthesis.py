@@ -430,9 +430,16 @@ class _Objective:
     def score(self, z, data: _Data):
         params, angles = self.params(z, data)
         model = self.cfg.model
-        value, feasible = _evaluate(
-            lambda q: _make_contacts(data.shape, q[0], q[1], data.mu, model),
-            (params, angles), data.wrenches, self.cfg)[:2]
+
+        def evaluate(p, a, shape=data.shape):
+            return _evaluate(lambda q: _make_contacts(shape, q[0], q[1], data.mu, model),
+                             (p, a), data.wrenches, self.cfg)
+
+        # a shape wrapped by robustgrasp._margins.PlacementSamples (synthesize(margins=...) with
+        # a placement tolerance) scores the worst of its perturbed placements per candidate
+        worst = getattr(data.shape, "evaluate_worst", None)
+        value, feasible = (evaluate(params, angles) if worst is None
+                           else worst(params, angles, evaluate))[:2]
         ok = feasible & _spacing_ok(params, self.space, data.shape)
         return jnp.where(ok, value, jnp.inf), ok
 
@@ -510,6 +517,7 @@ def synthesize(
     solver=None,
     progress: bool = False,
     callback: Callable[[str, int, int, float], None] | None = None,
+    margins=None,
     objective=_UNSET,
     model=_UNSET,
     cone=_UNSET,
@@ -548,6 +556,13 @@ def synthesize(
         callback: ``callback(phase, done, total, best)`` after every CEM iteration
             (``phase="cem"``) and every chunk of Adam steps (``"adam"``); ``best`` is the best
             value so far [N].
+        margins: safety margins the design must meet: a :class:`robustgrasp.MarginSpec`, a dict
+            of its fields (``load_factor``, ``friction_factor``, ``placement_tolerance`` [m],
+            ...), or True for :meth:`robustgrasp.MarginSpec.recommended` (load x1.5, friction
+            mu / 1.25). The search then optimises against load_factor * W and
+            mu / friction_factor (and the worst of perturbed placements for a placement
+            tolerance), and the returned design carries ``design.margins``, a
+            :class:`robustgrasp.Margins` against the given W and mu.
         objective, model, cone, facets, include_unloaded, frames, constraints: the convenience
             form's remaining problem fields.
 
@@ -577,6 +592,11 @@ def synthesize(
                           constraints=constraints)
     search = _search.resolve_search(search)
     _check_run_options(seed, progress, callback)
+    if margins is not None and margins is not False:  # the search runs on the margin problem
+        from ._margins import synthesize_with_margins
+
+        return synthesize_with_margins(synthesize, problem, margins, search=search, seed=seed,
+                                       solver=solver, progress=progress, callback=callback)
     if _null_dim(problem) <= 0:
         return _infeasible(problem, search, None, 0, t0,
                            f"infeasible: {problem.n_contacts} {problem.model!r} contacts give no "
