@@ -402,7 +402,7 @@ def test_cli_synthesize_prints_margins(tmp_path, capsys):
 
     js = tmp_path / "d.json"
     code = main(["synthesize", "--shape", "ellipse", "--dims", "0.05", "0.025", "-k", "3",
-                 "--method", "sampling", "--samples", "256", "--iters", "3",
+                 "--search", "cem", "--samples", "256", "--iters", "3",
                  "--load-factor", "1.3", "--no-progress", "--json", str(js)])
     out = capsys.readouterr().out
     assert code == 0
