@@ -175,7 +175,8 @@ def test_bad_input():
     sp = jnp.array([[0.04, 0, 0], [-0.04, 0, 0], [0, 0.04, 0], [0, 0, 0.04]])
     pt = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5))(sp[None])
     with pytest.raises(ValueError, match="cone: .*polyhedral"):
-        rg.min_preload_batch(pt, rg.WrenchSet.box(-np.ones(6), np.ones(6)), cone="exact")
+        rg.min_preload_batch(pt, rg.WrenchSet.box(-np.ones(6), np.ones(6)), cone="exact",
+                             method="vertex")
     soft = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5, model="soft",
                                                   torsion=0.01))(sp[None])
     with pytest.raises(ValueError, match="soft"):

@@ -432,6 +432,7 @@ def reference_answer(case: Case, kappa=None, cone=None, contacts=None) -> RefAns
 
 
 ASTRONOMICAL = 1e9  # x the load scale
+TOO_LARGE_RATIO = 1e6  # max |f0| / load scale above which certify may refuse (round-off)
 
 
 def compare_preload(case: Case, path: str, lib: LibAnswer, R: RefAnswer, out: Disagreements,
@@ -529,6 +530,14 @@ def _verdict(case, prob, f0, robust, who, what, out, must_accept, cert=None):
             out.add(f"{who} accepts a preload that slips", head)
         return robust
     # rejected
+    if cert is not None and cert.too_large:
+        # a documented refusal: forces so large against the load that float64 round-off
+        # (a few eps x max |f|) exceeds the force tolerance (1e-8 x the load scale), i.e.
+        # max |f| beyond ~1e7 x the load scale; accepted only when that is true here
+        if np.max(np.abs(fp)) > TOO_LARGE_RATIO * prob.load_scale("all"):
+            return robust
+        out.add(f"{who} refuses as too large a preload that is not", head)
+        return robust
     if res <= 1e-6 and allc.slack > band_hi:
         out.add(f"{who} rejects a robust preload" + (" (the library's own optimum)"
                                                     if must_accept else ""), head)

@@ -67,7 +67,7 @@ def test_grasp_preload_matches_engine_sum_and_kappa(rng):
             u, ELLIPSE, W_BOX, 0.7, kappa, objective=obj))
         for u in P:
             c = ELLIPSE.contacts(jnp.asarray(u), 0.7)
-            ref = rg.min_preload(c, W_BOX, kappa, objective=obj)
+            ref = rg.min_preload(c, W_BOX, stiffness_ratio=kappa, objective=obj)
             mine = gp(jnp.asarray(u))
             assert bool(ref.feasible) == bool(mine.feasible)
             if bool(ref.feasible):

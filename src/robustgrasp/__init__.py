@@ -13,8 +13,8 @@ from . import lie as lie
 from . import plot as plot
 from . import shapes as shapes
 from . import sim as sim
+from . import solvers as solvers
 from . import sweep as sweep
-from ._batched import min_preload_batch as min_preload_batch
 from ._bound import Bound as Bound
 from ._bound import corner_patterns as corner_patterns
 from ._bound import polyhedral_bound as polyhedral_bound
@@ -44,12 +44,13 @@ from ._pieces import Piece as Piece
 from ._pieces import Pieces as Pieces
 from ._pieces import bound_pieces as bound_pieces
 from ._pieces import occupied_quadrants as occupied_quadrants
+from ._preload import min_preload as min_preload
+from ._preload import min_preload_batch as min_preload_batch
 from ._robust import PreloadResult as PreloadResult
 from ._robust import PreloadStatus as PreloadStatus
 from ._robust import force_bounds as force_bounds
 from ._robust import is_robust as is_robust
 from ._robust import lemma51_preload as lemma51_preload
-from ._robust import min_preload as min_preload
 from ._robust import robust_constraints as robust_constraints
 from ._robust import robust_margin as robust_margin
 from ._robust import smooth_robust_margin as smooth_robust_margin
@@ -64,6 +65,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "sim",
+    "solvers",
     "sweep",
     "plot",
     "Constraints",

@@ -236,7 +236,7 @@ class _Config:
     facets: int
     include_unloaded: bool
     normal_rows: bool
-    method: str  # "vertex" (SoA enumeration) or "ipm" (engine fallback)
+    method: str  # "vertex" (SoA enumeration), "spatial" (spatial kernel) or "ipm" (fallback)
 
 
 def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, include_unloaded,
@@ -265,15 +265,21 @@ def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, includ
     cfg = _Config(int(k), dim, model, kappa, objective, cone, facets, bool(include_unloaded),
                   normal_rows, "vertex")
     nb = _n_lp_bases(cfg)
+    spatial_ok = dim == 3 and model == "point" and int(k) >= 3
     if method == "auto":
-        method = "vertex" if nb <= _MAX_BASES else "ipm"
-    if method not in ("vertex", "ipm"):
-        raise ValueError(f"method: expected 'auto', 'vertex' or 'ipm', got {method!r}")
-    if cfg.dim == 3 and cone == "exact" and model != "frictionless":
+        if spatial_ok:
+            method = "spatial"
+        else:
+            method = "vertex" if nb <= _MAX_BASES else "ipm"
+    if method not in ("vertex", "ipm", "spatial"):
+        raise ValueError(f"method: expected 'auto', 'vertex', 'ipm' or 'spatial', got {method!r}")
+    if method == "spatial" and not spatial_ok:
+        raise ValueError("method: 'spatial' needs spatial point contacts, k >= 3")
+    if cfg.dim == 3 and cone == "exact" and model != "frictionless" and method != "spatial":
         raise ValueError(
-            "cone: the batched preload LP (synthesis, min_preload_batch) needs polyhedral cones; "
-            "use cone='pyramid' (an inscribed pyramid, conservative: synthesis certifies its "
-            "design with the exact Coulomb cones), or jax.vmap(min_preload) for exact cones"
+            "cone: the batched preload LP by vertex enumeration or interior point needs "
+            "polyhedral cones; use method='auto' (the spatial batch kernel, cutting planes on the "
+            "exact Coulomb cones) or cone='pyramid'"
         )
     return dataclasses.replace(cfg, method=method)
 
@@ -489,6 +495,46 @@ def _preload_ipm(contacts: Contacts, wrenches, cfg):
     return jax.vmap(one)(contacts)
 
 
+def _preload_spatial(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
+    """Spatial point contacts: the batch-last spatial kernel (:mod:`robustgrasp._soa_spatial`).
+
+    Pyramid cones are one LP per grasp (dual simplex on the m = D - 6 null-space coordinates,
+    closed-form box / ellipsoid supports); exact Coulomb cones are cutting planes on it. Returns
+    the tuple of :func:`evaluate_blocks`. ``violation`` is the worst pyramid-row residual of the
+    forces [N] (unit rows; 0 where every row holds) and ``tol_newton`` the LP's primal tolerance
+    times the largest unit-row offset (a load scale: it does not grow with the preload); both are
+    computed from a second pass of the offsets, which XLA drops when only ``value`` / ``feasible``
+    are used (synthesis scoring).
+    """
+    from ._soa_lp import lp_tolerances
+    from ._soa_spatial import _batch, _offsets_batch, _prepare, _pyramid_coeffs
+
+    dtype = contacts.points.dtype
+    pts, frm, mu_a, Wd, kcfg = _prepare(
+        contacts.points, None, contacts.frames, contacts.mu, wrenches, cfg.stiffness_ratio,
+        cfg.objective, cfg.cone, cfg.facets, cfg.include_unloaded, None, None, None, 24)
+    kcfg = dataclasses.replace(kcfg, normal_rows=cfg.normal_rows)
+    value, feasible, forces, status, _, _ = _batch(pts, frm, mu_a, Wd, kcfg)
+    # diagnostics in newtons against the inscribed pyramid rows (unit rows)
+    inscribed = cfg.cone == "pyramid"
+    pcfg = dataclasses.replace(kcfg, cone="pyramid")
+    c, _ = _offsets_batch(pts, frm, mu_a, Wd, pcfg)  # (B, L)
+    owner, a1, a2, an = _pyramid_coeffs(pcfg, mu_a.T, inscribed)  # an (L, B)
+    an = an.T  # (B, L)
+    fr = jnp.where(feasible[:, None], forces, 0.0).reshape(forces.shape[0], cfg.k, 3)
+    ft1, ft2, fnn = fr[:, owner, 0], fr[:, owner, 1], fr[:, owner, 2]
+    a1 = jnp.asarray(a1, dtype)[None]
+    a2 = jnp.asarray(a2, dtype)[None]
+    nrm = jnp.sqrt(a1 * a1 + a2 * a2 + an * an)
+    row = (a1 * ft1 + a2 * ft2 + an * fnn - c) / nrm
+    viol = jnp.maximum(-jnp.min(row, axis=1), 0.0)
+    load = jnp.max(jnp.abs(c) / nrm, axis=1)
+    atol = lp_tolerances(dtype)["primal"] * jnp.maximum(load, jnp.finfo(dtype).tiny)
+    value = jnp.where(feasible, value, jnp.inf)
+    return (value, feasible, forces, status.astype(jnp.int32),
+            jnp.where(feasible, viol, jnp.inf), atol, jnp.ones_like(value))
+
+
 _CHUNK = 256  # grasps per SoA block: intermediates stay in L2 (measured 3x over 8192)
 
 
@@ -500,6 +546,14 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg):
     :class:`Contacts` batch: synthesis passes contact parameters and builds the contacts from the
     shape inside each block (they then stay in cache), :func:`min_preload_batch` the identity.
     """
+    if cfg.method == "spatial":
+        c_all = make_contacts(inputs)
+        if np.dtype(c_all.points.dtype) == np.float64:  # the kernel blocks the batch itself
+            return _preload_spatial(c_all, wrenches, cfg)
+        # float32: the engine's paths carry the float32 safety factor
+        fallback = "vertex" if _n_lp_bases(cfg) <= _MAX_BASES else "ipm"
+        cfg = dataclasses.replace(cfg, method=fallback)
+
     def run(block):
         c = make_contacts(block)
         if cfg.method == "ipm":

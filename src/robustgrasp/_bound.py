@@ -259,15 +259,25 @@ def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
     return A, valid, had, tol
 
 
+def _ratio_is_inf(kappa) -> bool:
+    """kappa = inf? A JAX array stands for a finite ratio given as data (one compilation for
+    every finite value; the 2^D - 1 corners do not depend on its value)."""
+    return not isinstance(kappa, jax.Array) and math.isinf(kappa)
+
+
 def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
-    """:func:`vertex_maps` plus the supports' Hadamard ratios (the rank test, the null basis)."""
+    """:func:`vertex_maps` plus the supports' Hadamard ratios (the rank test, the null basis).
+
+    ``stiffness_ratio`` may also be a (validated, finite) JAX scalar: then traced.
+    """
     Gbar = _check_gbar(Gbar)
-    kappa = _check_ratio(stiffness_ratio)
+    kappa = (stiffness_ratio if isinstance(stiffness_ratio, jax.Array)
+             else _check_ratio(stiffness_ratio))
     r, D = Gbar.shape
     tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
     eye = jnp.eye(r, dtype=Gbar.dtype)
     sup_had = support_hadamard(Gbar, length_scale)
-    if math.isinf(kappa):
+    if _ratio_is_inf(kappa):
         S = support_indices(D, r)  # (N, r)
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))  # (N, r, r): columns of the support
         valid = sup_had > tol
@@ -320,7 +330,8 @@ def _corner_maps_soa(Gh, T, kappa):
     r, D = Gh.shape[:2]
     dtype = Gh.dtype
     Z = corner_patterns(D)
-    sroot = jnp.asarray(np.where(Z.astype(bool), math.sqrt(kappa), 1.0), dtype)  # (N, D)
+    sroot = jnp.where(jnp.asarray(Z, bool), jnp.sqrt(jnp.asarray(kappa, dtype)),
+                      jnp.ones((), dtype))  # (N, D)
     cols = [sroot[:, :, None] * Gh[j][None] for j in range(r)]  # column j of B: (N, D, B)
     Q, R = [], [[None] * r for _ in range(r)]
     for j in range(r):

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._bound import _check_ratio, _maps, rank_ok, support_indices
+from ._bound import _check_ratio, _maps, _ratio_is_inf, rank_ok, support_indices
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
 from ._lp import solve_lp
@@ -521,17 +521,21 @@ def min_preload(
         )
     # decided here, outside the jit boundary, where a mu given as a number is still concrete
     normal_rows = _needs_normal_rows(contacts)
+    finite = not math.isinf(kappa)
+    kappa_data = jnp.asarray(kappa if finite else 1.0, contacts.points.dtype)
     return _min_preload_jit(
-        contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
-        int(cut_rounds), normal_rows,
+        contacts, wrenches, kappa_data, finite, objective, include_unloaded, spatial_exact,
+        facets, method, int(cut_rounds), normal_rows,
     )
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6, 7, 8, 9))
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8, 9, 10))
 def _min_preload_jit(
-    contacts, wrenches, kappa, objective, include_unloaded, spatial_exact, facets, method,
-    cut_rounds, normal_rows,
+    contacts, wrenches, kappa_data, finite, objective, include_unloaded, spatial_exact, facets,
+    method, cut_rounds, normal_rows,
 ):
+    # a finite kappa is data (one compilation for every finite value), inf is static
+    kappa = kappa_data if finite else math.inf
     Gbar, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
     full = rank_ok(sup_had, tol)
     dtype = Gbar.dtype
@@ -644,7 +648,7 @@ def _map_error(A, valid, sup_had, kappa, W):
     A = jax.lax.stop_gradient(A)
     tiny = jnp.finfo(A.dtype).tiny
     h = jnp.max(W.support(jnp.concatenate([A, -A], axis=1)), axis=1)  # (N,) per map
-    if math.isinf(kappa):
+    if _ratio_is_inf(kappa):
         return jnp.max(jnp.where(valid, h / jnp.maximum(sup_had, tiny), 0.0))
     best = jnp.maximum(jnp.max(sup_had), tiny)
     return jnp.max(jnp.where(valid, h, 0.0)) * kappa / (best * best)
@@ -876,11 +880,21 @@ def robust_margin(
     args = _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone,
                         facets)
     # one compiled function (an eager call would otherwise compile ~60 small ops, ~3 s cold)
-    return _margin_jit(*args)
+    return _margin_jit(*_kappa_as_data(args))
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7))
-def _margin_jit(contacts, preload, wrenches, kappa, include_unloaded, cone, facets, eq_tol):
+def _kappa_as_data(args):
+    """(..., kappa, ...) -> (..., kappa_data, finite, ...): a finite kappa traced, inf static."""
+    kappa = args[3]
+    finite = not math.isinf(kappa)
+    data = jnp.asarray(kappa if finite else 1.0, args[1].dtype)
+    return args[:3] + (data, finite) + args[4:]
+
+
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8))
+def _margin_jit(contacts, preload, wrenches, kappa_data, finite, include_unloaded, cone, facets,
+                eq_tol):
+    kappa = kappa_data if finite else math.inf
     raw, _, scale, _, eq = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone,
                                    facets)
     return jnp.where(eq <= eq_tol, jnp.min(raw) / scale, -jnp.inf)
@@ -945,12 +959,13 @@ def is_robust(contacts, preload, wrenches, stiffness_ratio=math.inf, tol=None, *
             raise ValueError(f"tol: expected a number >= 0, got {tol!r}") from e
         if not (tol >= 0 and math.isfinite(tol)):
             raise ValueError(f"tol: expected a finite number >= 0, got {tol!r}")
-    return _is_robust_jit(*args, tol)
+    return _is_robust_jit(*_kappa_as_data(args), tol)
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
-def _is_robust_jit(contacts, preload, wrenches, kappa, include_unloaded, cone, facets, eq_tol,
-                   tol):
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
+def _is_robust_jit(contacts, preload, wrenches, kappa_data, finite, include_unloaded, cone,
+                   facets, eq_tol, tol):
+    kappa = kappa_data if finite else math.inf
     _, dist, scale, load, eq = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone,
                                        facets)
     tol_n = tol * jnp.where(load > 0, load, scale)

@@ -411,7 +411,8 @@ def cmd_bound(args) -> int:
     out["m"] = np.asarray(m, float).tolist()
     out["M"] = np.asarray(M, float).tolist()
     for obj in ("max", "sum"):
-        res = rg.min_preload(c, W, kappa, objective=obj, cone="pyramid" if c.dim == 3 else "exact")
+        res = rg.min_preload(c, W, stiffness_ratio=kappa, objective=obj,
+                             cone="pyramid" if c.dim == 3 else "exact")
         val = float(res.value)
         print(f"minimal robust preload ({obj} of normal preloads): {val:.6g} N  [{res.reason}]")
         out[f"min_preload_{obj}"] = val
