@@ -349,10 +349,11 @@ def test_float32_preload_certified_in_float64(rng, float32):
         res = rg.min_preload(c, W)
         assert res.forces.dtype == jnp.float32
         assert bool(res.feasible), res.reason
-        f = float(res.safety_factor) * np.asarray(res.forces, np.float64)
-        assert rg.certify(c, f, W).robust
-        assert float(res.safety_factor) * float(res.value) <= ref * 1.01  # not another answer
-        assert not rg.certify(c, f * 0.98, W).robust
+        raw = np.asarray(res.forces, np.float64)
+        assert rg.certify(c, float(res.safety_factor) * raw, W).robust
+        assert float(res.value) <= ref * 1.01  # the float32 optimum, not another answer
+        assert 1.0 <= float(res.safety_factor) < 1.5  # a round-off factor (up to ~0.4 documented)
+        assert not rg.certify(c, raw * 0.98, W).robust
 
 
 # ----------------------------------------------------------------------------- degenerate, errors
