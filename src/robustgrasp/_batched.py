@@ -266,20 +266,20 @@ def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, includ
                   normal_rows, "vertex")
     nb = _n_lp_bases(cfg)
     spatial_ok = dim == 3 and model == "point" and int(k) >= 3
-    if method == "auto":
-        if spatial_ok:
-            method = "spatial"
-        else:
-            method = "vertex" if nb <= _MAX_BASES else "ipm"
+    if method == "auto":  # the engine's enumeration / interior point (synthesis' default)
+        method = "vertex" if nb <= _MAX_BASES else "ipm"
+    elif method == "auto-spatial":  # the spatial kernel where it applies (min_preload batches)
+        method = "spatial" if spatial_ok else ("vertex" if nb <= _MAX_BASES else "ipm")
     if method not in ("vertex", "ipm", "spatial"):
-        raise ValueError(f"method: expected 'auto', 'vertex', 'ipm' or 'spatial', got {method!r}")
+        raise ValueError(f"method: expected 'auto', 'auto-spatial', 'vertex', 'ipm' or "
+                         f"'spatial', got {method!r}")
     if method == "spatial" and not spatial_ok:
         raise ValueError("method: 'spatial' needs spatial point contacts, k >= 3")
     if cfg.dim == 3 and cone == "exact" and model != "frictionless" and method != "spatial":
         raise ValueError(
             "cone: the batched preload LP by vertex enumeration or interior point needs "
-            "polyhedral cones; use method='auto' (the spatial batch kernel, cutting planes on the "
-            "exact Coulomb cones) or cone='pyramid'"
+            "polyhedral cones; use method='spatial' (the spatial batch kernel, cutting planes on "
+            "the exact Coulomb cones) or cone='pyramid'"
         )
     return dataclasses.replace(cfg, method=method)
 
@@ -612,8 +612,10 @@ def min_preload_batch(
             planar cones are exact. The exact spatial cone needs cutting planes: use
             ``jax.vmap(min_preload)``.
         facets: pyramid facets (spatial).
-        method: ``"auto"`` (vertex enumeration up to 4000 bases per grasp, else the engine's
-            interior point), ``"vertex"`` or ``"ipm"``.
+        method: ``"auto"`` (float64 spatial point contacts: the batch-last spatial kernel of
+            :mod:`robustgrasp._soa_spatial`, dual simplex with closed-form supports and cutting
+            planes for exact cones; otherwise vertex enumeration up to 4000 bases per grasp,
+            else the engine's interior point), ``"spatial"``, ``"vertex"`` or ``"ipm"``.
 
     Returns:
         :class:`robustgrasp.PreloadResult` with a leading batch axis: ``forces`` (B, D),
@@ -644,6 +646,8 @@ def min_preload_batch(
                          f"{type(wrenches).__name__}")
     if wrenches.dim != contacts.wrench_dim:
         _check_wrenches(jax.tree.map(lambda x: x[0], contacts), wrenches)  # its message
+    if method == "auto" and np.dtype(contacts.points.dtype) == np.float64:
+        method = "auto-spatial"
     cfg = _make_config(contacts, contacts.points.shape[1], contacts.model, stiffness_ratio,
                        objective, cone, facets, include_unloaded, contacts.mu, method)
     B = contacts.points.shape[0]
