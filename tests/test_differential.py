@@ -1027,8 +1027,10 @@ def test_unit_invariance(data):
 # ---------------------------------------------------------------------- float32
 def run_float32(case: Case, x64_arrays: bool):
     """float32 inputs: either float32 arrays handed to an x64 session, or the whole computation
-    in float32. A feasible float32 preload must certify in float64 as returned (the library adds
-    its own stated safety factor), and pass the reference check after projection onto ker G."""
+    in float32. A feasible float32 preload must certify in float64 once scaled by its own
+    stated ``safety_factor`` (the raw float32 optimum lies on the robust set's boundary in
+    float32 arithmetic, as documented), and pass the reference check after projection onto
+    ker G."""
     out = Disagreements()
     c32 = dataclasses.replace(case, dtype="float32", label=case.label + " float32")
     prev = jax.config.jax_enable_x64
@@ -1036,8 +1038,11 @@ def run_float32(case: Case, x64_arrays: bool):
         if not x64_arrays:
             jax.config.update("jax_enable_x64", False)
         contacts, W = c32.contacts(), c32.wrenches()
+        sfac = 1.0
         try:
-            a = _answer(rg.min_preload(contacts, W, **c32.opts))
+            res32 = rg.min_preload(contacts, W, **c32.opts)
+            a = _answer(res32)
+            sfac = float(np.asarray(res32.safety_factor))
         except ValueError as e:
             a = LibAnswer(None, math.nan, False, None, f"ValueError: {e}")
     finally:
@@ -1052,19 +1057,20 @@ def run_float32(case: Case, x64_arrays: bool):
         out.add("refused valid float32 input", a.error)
         return out, c32
     if a.feasible:
-        f = a.forces
+        f = sfac * a.forces  # what the library offers as a float64-certifiable preload
         res = ref.equilibrium_residual(R.prob, f)
         fp = ref.project_equilibrium(R.prob, f)
         chk = ref.worst_slack(R.prob, fp, "good")
         tol = ref.tolerance_newtons(R.prob, fp)
         head = f"float32: library {a.text()}, reference {R.lo.status} {R.lo.value!r}"
         if chk.slack < -tol:
-            out.add("float32 preload fails the float64 reference check",
-                    f"{head}; worst slack {chk.slack:.3g} N (tol {tol:.2g}), residual {res:.2g}")
+            out.add("float32 preload x its safety_factor fails the float64 reference check",
+                    f"{head}; safety_factor {sfac!r}; worst slack {chk.slack:.3g} N "
+                    f"(tol {tol:.2g}), residual {res:.2g}")
         cert = rg.certify(contacts, f, W, stiffness_ratio=case.kappa)
         if not cert.robust and chk.slack >= -tol:
-            out.add("float32 preload not certified in float64 as returned",
-                    f"{head}; certificate margin {cert.margin:.3g}")
+            out.add("float32 preload x its safety_factor not certified in float64",
+                    f"{head}; safety_factor {sfac!r}, certificate margin {cert.margin:.3g}")
         if R.hi.status == "optimal" and a.value > R.hi.value * 1.01 + 1e-6 * R.S:
             out.add("float32 value far above the float64 optimum", head)
     elif R.prob.rank == "full" and R.hi.status == "optimal" and not R.ambiguous and (
