@@ -1382,11 +1382,13 @@ def test_targeted_bound_rank_deficient_three_contacts_at_one_point():
                                    np.array([[-1.0, 0], [-1, 0.2], [-1, -0.2]]),
                                    np.full(3, 0.5), np.zeros(3)))
     w = np.array([0.3, -0.2, 0.0])  # in the range of G (no torque about the contact point)
-    try:
-        B = _bound_jit(G, w)
-    except ValueError:
-        return
-    assert bool(np.any(B.valid)), "rank-deficient G-bar: empty point set returned silently"
+    assert np.linalg.matrix_rank(G) == 2
+    with pytest.raises(ValueError, match="rank"):  # eager: refused, naming the rank
+        rg.polyhedral_bound(G, w)
+    # under jit nothing can be refused: the documented answer is no valid point and the
+    # rank_deficient flag set, never valid points of a wrong bound
+    B = _bound_jit(G, w)
+    assert bool(B.rank_deficient) and not bool(np.any(B.valid))
 
 
 # ============================================================================== bad input

@@ -567,7 +567,9 @@ def _min_preload_jit(
 
         def more(st):
             rnd, _, _, sol, _, viol = st
-            return (rnd < cut_rounds) & sol.feasible & (viol > atol)
+            # stop half a tolerance inside: the returned forces then meet the exact cones to
+            # atol even after the round-off of an independent re-check
+            return (rnd < cut_rounds) & sol.feasible & (viol > 0.5 * atol)
 
         def one_round(st):
             rnd, C, c, _, f, _ = st
