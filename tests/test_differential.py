@@ -1121,7 +1121,9 @@ def run_closure(case: Case, length_scale: float, facets: int, linf=True):
     for norm in norms:
         e_lib = rg.epsilon_metric(c, norm, n_facets=facets, length_scale=length_scale)
         e_ref = (ref.epsilon_l1 if norm == "l1" else ref.epsilon_linf)(g, facets, length_scale)
-        if not math.isclose(e_lib, e_ref, rel_tol=1e-6, abs_tol=1e-10):
+        # abs_tol: the library gives 0 for a primitive wrench set of numerical rank < r
+        # (relative tolerance 1e-9); a reference epsilon of a few 1e-9 is that degenerate case
+        if not math.isclose(e_lib, e_ref, rel_tol=1e-6, abs_tol=1e-8):
             out.add(f"epsilon_metric({norm!r}) differs from the brute-force hull",
                     f"library {e_lib!r}, reference {e_ref!r} (length_scale {length_scale}, "
                     f"facets {facets})")
