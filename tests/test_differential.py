@@ -432,6 +432,7 @@ def reference_answer(case: Case, kappa=None, cone=None, contacts=None) -> RefAns
 
 
 ASTRONOMICAL = 1e9  # x the load scale
+TOO_LARGE_RATIO = 1e6  # max |f0| / load scale above which certify may refuse (round-off)
 
 
 def compare_preload(case: Case, path: str, lib: LibAnswer, R: RefAnswer, out: Disagreements,
@@ -529,6 +530,14 @@ def _verdict(case, prob, f0, robust, who, what, out, must_accept, cert=None):
             out.add(f"{who} accepts a preload that slips", head)
         return robust
     # rejected
+    if cert is not None and cert.too_large:
+        # a documented refusal: forces so large against the load that float64 round-off
+        # (a few eps x max |f|) exceeds the force tolerance (1e-8 x the load scale), i.e.
+        # max |f| beyond ~1e7 x the load scale; accepted only when that is true here
+        if np.max(np.abs(fp)) > TOO_LARGE_RATIO * prob.load_scale("all"):
+            return robust
+        out.add(f"{who} refuses as too large a preload that is not", head)
+        return robust
     if res <= 1e-6 and allc.slack > band_hi:
         out.add(f"{who} rejects a robust preload" + (" (the library's own optimum)"
                                                     if must_accept else ""), head)
@@ -1018,8 +1027,10 @@ def test_unit_invariance(data):
 # ---------------------------------------------------------------------- float32
 def run_float32(case: Case, x64_arrays: bool):
     """float32 inputs: either float32 arrays handed to an x64 session, or the whole computation
-    in float32. A feasible float32 preload must certify in float64 as returned (the library adds
-    its own stated safety factor), and pass the reference check after projection onto ker G."""
+    in float32. A feasible float32 preload must certify in float64 once scaled by its own
+    stated ``safety_factor`` (the raw float32 optimum lies on the robust set's boundary in
+    float32 arithmetic, as documented), and pass the reference check after projection onto
+    ker G."""
     out = Disagreements()
     c32 = dataclasses.replace(case, dtype="float32", label=case.label + " float32")
     prev = jax.config.jax_enable_x64
@@ -1027,8 +1038,11 @@ def run_float32(case: Case, x64_arrays: bool):
         if not x64_arrays:
             jax.config.update("jax_enable_x64", False)
         contacts, W = c32.contacts(), c32.wrenches()
+        sfac = 1.0
         try:
-            a = _answer(rg.min_preload(contacts, W, **c32.opts))
+            res32 = rg.min_preload(contacts, W, **c32.opts)
+            a = _answer(res32)
+            sfac = float(np.asarray(res32.safety_factor))
         except ValueError as e:
             a = LibAnswer(None, math.nan, False, None, f"ValueError: {e}")
     finally:
@@ -1043,19 +1057,20 @@ def run_float32(case: Case, x64_arrays: bool):
         out.add("refused valid float32 input", a.error)
         return out, c32
     if a.feasible:
-        f = a.forces
+        f = sfac * a.forces  # what the library offers as a float64-certifiable preload
         res = ref.equilibrium_residual(R.prob, f)
         fp = ref.project_equilibrium(R.prob, f)
         chk = ref.worst_slack(R.prob, fp, "good")
         tol = ref.tolerance_newtons(R.prob, fp)
         head = f"float32: library {a.text()}, reference {R.lo.status} {R.lo.value!r}"
         if chk.slack < -tol:
-            out.add("float32 preload fails the float64 reference check",
-                    f"{head}; worst slack {chk.slack:.3g} N (tol {tol:.2g}), residual {res:.2g}")
+            out.add("float32 preload x its safety_factor fails the float64 reference check",
+                    f"{head}; safety_factor {sfac!r}; worst slack {chk.slack:.3g} N "
+                    f"(tol {tol:.2g}), residual {res:.2g}")
         cert = rg.certify(contacts, f, W, stiffness_ratio=case.kappa)
         if not cert.robust and chk.slack >= -tol:
-            out.add("float32 preload not certified in float64 as returned",
-                    f"{head}; certificate margin {cert.margin:.3g}")
+            out.add("float32 preload x its safety_factor not certified in float64",
+                    f"{head}; safety_factor {sfac!r}, certificate margin {cert.margin:.3g}")
         if R.hi.status == "optimal" and a.value > R.hi.value * 1.01 + 1e-6 * R.S:
             out.add("float32 value far above the float64 optimum", head)
     elif R.prob.rank == "full" and R.hi.status == "optimal" and not R.ambiguous and (
@@ -1106,7 +1121,9 @@ def run_closure(case: Case, length_scale: float, facets: int, linf=True):
     for norm in norms:
         e_lib = rg.epsilon_metric(c, norm, n_facets=facets, length_scale=length_scale)
         e_ref = (ref.epsilon_l1 if norm == "l1" else ref.epsilon_linf)(g, facets, length_scale)
-        if not math.isclose(e_lib, e_ref, rel_tol=1e-6, abs_tol=1e-10):
+        # abs_tol: the library gives 0 for a primitive wrench set of numerical rank < r
+        # (relative tolerance 1e-9); a reference epsilon of a few 1e-9 is that degenerate case
+        if not math.isclose(e_lib, e_ref, rel_tol=1e-6, abs_tol=1e-8):
             out.add(f"epsilon_metric({norm!r}) differs from the brute-force hull",
                     f"library {e_lib!r}, reference {e_ref!r} (length_scale {length_scale}, "
                     f"facets {facets})")
@@ -1367,11 +1384,13 @@ def test_targeted_bound_rank_deficient_three_contacts_at_one_point():
                                    np.array([[-1.0, 0], [-1, 0.2], [-1, -0.2]]),
                                    np.full(3, 0.5), np.zeros(3)))
     w = np.array([0.3, -0.2, 0.0])  # in the range of G (no torque about the contact point)
-    try:
-        B = _bound_jit(G, w)
-    except ValueError:
-        return
-    assert bool(np.any(B.valid)), "rank-deficient G-bar: empty point set returned silently"
+    assert np.linalg.matrix_rank(G) == 2
+    with pytest.raises(ValueError, match="rank"):  # eager: refused, naming the rank
+        rg.polyhedral_bound(G, w)
+    # under jit nothing can be refused: the documented answer is no valid point and the
+    # rank_deficient flag set, never valid points of a wrong bound
+    B = _bound_jit(G, w)
+    assert bool(B.rank_deficient) and not bool(np.any(B.valid))
 
 
 # ============================================================================== bad input
