@@ -72,6 +72,7 @@ nitpick_ignore = [
     ("py:func", "default_cache_dir"),  # robustgrasp._cache.default_cache_dir, private
     ("py:func", "wrench_set"),  # epsilon_metric's docstring names a function that does not exist
     ("py:class", "robustgrasp.sweep._tasks.Chunk"),  # the private unit of work a Task computes
+    ("py:class", "robustgrasp._search.SearchResult"),  # what a strategy's run returns to synthesize
 ]
 
 # --- HTML ------------------------------------------------------------------------------------
