@@ -48,7 +48,6 @@ STRICT = (
 
 #: public objects defined outside STRICT that have no ``Examples:`` section yet (module -> names)
 MISSING_EXAMPLES = {
-    "robustgrasp._batched": ["min_preload_batch"],
     "robustgrasp._bound": ["Bound", "polyhedral_bound", "stiffness_solution", "vertex_maps"],
     "robustgrasp._cache": ["enable_persistent_cache"],
     "robustgrasp._certify": ["Certificate", "certify"],
@@ -61,10 +60,8 @@ MISSING_EXAMPLES = {
     "robustgrasp._numerics": ["feas_tol", "singular_tol"],
     "robustgrasp._pieces": ["Piece", "Pieces", "bound_pieces", "occupied_quadrants"],
     "robustgrasp._robust": ["PreloadResult", "PreloadStatus", "force_bounds", "is_robust",
-                            "lemma51_preload", "min_preload", "robust_constraints",
+                            "lemma51_preload", "robust_constraints",
                             "robust_margin", "smooth_robust_margin"],
-    "robustgrasp._synthesis": ["Constraints", "GraspDesign", "grasp_preload", "required_preload",
-                               "synthesize"],
     "robustgrasp._wrenches": ["WrenchSet"],
     "robustgrasp.cones": ["Cone", "ConeType", "Polytope", "conv", "half", "lin", "pos",
                           "positively_spans"],

@@ -514,7 +514,7 @@ def _preload_spatial(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
         contacts.points, None, contacts.frames, contacts.mu, wrenches, cfg.stiffness_ratio,
         cfg.objective, cfg.cone, cfg.facets, cfg.include_unloaded, None, None, None, 24)
     kcfg = dataclasses.replace(kcfg, normal_rows=cfg.normal_rows)
-    value, feasible, forces, status, _, _ = _batch(pts, frm, mu_a, Wd, kcfg)
+    value, feasible, forces, status = _batch(pts, frm, mu_a, Wd, kcfg)[:4]
     # diagnostics in newtons against the inscribed pyramid rows (unit rows)
     inscribed = cfg.cone == "pyramid"
     pcfg = dataclasses.replace(kcfg, cone="pyramid")

@@ -254,6 +254,16 @@ class GraspDesign:
         time: wall time [s].
         margins: the design's :class:`robustgrasp.Margins` against the problem's W and mu when
             it was made with ``synthesize(..., margins=...)``; None otherwise.
+
+    Examples:
+        >>> import robustgrasp as rg
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+        >>> problem = rg.GraspProblem(rg.shapes.Ellipse(0.05, 0.025), 3, W, mu=0.5)
+        >>> d = rg.synthesize(problem, search=rg.CEM(n_samples=256, n_iters=3))
+        >>> d.certified, d.problem.n_contacts, d.preload.shape, d.shape is problem.shape
+        (True, 3, (6,), True)
+        >>> sorted(d.to_dict())[:3]
+        ['certificate', 'cone', 'evaluations']
     """
 
     problem: GraspProblem

@@ -119,6 +119,7 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
 
     Examples:
         >>> import jax.numpy as jnp
+        >>> from robustgrasp._soa_lp import solve_lp_soa
         >>> # min x1 + x2 s.t. x1 >= 1, x2 >= 2, x1 + x2 >= 4 (one problem, batch last)
         >>> A = jnp.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])[:, :, None]
         >>> sol = solve_lp_soa(jnp.ones((2, 1)), A, jnp.array([[1.0], [2.0], [4.0]]))
