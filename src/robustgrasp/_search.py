@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -269,24 +268,6 @@ class Adam:
     def _rates(self, dtype):
         return np.array([self.lr, self.lr * self.lr_decay, self.jump], dtype)
 
-    def warm(self, objective, data, n_starts):
-        """Compile the Adam kernels for ``n_starts`` starts (run on a background thread while
-        the CEM phase compiles and runs: XLA compiles the two on different cores)."""
-        dt = jnp.zeros(()).dtype
-        z0 = np.full((n_starts,) + tuple(objective.latent_shape), 0.5, dt)
-        sizes = {min(self.chunk, self.steps)} | ({self.steps % self.chunk} - {0})
-        for n in sorted(sizes):
-            _adam_chunk(self._init(z0, np.full(n_starts, np.inf, dt)), np.int32(0),
-                        np.int32(self.steps), self._rates(dt), data, objective, n)
-
-
-def _quietly(fn, *args):
-    """Run a warm-up; any failure is left to the real call (which compiles by itself)."""
-    try:
-        fn(*args)
-    except Exception:  # noqa: BLE001
-        pass
-
 
 def _adam():
     import optax  # here: importing optax costs ~0.2 s, and only Adam needs it
@@ -361,15 +342,10 @@ class Hybrid:
             raise ValueError("search: Hybrid(cem, adam) takes a CEM and an Adam")
 
     def run(self, objective, data, key, *, report: Report | None = None) -> SearchResult:
-        warm = None
-        if self.adam.steps:  # compile Adam's kernel on another core while CEM runs
-            n = min(self.adam.n_starts, self.cem.n_elite())
-            warm = threading.Thread(target=_quietly, args=(self.adam.warm, objective, data, n),
-                                    daemon=True)
-            warm.start()
+        # no warm-up of Adam's kernel on a second thread: two XLA:CPU executions from two Python
+        # threads deadlocked (a 4-contact kappa = 10 mesh fixture hung in the CEM step, every
+        # XLA thread waiting); the real call compiles by itself
         first = self.cem.run(objective, data, key, report=report)
-        if warm is not None:
-            warm.join()
         if not math.isfinite(first.value) or self.adam.steps == 0:
             return first
 

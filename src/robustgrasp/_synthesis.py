@@ -37,7 +37,6 @@ import dataclasses
 import functools
 import itertools
 import math
-import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -603,10 +602,8 @@ def synthesize(
                            "internal preload (the grasp matrix has a trivial null space); no "
                            "placement can resist a nonzero wrench set")
     objective_, data = _search_objective(problem, solver)
-    warm = _warm_final(objective_, data)  # the final stage compiles while the search runs
     with _reporter(search, progress, callback) as report:
         found = search.run(objective_, data, _prng_key(seed), report=report)
-    warm.join()
     if found.z is None or not math.isfinite(found.value):
         return _infeasible(problem, search, found.history, found.evaluations, t0,
                            f"infeasible: none of {found.evaluations} sampled placements of "
@@ -648,18 +645,6 @@ def _as_problem(problem, n_contacts, wrenches, mu, stiffness_ratio, **options) -
     if wrenches is None:
         raise ValueError("wrenches: required with a shape (or pass a GraspProblem)")
     return GraspProblem(problem, **given)
-
-
-def _warm_final(objective: _Objective, data: _Data):
-    """A started thread compiling the final stage (contacts of the best point, cone rows)."""
-    def run():
-        z = np.full(objective.latent_shape, 0.5, jnp.zeros(()).dtype)
-        c = _final_jit(z, data, objective)[2]
-        _pyramid_rows(c, objective.cfg.facets, objective.cfg.normal_rows)
-
-    t = threading.Thread(target=_search._quietly, args=(run,), daemon=True)
-    t.start()
-    return t
 
 
 def _prng_key(seed: int):
