@@ -110,7 +110,7 @@ def spatial_rows(draws=4, worst=4, shapes_=None, kappas=(10.0, math.inf), soft=T
         if sig is not None and wratio <= 10.0 * ratio:
             base = np.max(np.abs(f08)) / (1e-3 * 0.04)
             repw = sim.verify((c, f08, shape), None, sigmas=[sig / rel.min() * base],
-                              wrenches=[w], stiffness_ratio=max(wratio, 1.0) * (1 + 1e-9),
+                              wrench_points=[w], stiffness_ratio=max(wratio, 1.0) * (1 + 1e-9),
                               check_bound=False, settings=settings, **kw)
             witness = repw.labels()[0, 0]
         else:
@@ -183,7 +183,7 @@ def mesh_rows(draws=4, worst=4, names=None):
         if wratio <= 10.0 * ratio:
             L = float(np.max(np.linalg.norm(np.asarray(c.points), axis=1)))
             base = np.max(np.abs(f08)) / (1e-3 * L)
-            repw = sim.verify((c, f08, m), None, sigmas=[sig / sig.min() * base], wrenches=[w],
+            repw = sim.verify((c, f08, m), None, sigmas=[sig / sig.min() * base], wrench_points=[w],
                               stiffness_ratio=max(wratio, 1.0) * (1 + 1e-9), check_bound=False)
             witness = repw.labels()[0, 0]
         else:
@@ -312,7 +312,7 @@ def planar_rows(draws: int = 32, backend: str = "mujoco", kappa: float = 10.0) -
         cert = rg.certify(c, 0.8 * f, W, stiffness_ratio=kappa)
         ws = np.asarray(cert.witness_sigma, float)
         rep = sim.verify((c, 0.8 * f, ell), W, sigmas=[ws / ws.min() * 1e5],
-                         wrenches=[cert.witness_w], stiffness_ratio=kappa, backend=backend)
+                         wrench_points=[cert.witness_w], stiffness_ratio=kappa, backend=backend)
         r = row(f"converse: {name}, 0.8x, certify's witness", rep, "slips or breaks")
         r["ok"] = not rep.held.any()
         # and random draws at 0.8x: how often does physics find the failure?

@@ -39,7 +39,7 @@ def witness_fails(c, f0, W_):
     cert = rg.certify(c, f0, W_, stiffness_ratio=KAPPA)
     assert not cert.robust and cert.witness_sigma is not None
     ws = np.asarray(cert.witness_sigma, float)
-    rep = sim.verify((c, f0, E), W_, sigmas=[ws / ws.min() * 1e5], wrenches=[cert.witness_w],
+    rep = sim.verify((c, f0, E), W_, sigmas=[ws / ws.min() * 1e5], wrench_points=[cert.witness_w],
                      stiffness_ratio=KAPPA)
     return not rep.held[0, 0]
 

@@ -251,7 +251,7 @@ def plot_history(design, ax=None):
     Examples:
         >>> ell = shapes.Ellipse(0.05, 0.025)
         >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
-        >>> design = rg.synthesize(ell, 3, W, mu=0.8, n_samples=64, n_iters=2, steps=0)
+        >>> design = rg.synthesize(ell, 3, W, mu=0.8, search=rg.CEM(n_samples=64, n_iters=2))
         >>> ax = rg.plot.plot_history(design)
         >>> ax.get_ylabel()
         'best required preload [N]'
