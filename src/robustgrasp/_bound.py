@@ -1,6 +1,6 @@
 """The polyhedral bound P_w of Rimon-Burdick-Omata, exactly, as a batch of tiny linear solves.
 
-Two facts (DESIGN.md) make the bound a finite point set whose convex hull contains P_w and whose
+Two facts make the bound a finite point set whose convex hull contains P_w and whose
 points all lie in P_w:
 
 * kappa = inf (the paper's arbitrary stiffnesses), F2: the vertices of every piece U_w cap K_Z are

@@ -61,7 +61,7 @@ class Certificate:
             ``witness_force`` is that force and ``witness_slack`` its slack (< 0).
         dropped_supports: supports with Hadamard ratio <= ``singular_tol`` treated as singular.
         conditional: True when supports were dropped (kappa = inf): the verdict then assumes they
-            are exactly singular (DESIGN.md F6); a finite stiffness_ratio removes the condition.
+            are exactly singular (docs: theory-f6); a finite stiffness_ratio removes the condition.
         singular_tol: the singular-support tolerance (of the contacts' input precision, on the
             nondimensional grasp matrix).
         stiffness_ratio: kappa.

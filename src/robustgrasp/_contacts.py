@@ -4,13 +4,13 @@ A :class:`Contacts` holds k contacts of one model. Array fields are pytree leave
 grasps is a ``Contacts`` with leading axes, built with ``jax.vmap``); the contact model is static
 metadata, as MJX's dataclasses do it.
 
-Frames (DESIGN.md section 1):
+Frames (docs: conventions):
 
 * planar: tangent t = (n_y, -n_x), so that n = J t; the frame matrix is R = [t, n];
 * spatial: R = [t1, t2, n], right-handed, with t1 the projection onto the tangent plane of the
   world axis least aligned with n (e_x, e_y or e_z, the first on ties) and t2 = n x t1. Pass
   ``tangents=`` to choose t1 yourself. The per-coordinate stiffness model of the bound depends on
-  this frame (DESIGN.md F8), so the rule is fixed and part of the result.
+  this frame (docs: theory-f8), so the rule is fixed and part of the result.
 """
 
 from __future__ import annotations

@@ -41,7 +41,7 @@ def singular_tol(dtype) -> float:
 
     The ratio is scale-free and lies in [0, 1]; it is ~1 for well-conditioned supports and tiny
     for supports singular in exact arithmetic (concurrent lines of action). A support below this
-    threshold is treated as singular (DESIGN.md F6) and reported in ``Bound.dropped``.
+    threshold is treated as singular (docs: theory-f6) and reported in ``Bound.dropped``.
 
     float64: 1e3 eps = 2.2e-13. Exactly singular supports compute at <= 1e-17 (Example 3,
     planar) and <= 6e-18 (spatial k = 3), while a contact moved by 1e-6 must still register as a

@@ -6,14 +6,14 @@ reference the batched engine of ``_bound.py`` is checked against and timed again
 1. :func:`occupied_quadrants` -- the D-quadrants K_Z filled by V = {-Sigma G^T qdot} (Lemma B.1).
    Z is occupied iff some qdot has sign(g_j . qdot) = Z_j for every column g_j of G-bar, i.e. the
    sign vectors of the full-dimensional cells of the central arrangement {g_j . qdot = 0} in R^r
-   (Appendix C steps 2-5). Equivalently ker G-bar meets cl(K_Z) only at 0 (DESIGN.md F7).
+   (Appendix C steps 2-5). Equivalently ker G-bar meets cl(K_Z) only at 0 (docs: theory-f7).
 2. :func:`bound_pieces` -- steps 6-7: an ASK linear program per occupied quadrant (does
    U_w = {E nu + x0} meet cl(K_Z)?), the facet lists L_i (an ASK per coordinate hyperplane), and
    each piece U_w cap cl(K_Z) as inequalities in nu-coordinates with its vertices.
 
 Conventions: Delta f = E nu + x0 with E = ``null_space(Gbar)`` (D, m), m = D - r, orthonormal
 columns, and x0 = ``particular_solution(Gbar, w)`` = -G^+ w. We use the closed quadrants
-(DESIGN.md section 1: P_w = U_w cap cl(V)), so a piece may be lower dimensional (Example 2 with a
+(docs: conventions; P_w = U_w cap cl(V)), so a piece may be lower dimensional (Example 2 with a
 horizontal force: a single point).
 """
 
@@ -37,7 +37,7 @@ _HIGHS = dict(primal_feasibility_tolerance=1e-10, dual_feasibility_tolerance=1e-
 #: Minimum inscribed margin (unit columns, qdot in the unit box) for a cell of the arrangement
 #: found by the LP method to count as occupied. HiGHS's accuracy is ~1e-10 here; cells thinner
 #: than this are treated as absent, as ``polyhedral_bound`` drops supports whose Hadamard ratio
-#: is below ``singular_tol`` (DESIGN.md F6).
+#: is below ``singular_tol`` (docs: theory-f6).
 _CELL_MARGIN = 1e-9
 
 #: Relative slack for "a point satisfies Z_j (E nu + x0)_j >= 0" and for merging equal vertices.
@@ -199,7 +199,7 @@ def occupied_quadrants(Gbar, method: str = "auto", tol: float | None = None) -> 
     Z is occupied iff Z = sign(G^T qdot) for some qdot with no zero entry -- the sign vectors of
     the open cells of the arrangement of the planes g_j . qdot = 0 in qdot-space (V is symmetric
     under qdot -> -qdot, so the minus sign of V does not matter). Equivalently ker G-bar meets
-    cl(K_Z) only at 0, i.e. U_w cap cl(K_Z) is bounded (DESIGN.md F7).
+    cl(K_Z) only at 0, i.e. U_w cap cl(K_Z) is bounded (docs: theory-f7).
 
     Methods:
 

@@ -354,7 +354,7 @@ def lemma51_preload(
 ):
     """The smallest lambda such that lambda * direction satisfies formula (18) (corrected).
 
-    Corrected (DESIGN.md errata): f_i^n > 2 / ((1 - s_i) mu_i) * max(-mu_i m_i, M_i), with
+    Corrected (docs: errata): f_i^n > 2 / ((1 - s_i) mu_i) * max(-mu_i m_i, M_i), with
     s_i = |f_i^t| / (mu_i f_i^n) of the direction. ``printed=True`` uses the paper's printed
     max(-m_i, M_i), which is *not* sufficient when mu > 1 (kept to show it failing). The bound is
     an infimum (the inequality is strict); any larger scale works.

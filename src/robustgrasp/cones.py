@@ -1,6 +1,6 @@
 """Polyhedral convex cones: pos / lin / conv, edge and face forms, the supplementary cone.
 
-This is Mason's lecture 13 (Mechanics of Manipulation, seeds/001) as a small numpy/scipy module.
+This is Mason's lecture 13 (Mechanics of Manipulation) as a small numpy/scipy module.
 It is *analysis* code (exact combinatorics, LPs, qhull), not jitted: use it to inspect a grasp, to
 certify force closure, or as a reference in tests. Vectors live in R^n, n >= 1 (wrench and twist
 space: n = 3 planar, 6 spatial); the pairing is the plain dot product, which for robustgrasp's
