@@ -605,9 +605,27 @@ _BUDGET = float(os.environ.get("RG_DIFF_BUDGET", "0") or 0)
 _COUNT = {"checked": 0, "skipped": 0, "t0": time.time(), "share": 1.0}
 
 
+def _release_compiled_programs(every: int = 25, limit: int = 20000) -> None:
+    """Drop JAX's jit caches when the process holds many memory maps.
+
+    Draws of new shapes compile new XLA:CPU programs, and every loaded executable holds memory
+    maps (about 75 per ``min_preload`` shape); a process may hold at most ``vm.max_map_count``
+    (65530 by default) of them, beyond which XLA's compiler segfaults. A 10^4-draw run reaches
+    that after ~20 minutes; clearing the caches releases the maps (they drop back to ~10^3).
+    """
+    n = _COUNT["checked"] + _COUNT["skipped"]
+    if n % every or not os.path.exists("/proc/self/maps"):
+        return
+    with open("/proc/self/maps") as fh:
+        maps = sum(1 for _ in fh)
+    if maps > limit:
+        jax.clear_caches()
+
+
 def _over_budget() -> bool:
     """Count a draw; once the family's budget is spent, end the test with a skip (hypothesis
     passes skips through; returning early instead would make its data generation 'flaky')."""
+    _release_compiled_programs()
     if _BUDGET and time.time() - _COUNT["t0"] > _BUDGET * _COUNT["share"]:
         _COUNT["skipped"] += 1
         pytest.skip(f"RG_DIFF_BUDGET spent after {_COUNT['checked']} draws")
