@@ -622,13 +622,18 @@ def _release_compiled_programs(every: int = 25, limit: int = 20000) -> None:
         jax.clear_caches()
 
 
-def _over_budget() -> bool:
-    """Count a draw; once the family's budget is spent, end the test with a skip (hypothesis
-    passes skips through; returning early instead would make its data generation 'flaky')."""
+def _over_budget(data) -> bool:
+    """Count a draw; once the family's budget is spent, end every further draw at once.
+
+    The example is marked as an *overrun* (hypothesis's "the data ran out"): a skip or an early
+    return would end a draw that makes fewer choices than the earlier ones, which hypothesis
+    reports as inconsistent data generation (FlakyStrategyDefinition); overruns are ignored by
+    that check, and the engine stops by itself after a few hundred of them per valid example.
+    """
     _release_compiled_programs()
     if _BUDGET and time.time() - _COUNT["t0"] > _BUDGET * _COUNT["share"]:
         _COUNT["skipped"] += 1
-        pytest.skip(f"RG_DIFF_BUDGET spent after {_COUNT['checked']} draws")
+        data.conjecture_data.mark_overrun()  # raises hypothesis's StopTest
     _COUNT["checked"] += 1
     return False
 
@@ -727,7 +732,7 @@ def test_spatial_min_preload_matches_reference_cheap(data):
 @_slow("preload")
 @given(st.data())
 def test_min_preload_all_paths(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     case = _draw_case(data, FULL_MENU)
     obj = data.draw(st.sampled_from(["sum", "max"]), label="objective")
@@ -791,7 +796,7 @@ def test_certify_verdicts_cheap(data):
 @_slow("certify")
 @given(st.data())
 def test_certify_verdicts(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     case = _draw_case(data, [m for m in FULL_MENU if m.get("kappa", math.inf) != 1e8])
     report(run_certify(case), case)
@@ -872,7 +877,7 @@ def test_polyhedral_bound_matches_enumeration_cheap(data):
 @_slow("bound")
 @given(st.data())
 def test_polyhedral_bound_matches_enumeration(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     case = _draw_case(data, [m for m in FULL_MENU if m["dim"] == 2 or m["k"] <= 4])
     rng = np.random.default_rng(data.draw(st.integers(0, 2**31), label="w"))
@@ -930,7 +935,7 @@ def test_min_preload_batch_cheap(data):
 @_slow("batch")
 @given(st.data())
 def test_min_preload_batch(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     menu = [m for m in FULL_MENU if m.get("model", "point") != "soft" and (
         m["dim"] == 2 or m.get("cone") == "pyramid") and m["kind"] not in (
@@ -985,7 +990,7 @@ def test_synthesis_kernel_matches_reference_cheap(data):
 @_slow("batch")
 @given(st.data())
 def test_synthesis_kernel_matches_reference(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     out, case = run_shape_kernel(data, [(0.05, 0.6), (1.0, 0.5)], [0.3, 0.8, 1.5],
                                  ["max", "sum"], True)
@@ -1035,7 +1040,7 @@ def test_unit_invariance_cheap(data):
 @_slow("units")
 @given(st.data())
 def test_unit_invariance(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     menu = [m for m in FULL_MENU if m["dim"] == 2 or (m["k"] <= 4 and m.get("cone") != "exact")]
     case = _draw_case(data, menu)
@@ -1113,7 +1118,7 @@ def test_float32_certifies_in_float64_cheap(data):
 @_slow("float32")
 @given(st.data())
 def test_float32_certifies_in_float64(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     menu = [m for m in FULL_MENU if m.get("kappa", math.inf) in (math.inf, 10.0) and (
         m["dim"] == 2 or (m["k"] <= 4 and m.get("cone") == "pyramid"))]
@@ -1164,7 +1169,7 @@ def test_closure_and_epsilon_cheap(data):
 @_slow("closure")
 @given(st.data())
 def test_closure_and_epsilon(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     case = _draw_case(data, CLOSURE_MENU)
     L = data.draw(st.sampled_from([1.0, 0.25, 4.0]), label="length_scale")
@@ -1269,7 +1274,7 @@ def test_cones_match_pycddlib_cheap(data):
 @_slow("cones")
 @given(st.data())
 def test_cones_match_pycddlib(data):
-    if _over_budget():
+    if _over_budget(data):
         return
     out, text = run_cones(*_cone_draw(data))
     if out:
