@@ -221,13 +221,13 @@ def test_bad_input():
     c = tilted_pair(0.0, 0.5)
     with pytest.raises(ValueError, match="cone"):
         rg.force_closure(c, cone="ellipse")
-    with pytest.raises(ValueError, match="n_facets"):
+    with pytest.raises(ValueError, match="facets"):
         rg.force_closure(tilted_pair(0.0, 0.5, spatial=True, model="soft"), n_facets=2)
     with pytest.raises(ValueError, match="contacts"):
         rg.force_closure(np.zeros((2, 2)))
     with pytest.raises(ValueError, match="norm"):
         rg.epsilon_metric(c, norm="l2")
-    with pytest.raises(ValueError, match="wrench_vertices"):
+    with pytest.raises(ValueError, match="wrenches"):
         rg.task_wrench_quality(c, np.zeros((2, 6)))
     with pytest.raises(ValueError, match="length_scale"):
         rg.epsilon_metric(c, length_scale=0.0)

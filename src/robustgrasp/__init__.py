@@ -53,7 +53,6 @@ from ._pieces import occupied_quadrants as occupied_quadrants
 from ._preload import min_preload as min_preload
 from ._preload import min_preload_batch as min_preload_batch
 from ._robust import PreloadResult as PreloadResult
-from ._robust import PreloadStatus as PreloadStatus
 from ._robust import force_bounds as force_bounds
 from ._robust import is_robust as is_robust
 from ._robust import lemma51_preload as lemma51_preload
@@ -63,6 +62,12 @@ from ._robust import smooth_robust_margin as smooth_robust_margin
 from ._search import CEM as CEM
 from ._search import Adam as Adam
 from ._search import Hybrid as Hybrid
+from ._status import ClosureStatus as ClosureStatus
+from ._status import ContactMode as ContactMode
+from ._status import DesignStatus as DesignStatus
+from ._status import PreloadStatus as PreloadStatus
+from ._status import SimOutcome as SimOutcome
+from ._status import Status as Status
 from ._synthesis import grasp_preload as grasp_preload
 from ._synthesis import required_preload as required_preload
 from ._synthesis import synthesize as synthesize
@@ -93,6 +98,11 @@ __all__ = [
     "occupied_quadrants",
     "PreloadResult",
     "PreloadStatus",
+    "Status",
+    "ClosureStatus",
+    "ContactMode",
+    "DesignStatus",
+    "SimOutcome",
     "WrenchSet",
     "Margins",
     "MarginSpec",

@@ -10,11 +10,11 @@ tau in N m unchanged.
 
 Friction cones. Planar point contacts are exact: the cone {|f_t| <= mu f_n} has the two edges
 n +- mu t. Spatial Coulomb cones are not polyhedral; the polyhedral routes use the *inscribed*
-pyramid with ``n_facets`` = p facets, the one convention of the whole library (closure, preload
+pyramid with ``facets`` = p facets, the one convention of the whole library (closure, preload
 LP, certificate): outward facet normals at angles phi_j = 2 pi j / p in the (t1, t2) plane,
 cos(phi_j) f_t1 + sin(phi_j) f_t2 <= mu cos(pi / p) f_n, and edges (rays) on the Coulomb cone at
 th_j = 2 pi (j + 1/2) / p, n + mu (cos th_j t1 + sin th_j t2). It is conservative (a closure it
-certifies is real). :func:`force_closure` with ``cone="coulomb"`` is exact: it brackets the
+certifies is real). :func:`force_closure` with ``cone="exact"`` is exact: it brackets the
 Coulomb margin between the inscribed pyramid and the circumscribed one (the same facet normals,
 offset mu instead of mu cos(pi / p)) and refines p until the sign is decided. Soft fingers
 add the torsion edges +- gamma (torque about n, limit |tau_n| <= gamma f_n).
@@ -39,17 +39,21 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
 import scipy.spatial
+from numpy.typing import ArrayLike
 
 from . import cones
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
 from ._numerics import contact_length, feas_tol
+from ._status import ClosureStatus
+from ._wrenches import WrenchSet
 
 __all__ = [
     "ClosureResult",
@@ -66,7 +70,7 @@ __all__ = [
 #: largest point set handed to qhull for the L-inf Minkowski sum (6-D hulls of ~6000 points
 #: already take ~10 s and have ~4e5 facets)
 _MAX_MINKOWSKI = 10_000
-#: pyramid sizes tried by force_closure(cone="coulomb") before giving up (status "undecided")
+#: pyramid sizes tried by force_closure(cone="exact") before giving up (status UNDECIDED)
 _COULOMB_FACETS = (8, 32, 128, 512, 2048)
 
 
@@ -81,6 +85,11 @@ def contact_screws(contacts: Contacts) -> jax.Array:
 
     Returns:
         (k, 3) planar (n_x, n_y, p x n) or (k, 6) spatial (n, p x n); torque about the origin.
+
+    Examples:
+        >>> c = rg.Contacts.planar([[0.0, 1.0]], [[1.0, 0.0]], check_rank=False)
+        >>> rg.contact_screws(c).tolist()       # n = e_x at p = (0, 1): torque p x n = -1
+        [[1.0, 0.0, -1.0]]
     """
     if not isinstance(contacts, Contacts):
         raise ValueError(f"contacts: expected a robustgrasp.Contacts, got "
@@ -93,11 +102,30 @@ def contact_screws(contacts: Contacts) -> jax.Array:
 
 
 def _check_facets(n_facets: int) -> int:
-    if not isinstance(n_facets, (int, np.integer)) or n_facets < 3:
+    if isinstance(n_facets, (bool, np.bool_)) or not isinstance(n_facets, (int, np.integer)) \
+            or n_facets < 3:
         raise ValueError(
-            f"n_facets: a friction pyramid needs an integer >= 3 edges, got {n_facets}"
+            f"facets: a friction pyramid needs an integer >= 3 edges, got {n_facets!r}"
         )
     return int(n_facets)
+
+
+def _facets(facets, n_facets):
+    """``facets``, or the older keyword ``n_facets`` (an alias; both given must agree)."""
+    if n_facets is None:
+        return facets
+    if facets not in (8, n_facets):
+        raise ValueError(f"facets: given twice, facets={facets!r} and n_facets={n_facets!r}")
+    return n_facets
+
+
+def _cone_arg(cone):
+    """The spatial cone model: "pyramid" or "exact" ("coulomb" is an older alias of "exact")."""
+    if cone == "coulomb":
+        return "exact"
+    if cone not in ("pyramid", "exact"):
+        raise ValueError(f"cone: expected 'exact' or 'pyramid', got {cone!r}")
+    return cone
 
 
 def friction_edges(contacts: Contacts, n_facets: int = 8) -> np.ndarray:
@@ -158,27 +186,34 @@ def _scale_rows(r: int, length_scale: float) -> np.ndarray:
 
 
 def contact_wrench_edges(
-    contacts: Contacts, n_facets: int = 8, length_scale: float = 1.0
+    contacts: Contacts, facets: int = 8, length_scale: float = 1.0, *, n_facets: int | None = None
 ) -> np.ndarray:
     """Wrenches of the friction-cone edges (unit normal force), (k, m, r) numpy.
 
     Edge j of contact i maps to Gbar_i e_ij = (f, p x f) with f its force in the object frame
-    (or (0, n) for the torsion part); torques divided by ``length_scale``.
+    (or (0, n) for the torsion part); torques divided by ``length_scale``. ``facets`` is the
+    spatial pyramid's size p (``n_facets`` is an older alias).
     """
-    e = friction_edges(contacts, n_facets)
+    e = friction_edges(contacts, _facets(facets, n_facets))
     w = np.einsum("krc,kmc->kmr", _gbar_blocks(contacts), e)
     return w * _scale_rows(contacts.wrench_dim, length_scale)
 
 
 def contact_wrench_cone(
-    contacts: Contacts, n_facets: int = 8, length_scale: float = 1.0
+    contacts: Contacts, facets: int = 8, length_scale: float = 1.0, *, n_facets: int | None = None
 ) -> cones.Cone:
     """The grasp's wrench cone G(FC) = pos{contact wrench edges} (Dellaert's F_B), a Cone.
 
     Exact for planar and frictionless contacts; the inscribed pyramid (conservative) for spatial
     friction. ``wrench_cone.is_whole_space`` is force closure for that cone model.
+
+    Examples:
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> K = rg.contact_wrench_cone(c)      # two edges per planar contact
+        >>> K, K.is_whole_space
+        (Cone(form='edges', dim=3, m=4), True)
     """
-    w = contact_wrench_edges(contacts, n_facets, length_scale)
+    w = contact_wrench_edges(contacts, _facets(facets, n_facets), length_scale)
     return cones.pos(w.reshape(-1, w.shape[-1]))
 
 
@@ -192,15 +227,27 @@ class ClosureResult:
         margin: the closure margin (module docstring): largest normal force, as a fraction of the
             mean normal preload, every contact can lose in the best equilibrium preload. > 0 iff
             closed (given full rank). -inf if no equilibrium with positive total normal force
-            exists. For ``cone="coulomb"`` a lower bound (inscribed pyramid).
-        margin_upper: an upper bound on the margin (= margin except for ``cone="coulomb"``).
+            exists. For ``cone="exact"`` a lower bound (inscribed pyramid).
+        margin_upper: an upper bound on the margin (= margin except for ``cone="exact"``).
         preload: (D,) the maximising equilibrium preload f(q0) (Gbar f = 0, sum f_n = k), in
             Gbar's coordinate order; NaN if none exists.
         rank: rank of the contact wrench edges (r needed).
-        cone: cone model used: "planar", "frictionless", "pyramid(p)" or "coulomb(p)".
-        status: "decided" or (coulomb only) "undecided" (bracket straddles 0; ``closed`` is then
-            the conservative False).
+        cone: cone model used: "planar", "frictionless", "pyramid(p)" or "exact(p)" (the
+            exact spatial cone, bracketed with pyramids of p facets).
+        status: a :class:`robustgrasp.ClosureStatus` (str-valued: compares equal to
+            ``"decided"`` / ``"undecided"``): UNDECIDED only for ``cone="exact"`` when the
+            bracket still straddles 0 at the largest pyramid tried; ``closed`` is then the
+            conservative False.
         tol: the tolerance on the margin and the relative rank tolerance.
+        message: (property) the status's sentence.
+
+    Examples:
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> r = rg.force_closure(c)          # two fingers, mu = 0.5: closed
+        >>> bool(r), r.status == "decided", r.cone, r.rank
+        (True, True, 'planar', 3)
+        >>> round(r.margin, 6)               # every finger can lose its whole preload
+        1.0
     """
 
     closed: bool
@@ -209,11 +256,16 @@ class ClosureResult:
     preload: np.ndarray
     rank: int
     cone: str
-    status: str
+    status: ClosureStatus
     tol: float
 
     def __bool__(self) -> bool:
         return self.closed
+
+    @property
+    def message(self) -> str:
+        """A readable sentence for ``status``."""
+        return ClosureStatus(self.status).message
 
 
 def _cone_rows(contacts: Contacts, n_facets: int, outer: bool) -> list[np.ndarray]:
@@ -317,9 +369,10 @@ def _check_contacts(contacts) -> Contacts:
 def force_closure(
     contacts: Contacts,
     *,
-    cone: str = "pyramid",
-    n_facets: int = 8,
+    cone: Literal["pyramid", "exact"] = "pyramid",
+    facets: int = 8,
     tol: float | None = None,
+    n_facets: int | None = None,
 ) -> ClosureResult:
     """Is the grasp force closure, and how deep inside the cones can an equilibrium preload sit?
 
@@ -328,19 +381,29 @@ def force_closure(
 
     Args:
         contacts: one grasp (planar or spatial, any model).
-        cone: spatial friction model: "pyramid" (inscribed pyramid with ``n_facets`` edges,
-            conservative) or "coulomb" (exact, by bracketing). Ignored for planar and frictionless
-            contacts (exact).
-        n_facets: pyramid edges p >= 3 (the starting p for "coulomb").
+        cone: spatial friction model: "pyramid" (inscribed pyramid with ``facets`` edges,
+            conservative) or "exact" (the Coulomb cone, by bracketing; ``"coulomb"`` is accepted
+            as an older alias). Ignored for planar and frictionless contacts (exact).
+        facets: pyramid edges p >= 3 (the starting p for "exact").
         tol: margin threshold and relative rank tolerance; default feas_tol(float64) = 1.5e-8.
+        n_facets: older alias of ``facets``.
 
     Returns:
         :class:`ClosureResult`.
+
+    Examples:
+        >>> sq = [[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]]      # four fingers on a cube
+        >>> c = rg.Contacts.spatial(sq, -np.array(sq), mu=0.5)
+        >>> rg.force_closure(c).closed, rg.force_closure(c.replace(mu=np.zeros(4))).closed
+        (True, False)
+        >>> r = rg.force_closure(c, cone="exact")
+        >>> r.cone, r.status == "decided", r.margin <= r.margin_upper
+        ('exact(8)', True, True)
     """
     contacts = _check_contacts(contacts)
     tol = _check_tol(tol)
-    if cone not in ("pyramid", "coulomb"):
-        raise ValueError(f"cone: expected 'pyramid' or 'coulomb', got {cone!r}")
+    cone = _cone_arg(cone)
+    n_facets = _facets(facets, n_facets)
     gbar = np.asarray(grasp_matrix(contacts), dtype=np.float64)
     # scale torques by a characteristic length so the rank test is unit-free
     ell = _char_length(contacts)
@@ -358,15 +421,16 @@ def force_closure(
             else f"pyramid({_check_facets(n_facets)})"
         )
         t, f = _margin_lp(gbar, _cone_rows(contacts, n_facets, False), n_index)
-        return ClosureResult(rank == r and t > tol, t, t, f, rank, label, "decided", tol)
+        return ClosureResult(rank == r and t > tol, t, t, f, rank, label, ClosureStatus.DECIDED,
+                             tol)
     p0 = _check_facets(n_facets)
     for p in (p0,) + tuple(q for q in _COULOMB_FACETS if q > p0):
         lo, f = _margin_lp(gbar, _cone_rows(contacts, p, False), n_index)
         hi, _ = _margin_lp(gbar, _cone_rows(contacts, p, True), n_index)
         if rank < r or lo > tol or hi <= tol:
             closed = rank == r and lo > tol
-            return ClosureResult(closed, lo, hi, f, rank, f"coulomb({p})", "decided", tol)
-    return ClosureResult(False, lo, hi, f, rank, f"coulomb({p})", "undecided", tol)
+            return ClosureResult(closed, lo, hi, f, rank, f"exact({p})", ClosureStatus.DECIDED, tol)
+    return ClosureResult(False, lo, hi, f, rank, f"exact({p})", ClosureStatus.UNDECIDED, tol)
 
 
 def form_closure(contacts: Contacts, *, tol: float | None = None) -> ClosureResult:
@@ -376,6 +440,12 @@ def form_closure(contacts: Contacts, *, tol: float | None = None) -> ClosureResu
     fewer always give ``closed=False``. Only points and normals of ``contacts`` are used (any
     model). The margin is the closure margin of the frictionless grasp: the largest normal force
     every contact can lose, per unit mean normal preload.
+
+    Examples:
+        >>> tri = np.array([[1.0, 0.0], [-0.5, 0.75 ** 0.5], [-0.5, -(0.75 ** 0.5)]])
+        >>> c = rg.Contacts.planar(tri, -tri, mu=0.3)   # three fingers pointing at the centre
+        >>> rg.form_closure(c).closed, rg.force_closure(c).closed   # frictionless: it spins
+        (False, True)
     """
     contacts = _check_contacts(contacts)
     tol = _check_tol(tol)
@@ -383,7 +453,8 @@ def form_closure(contacts: Contacts, *, tol: float | None = None) -> ClosureResu
     r, k = contacts.wrench_dim, contacts.k
     rank = _rank(w * _scale_rows(r, _char_length(contacts)), tol)
     t, f = _margin_lp(w.T, [np.array([[1.0]])] * k, np.arange(k))
-    return ClosureResult(rank == r and t > tol, t, t, f, rank, "frictionless", "decided", tol)
+    return ClosureResult(rank == r and t > tol, t, t, f, rank, "frictionless",
+                         ClosureStatus.DECIDED, tol)
 
 
 # ----------------------------------------------------------------------------- quality
@@ -425,7 +496,12 @@ def wrench_set(
 
 
 def epsilon_metric(
-    contacts: Contacts, norm: str = "linf", n_facets: int = 8, length_scale: float = 1.0
+    contacts: Contacts,
+    norm: Literal["linf", "l1"] = "linf",
+    facets: int = 8,
+    length_scale: float = 1.0,
+    *,
+    n_facets: int | None = None,
 ) -> float:
     """Ferrari-Canny epsilon: radius of the largest origin-centred ball in the wrench set.
 
@@ -437,8 +513,9 @@ def epsilon_metric(
     Args:
         contacts: one grasp.
         norm: "linf" (GraspIt!'s Q_inf-style per-contact limit) or "l1" (the classic Q_1).
-        n_facets: pyramid edges for spatial friction (inscribed, conservative).
+        facets: pyramid edges for spatial friction (inscribed, conservative).
         length_scale: characteristic length [m] dividing torques.
+        n_facets: older alias of ``facets``.
 
     Returns:
         epsilon in newtons (for unit normal forces).
@@ -447,9 +524,16 @@ def epsilon_metric(
     Minkowski sum whose facet count explodes in 6-D: measured here, spatial k = 4 with p = 8
     takes ~15 s (4e5 facets), k = 5 with p = 4 ~6 s; inputs needing more than 10 000 hull
     points raise ValueError. Planar grasps are milliseconds either way.
+
+    Examples:
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> round(rg.epsilon_metric(c, "l1"), 6)     # Q_1 of two opposed fingers, mu = 0.5
+        0.333333
+        >>> rg.epsilon_metric(c.replace(mu=np.zeros(2)), "l1")   # not force closure
+        0.0
     """
     contacts = _check_contacts(contacts)
-    pts = wrench_set(contacts, norm, n_facets, length_scale)
+    pts = wrench_set(contacts, norm, _facets(facets, n_facets), length_scale)
     r = pts.shape[-1]
     if _rank(pts, 1e-9) < r:
         return 0.0
@@ -461,38 +545,67 @@ def epsilon_metric(
 
 
 def task_wrench_quality(
-    contacts: Contacts, wrench_vertices, norm: str = "linf", n_facets: int = 8
+    contacts: Contacts,
+    wrenches: WrenchSet | ArrayLike | None = None,
+    norm: Literal["linf", "l1"] = "linf",
+    facets: int = 8,
+    *,
+    wrench_vertices: ArrayLike | None = None,
+    n_facets: int | None = None,
 ) -> float:
     """Largest scale t such that every wrench of t W is resisted with bounded normal forces.
 
-    W = conv(wrench_vertices) is a set of external wrenches (m, r) (f, tau about the object
-    origin). The contacts must supply -t w with forces in their friction cones and normal forces
-    f_i^n <= 1 each ("linf") or sum_i f_i^n <= 1 ("l1"). The feasible set is convex and contains
-    the origin, so checking the vertices is exact: t* = min_j max{t : t w_j resisted}, one LP per
-    vertex. Spatial friction uses the inscribed pyramid (conservative: a lower bound).
+    W is a polytope of external wrenches (f, tau about the object origin). The contacts must
+    supply -t w with forces in their friction cones and normal forces f_i^n <= 1 each ("linf")
+    or sum_i f_i^n <= 1 ("l1"). The feasible set is convex and contains the origin, so checking
+    the vertices is exact: t* = min_j max{t : t w_j resisted}, one LP per vertex. Spatial
+    friction uses the inscribed pyramid (conservative: a lower bound).
+
+    Args:
+        contacts: one grasp.
+        wrenches: W, a polytope :class:`robustgrasp.WrenchSet`, or its vertices as an (m, r)
+            array (or one (r,) wrench). An ellipsoid has no vertices: ValueError.
+        norm: "linf" (every normal force <= 1) or "l1" (their sum <= 1).
+        facets: pyramid edges p >= 3 for spatial friction.
+        wrench_vertices: older keyword for ``wrenches`` given as vertices.
+        n_facets: older alias of ``facets``.
 
     Returns:
         t* >= 0 [unit normal force per unit of W]; 0 if some vertex direction cannot be resisted.
+
+    Examples:
+        >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-1.0, 0.0], [1.0, 0.0]], mu=0.5)
+        >>> W = rg.WrenchSet.box([0.0, -1.0, 0.0], [0.0, 1.0, 0.0])   # +-1 N along y
+        >>> rg.task_wrench_quality(c, W)   # each finger carries mu f_n = 0.5 N: t* = 2 mu
+        1.0
     """
     contacts = _check_contacts(contacts)
     if norm not in ("linf", "l1"):
         raise ValueError(f"norm: expected 'linf' or 'l1', got {norm!r}")
+    if wrench_vertices is not None:
+        if wrenches is not None:
+            raise ValueError("wrenches: given twice (wrenches and wrench_vertices)")
+        wrenches = wrench_vertices
+    if wrenches is None:
+        raise ValueError("wrenches: missing; pass a WrenchSet or an (m, r) array of vertices")
     r = contacts.wrench_dim
+    if isinstance(wrenches, WrenchSet):
+        wrenches = np.asarray(wrenches.require_vertices(), np.float64)
     try:
-        wv = np.asarray(wrench_vertices, dtype=np.float64)
+        wv = np.asarray(wrenches, dtype=np.float64)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"wrench_vertices: expected an (m, {r}) array of numbers ({e})"
-                         ) from None
+        raise ValueError(f"wrenches (wrench_vertices): expected a WrenchSet or an (m, {r}) "
+                         f"array of numbers ({e})") from None
     if wv.ndim == 1:
         wv = wv[None]
     if wv.ndim != 2 or wv.shape[1] != r:
-        raise ValueError(f"wrench_vertices: expected shape (m, {r}), got {wv.shape}")
+        raise ValueError(f"wrenches: expected vertices of shape (m, {r}), got {wv.shape}")
     if not np.all(np.isfinite(wv)):
-        raise ValueError("wrench_vertices: contains NaN or inf")
+        raise ValueError("wrenches: contains NaN or inf")
     nz = np.linalg.norm(wv, axis=1) > 0
     if not np.any(nz):
-        raise ValueError("wrench_vertices: all wrenches are zero; the scale is unbounded")
-    e = contact_wrench_edges(contacts, n_facets)  # (k, m_e, r)
+        raise ValueError("wrenches: all wrenches are zero; the scale is unbounded")
+    e = contact_wrench_edges(contacts, _facets(facets, n_facets))  # (k, m_e, r)
     k, me, _ = e.shape
     a_eq_w = e.reshape(-1, r).T  # (r, k me)
     if norm == "linf":

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ._status import DesignStatus
 from ._wrenches import WrenchSet
 
 __all__ = ["Constraints", "GraspProblem", "GraspDesign"]
@@ -243,8 +244,10 @@ class GraspDesign:
         margin: the float64 certificate's margin of ``preload``: the worst exact-cone slack
             over the bound and W, over the largest normal preload (>= 0: robust; the value
             :func:`robustgrasp.robust_margin` computes in the JAX dtype).
-        status: ``"certified"`` (the float64 certificate holds), ``"uncertified"`` (it failed;
-            should not happen) or ``"infeasible"`` (no feasible placement was found).
+        status: a :class:`robustgrasp.DesignStatus`, str-valued (it compares equal to, and is
+            written to JSON as, ``"certified"``: the float64 certificate holds,
+            ``"uncertified"``: it failed, should not happen, or ``"infeasible"``: no feasible
+            placement was found). A plain string given here is converted.
         message: a readable summary.
         certificate: the float64 :class:`robustgrasp.Certificate` (None when infeasible).
         search: the strategy used (:class:`robustgrasp.Hybrid`, ``CEM`` or ``Adam``).
@@ -273,7 +276,7 @@ class GraspDesign:
     preload: Any
     value: float
     margin: float
-    status: str
+    status: DesignStatus
     message: str
     certificate: Any
     search: Any
@@ -291,15 +294,23 @@ class GraspDesign:
     stiffness_ratio = property(lambda self: self.problem.stiffness_ratio,
                                doc="The stiffness ratio kappa.")
 
+    def __post_init__(self):
+        try:
+            status = DesignStatus(self.status)
+        except ValueError:
+            raise ValueError(f"status: expected one of {[s.value for s in DesignStatus]}, got "
+                             f"{self.status!r}") from None
+        object.__setattr__(self, "status", status)
+
     @property
     def feasible(self) -> bool:
         """True unless no feasible placement was found."""
-        return self.status != "infeasible"
+        return self.status != DesignStatus.INFEASIBLE
 
     @property
     def certified(self) -> bool:
         """True when the float64 certificate holds."""
-        return self.status == "certified"
+        return self.status == DesignStatus.CERTIFIED
 
     def to_dict(self) -> dict:
         """JSON-ready summary (numbers as lists): the problem's options, the contacts with
@@ -310,7 +321,8 @@ class GraspDesign:
 
         p = self.problem
         d = dict(
-            status=self.status, message=self.message, search=type(self.search).__name__.lower(),
+            status=self.status.value, message=self.message,
+            search=type(self.search).__name__.lower(),
             objective=p.objective, model=p.model, cone=p.cone, facets=p.facets,
             include_unloaded=bool(p.include_unloaded),
             stiffness_ratio=None if math.isinf(p.stiffness_ratio) else p.stiffness_ratio,
@@ -334,5 +346,5 @@ class GraspDesign:
         return d
 
     def __repr__(self):
-        return (f"GraspDesign(status={self.status!r}, value={float(self.value):.6g}, "
+        return (f"GraspDesign(status={self.status.value!r}, value={float(self.value):.6g}, "
                 f"n_contacts={self.problem.n_contacts}, search={type(self.search).__name__})")

@@ -18,7 +18,6 @@ flow through the optimal basis of the LP (implicit differentiation at the vertex
 from __future__ import annotations
 
 import dataclasses
-import enum
 import functools
 import math
 
@@ -42,6 +41,7 @@ from ._numerics import (
     safe_normalize,
     singular_tol,
 )
+from ._status import PreloadStatus
 from ._wrenches import WrenchSet
 
 __all__ = [
@@ -55,16 +55,6 @@ __all__ = [
     "is_robust",
     "robust_constraints",
 ]
-
-
-class PreloadStatus(enum.IntEnum):
-    """Outcome of :func:`min_preload` (an int array under jit/vmap; compare with these)."""
-
-    OPTIMAL = 0
-    INFEASIBLE = 1
-    NOT_CONVERGED = 2
-    RANK_DEFICIENT = 3
-    TOO_LARGE = 4
 
 
 _REASONS = {

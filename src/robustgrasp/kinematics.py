@@ -44,6 +44,7 @@ import numpy as np
 from . import cones, lie
 from ._contacts import Contacts
 from ._numerics import feas_tol
+from ._status import ContactMode
 
 __all__ = [
     "GROUPS",
@@ -68,20 +69,15 @@ __all__ = [
 Group = Literal["SO2", "SO3", "SE2", "SE3"]
 GROUPS = ("SO2", "SO3", "SE2", "SE3")
 
-PENETRATING = -1
-ROLLING = 0
-BREAKING = 1
-SLIDING = 2
-SLIDING_LEFT = 3
-SLIDING_RIGHT = 4
-MODE_NAMES = {
-    PENETRATING: "penetrating",
-    ROLLING: "rolling",
-    BREAKING: "breaking",
-    SLIDING: "sliding",
-    SLIDING_LEFT: "sliding left",
-    SLIDING_RIGHT: "sliding right",
-}
+#: contact modes: members of :class:`robustgrasp.ContactMode` (ints, as :func:`classify` returns)
+PENETRATING = ContactMode.PENETRATING
+ROLLING = ContactMode.ROLLING
+BREAKING = ContactMode.BREAKING
+SLIDING = ContactMode.SLIDING
+SLIDING_LEFT = ContactMode.SLIDING_LEFT
+SLIDING_RIGHT = ContactMode.SLIDING_RIGHT
+#: code -> readable name ("sliding left"); ``ContactMode.labels(codes)`` maps whole arrays
+MODE_NAMES = {m: m.label.replace("_", " ") for m in ContactMode}
 
 
 def _point_dim(group: str) -> int:
@@ -224,8 +220,9 @@ def classify(xi, contacts: Contacts, group: str | None = None, tol: float | None
         tol: relative tolerance; default feas_tol of xi's dtype.
 
     Returns:
-        (k,) int32 codes: PENETRATING, ROLLING, BREAKING, SLIDING (spatial) or SLIDING_LEFT /
-        SLIDING_RIGHT (planar). Jit/vmap-able (no gradient: piecewise constant).
+        (k,) int32 codes of :class:`robustgrasp.ContactMode`: PENETRATING, ROLLING, BREAKING,
+        SLIDING (spatial) or SLIDING_LEFT / SLIDING_RIGHT (planar); ``ContactMode.labels(codes)``
+        names a whole batch. Jit/vmap-able (no gradient: piecewise constant).
 
     Examples:
         >>> from robustgrasp import kinematics as kin

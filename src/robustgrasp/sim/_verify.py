@@ -47,6 +47,7 @@ import time
 
 import numpy as np
 
+from .._status import SimOutcome
 from ._model import Scene, SimSettings, build_model, set_stiffness
 
 __all__ = [
@@ -61,8 +62,8 @@ __all__ = [
     "BROKE",
 ]
 
-HELD, SLIPPED, BROKE = 0, 1, 2
-_LABELS = ("held", "slipped", "broke")
+#: case outcomes: members of :class:`robustgrasp.SimOutcome` (ints: 0 held, 1 slipped, 2 broke)
+HELD, SLIPPED, BROKE = SimOutcome.HELD, SimOutcome.SLIPPED, SimOutcome.BROKE
 
 
 def sample_stiffness(n, n_coords, stiffness, stiffness_ratio, seed=0) -> np.ndarray:
@@ -125,7 +126,8 @@ class VerifyReport:
 
     Attributes:
         held: (S, M) bool, the case held (no slip, no break).
-        status: (S, M) int: 0 held, 1 slipped, 2 broke.
+        status: (S, M) int codes of :class:`robustgrasp.SimOutcome`: 0 held, 1 slipped, 2 broke
+            (``SimOutcome.messages(status)`` reads them).
         wrenches: (M, r) the wrenches tried [N, N m about the object origin].
         is_vertex: (M,) True for vertices of W, False for random interior points.
         sigmas: (S, D) the stiffness draws [N/m].
@@ -233,7 +235,7 @@ class VerifyReport:
 
     def labels(self) -> np.ndarray:
         """(S, M) strings "held" / "slipped" / "broke"."""
-        return np.asarray(_LABELS)[self.status]
+        return SimOutcome.labels(self.status)
 
     def summary_rows(self) -> list[dict]:
         """One row per wrench: counts over the draws, max slip, bound agreement."""
