@@ -358,3 +358,30 @@ def test_contact_screws_jit_vmap_grad(rng):
     from jax.test_util import check_grads
 
     check_grads(torque_sum, (cs[0].points,), order=2, modes=("fwd", "rev"))
+
+
+# ----------------------------------------------------------------------------- vocabulary
+def test_exact_cone_and_facets_spellings():
+    """cone="exact" is the exact Coulomb bracket (its older spelling "coulomb" gives the same
+    answer); facets= is the pyramid size (n_facets= an older alias). The spatial tilted pair's
+    exact margin is 1 - tan(alpha) / mu (the closed form above): the bracket must contain it."""
+    alpha, mu = 0.3, 0.5
+    c = tilted_pair(alpha, mu, spatial=True, model="soft", torsion=0.1)
+    exact = 1 - math.tan(alpha) / mu
+    r = rg.force_closure(c, cone="exact")
+    old = rg.force_closure(c, cone="coulomb")
+    assert r.cone.startswith("exact(") and r.status == "decided" and r.closed
+    assert r.margin - 1e-9 <= exact <= r.margin_upper + 1e-9
+    assert (old.margin, old.margin_upper, old.cone) == (r.margin, r.margin_upper, r.cone)
+    a = rg.force_closure(c, facets=5)
+    b = rg.force_closure(c, n_facets=5)
+    assert a.cone == b.cone == "pyramid(5)" and a.margin == b.margin < exact
+    assert rg.epsilon_metric(c, "l1", facets=5) == rg.epsilon_metric(c, "l1", n_facets=5)
+    edges = rg.contact_wrench_cone(c, facets=5).vectors
+    assert edges.shape[0] == 2 * 2 * 5  # 2 contacts, 5 pyramid edges, +- torsion each
+    with pytest.raises(ValueError, match="facets: given twice"):
+        rg.force_closure(c, facets=5, n_facets=6)
+    with pytest.raises(ValueError, match="cone: expected 'exact' or 'pyramid'"):
+        rg.force_closure(c, cone="soc")
+    with pytest.raises(ValueError, match="facets"):
+        rg.force_closure(c, facets=True)

@@ -53,12 +53,36 @@ class Contacts:
             "float32"). Static. It sets the singular-support tolerance (a support that is
             exactly singular for the intended geometry is only known to be singular to the
             input's precision): :func:`robustgrasp.singular_tol` of this dtype.
+        mu_may_be_zero: True when some friction coefficient may be 0. Static, decided once at
+            construction: from ``mu``'s values when they are concrete (``any(mu <= 0)``), True
+            when ``mu`` is traced (``jax.jit`` / ``jax.vmap`` over friction) unless the caller
+            passes ``mu_may_be_zero=False`` to the constructor, a promise that every mu > 0.
+            The preload LP reads it: with mu > 0 the two Coulomb rows imply f^n >= 0 and the
+            explicit normal rows are dropped (a smaller LP: C(2k, k) instead of C(3k, k) bases
+            for vertex enumeration), so the LP's size is a static property of the contacts, the
+            same inside and outside a trace. :meth:`replace` recomputes it when ``mu`` changes;
+            ``jax.tree`` operations that change the mu leaf keep the flag.
 
     Value checks (finite points and normals, nonzero normals, mu >= 0) run on every argument
     that is concrete when the constructor runs; under ``jax.jit`` / ``jax.vmap`` the traced
     arguments cannot be checked, and a NaN point or a negative mu then reaches the solvers,
     which report a non-optimal status (never a certified number). Build contacts outside the
     trace, or pass mu as a number, to keep the checks.
+
+    Examples:
+        >>> p = jnp.array([[[1.0, 0.0], [-1.0, 0.0]], [[0.0, 1.0], [0.0, -1.0]]])  # 2 grasps
+        >>> batch = jax.vmap(lambda q: rg.Contacts.planar(q, -q, mu=0.5))(p)
+        >>> batch.points.shape, batch.n_contacts, batch.mu_may_be_zero
+        ((2, 2, 2), 2, False)
+        >>> def n_rows(c):                     # a Python branch on it: fine under jit
+        ...     return (3 if c.mu_may_be_zero else 2) * c.n_contacts
+        >>> jax.jit(lambda c: jnp.zeros(n_rows(c)))(batch).shape
+        (4,)
+        >>> seen = []                          # a traced mu may be zero
+        >>> _ = jax.vmap(lambda m: seen.append(
+        ...     rg.Contacts.planar(p[0], -p[0], mu=m).mu_may_be_zero) or m)(jnp.array([0.5, 0.0]))
+        >>> seen
+        [True]
     """
 
     points: jax.Array
@@ -68,6 +92,16 @@ class Contacts:
     torsion: jax.Array
     model: str = dataclasses.field(default="point", metadata=dict(static=True))
     precision: str = dataclasses.field(default="float64", metadata=dict(static=True))
+    mu_may_be_zero: bool | None = dataclasses.field(default=None, metadata=dict(static=True))
+
+    def __post_init__(self):
+        flag = self.mu_may_be_zero
+        if flag is None:  # direct construction: decide from mu (unflattening passes the bool)
+            object.__setattr__(self, "mu_may_be_zero", _mu_may_be_zero(self.mu))
+        elif not isinstance(flag, (bool, np.bool_)):
+            raise ValueError(f"mu_may_be_zero: expected True, False or None, got {flag!r}")
+        else:
+            object.__setattr__(self, "mu_may_be_zero", bool(flag))
 
     # ---------------------------------------------------------------- constructors
     @classmethod
@@ -78,6 +112,8 @@ class Contacts:
         mu=0.5,
         model: Literal["point", "frictionless"] = "point",
         check_rank: bool = True,
+        *,
+        mu_may_be_zero: bool | None = None,
     ) -> Contacts:
         """Planar contacts.
 
@@ -90,6 +126,16 @@ class Contacts:
             check_rank: refuse contact sets with fewer force coordinates than the wrench
                 dimension (a grasp matrix that cannot have full rank). Pass False for kinematic
                 uses of a single contact; the bound engine still refuses such a G-bar.
+            mu_may_be_zero: None (decide from ``mu``: its values when concrete, True when
+                traced), or an explicit bool (False promises mu > 0 for a traced ``mu``; a
+                concrete mu with a zero then raises). See the class attributes.
+
+        Examples:
+            >>> c = rg.Contacts.planar([[1.0, 0.0], [-1.0, 0.0]], [[-2.0, 0.0], [1.0, 0.0]], mu=0.5)
+            >>> c.n_contacts, c.coords, c.normals[0].tolist(), c.frames.shape   # normalised
+            (2, ('t', 'n'), [-1.0, 0.0], (2, 2, 2))
+            >>> c.normal_index.tolist(), c.mu_may_be_zero
+            ([1, 3], False)
         """
         if model not in PLANAR_MODELS:
             raise ValueError(
@@ -100,7 +146,8 @@ class Contacts:
         t = jnp.stack([normals[:, 1], -normals[:, 0]], axis=-1)
         frames = jnp.stack([t, normals], axis=-1)
         torsion = jnp.zeros_like(mu)
-        c = cls(points, normals, frames, mu, torsion, model, prec)
+        c = cls(points, normals, frames, mu, torsion, model, prec,
+                _check_flag(mu_may_be_zero, mu))
         if check_rank:
             _check_rank_count(c)
         return c
@@ -115,6 +162,8 @@ class Contacts:
         torsion=0.0,
         tangents=None,
         check_rank: bool = True,
+        *,
+        mu_may_be_zero: bool | None = None,
     ) -> Contacts:
         """Spatial contacts.
 
@@ -128,6 +177,15 @@ class Contacts:
             tangents: optional (k, 3) reference directions for t1 (projected onto the tangent
                 plane); default: the frame rule in the module docstring.
             check_rank: as for :meth:`planar`.
+            mu_may_be_zero: as for :meth:`planar`.
+
+        Examples:
+            >>> c = rg.Contacts.spatial([[0.0, 0.0, 1.0]], [[0.0, 0.0, -1.0]], mu=0.5,
+            ...                         model="soft", torsion=0.01, check_rank=False)
+            >>> c.coords, c.n_coords
+            (('t1', 't2', 'n', 'tau'), 4)
+            >>> c.frames[0].T.tolist()      # rows t1, t2, n: t1 from e_x, the least aligned axis
+            [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
         """
         if model not in SPATIAL_MODELS:
             raise ValueError(
@@ -162,7 +220,8 @@ class Contacts:
         t1 = t1 / n1
         t2 = jnp.cross(normals, t1)
         frames = jnp.stack([t1, t2, normals], axis=-1)
-        c = cls(points, normals, frames, mu, torsion, model, prec)
+        c = cls(points, normals, frames, mu, torsion, model, prec,
+                _check_flag(mu_may_be_zero, mu))
         if check_rank:
             _check_rank_count(c)
         return c
@@ -174,8 +233,13 @@ class Contacts:
         return self.points.shape[-1]
 
     @property
+    def n_contacts(self) -> int:
+        """k, the number of contacts."""
+        return self.points.shape[-2]
+
+    @property
     def k(self) -> int:
-        """Number of contacts."""
+        """Alias of :attr:`n_contacts` (the paper's k)."""
         return self.points.shape[-2]
 
     @property
@@ -219,15 +283,43 @@ class Contacts:
         return self.frames[..., :, 0]
 
     def replace(self, **changes) -> Contacts:
-        """A copy with some fields replaced (frames are *not* recomputed: use the constructors)."""
+        """A copy with some fields replaced (frames are *not* recomputed: use the constructors).
+
+        A new ``mu`` re-decides :attr:`mu_may_be_zero` (unless it is given too).
+        """
+        if "mu" in changes:
+            changes.setdefault("mu_may_be_zero", None)
         return dataclasses.replace(self, **changes)
 
 
 jax.tree_util.register_dataclass(
     Contacts,
     data_fields=["points", "normals", "frames", "mu", "torsion"],
-    meta_fields=["model", "precision"],
+    meta_fields=["model", "precision", "mu_may_be_zero"],
 )
+
+
+def _mu_may_be_zero(mu) -> bool:
+    """True unless mu is concrete and every entry is > 0."""
+    if is_traced(mu):
+        return True
+    try:
+        m = np.asarray(mu)
+    except Exception:  # noqa: BLE001 -- a placeholder leaf (tree utilities): be safe
+        return True
+    if not np.issubdtype(m.dtype, np.number):
+        return True
+    return bool(np.any(~(m > 0)))
+
+
+def _check_flag(flag, mu) -> bool:
+    if flag is None:
+        return _mu_may_be_zero(mu)
+    if not isinstance(flag, (bool, np.bool_)):
+        raise ValueError(f"mu_may_be_zero: expected True, False or None, got {flag!r}")
+    if not flag and not is_traced(mu) and _mu_may_be_zero(mu):
+        raise ValueError("mu_may_be_zero: False, but some friction coefficient mu is 0")
+    return bool(flag)
 
 
 def _input_dtype(x):

@@ -51,13 +51,36 @@ class WrenchSet:
     """A compact convex set of wrenches, a pytree.
 
     Build it with :meth:`box`, :meth:`from_vertices`, :meth:`from_halfspaces`, :meth:`ellipsoid`
-    or :meth:`point`. A polytope keeps ``vertices`` (m, r); an ellipsoid
-    {c + L u : ||u|| <= 1} keeps ``center`` (r,) and ``shape`` L (r, r).
+    or :meth:`point`. The array fields are leaves, ``kind`` is static.
+
+    Attributes:
+        vertices: (m, r) a polytope's points (None for an ellipsoid) [N, N m].
+        center: (r,) an ellipsoid's centre c (None for a polytope).
+        factor: (r, r) an ellipsoid's factor L: W = {c + L u : ||u|| <= 1}, L L^T = M, the
+            ``matrix`` given to :meth:`ellipsoid` (None for a polytope). ``shape`` is an older
+            name of this field, kept as a read-only alias.
+        kind: "polytope" or "ellipsoid". Static.
+
+    ``repr(W)`` is a call of the constructor that rebuilds it (``eval(repr(W))`` is the same set;
+    a polytope of more than 256 vertices prints a summary in angle brackets instead).
+
+    Examples:
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.1], [1.0, 1.0, 0.1])    # (f_x, f_y, tau)
+        >>> W.dim, W.vertices.shape, float(W.support(jnp.array([1.0, 1.0, 10.0])))
+        (3, (8, 3), 3.0)
+        >>> E = rg.WrenchSet.ellipsoid([0.0, -1.0, 0.0], np.diag([4.0, 1.0, 0.25]))
+        >>> float(E.support(jnp.array([1.0, 0.0, 0.0]))), E.matrix.diagonal().tolist()
+        (2.0, [4.0, 1.0, 0.25])
+        >>> E + [0.0, 1.0, 0.0]                              # translated by a wrench
+        WrenchSet.ellipsoid(center=[0.0, 0.0, 0.0],
+                            matrix=[[4.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.25]])
+        >>> rg.WrenchSet.point([0.0, -9.81, 0.0])
+        WrenchSet.from_vertices([[0.0, -9.81, 0.0]])
     """
 
     vertices: jax.Array | None
     center: jax.Array | None
-    shape: jax.Array | None
+    factor: jax.Array | None
     kind: str = dataclasses.field(default="polytope", metadata=dict(static=True))
 
     # ------------------------------------------------------------------ constructors
@@ -162,6 +185,18 @@ class WrenchSet:
         dt = default_float()
         return cls(None, jnp.asarray(c, dt), jnp.asarray(L, dt), "ellipsoid")
 
+    @property
+    def shape(self) -> jax.Array | None:
+        """Older name of :attr:`factor` (the ellipsoid's L, not an array shape)."""
+        return self.factor
+
+    @property
+    def matrix(self) -> jax.Array | None:
+        """(r, r) an ellipsoid's M = L L^T (the constructor's ``matrix``); None for a polytope."""
+        if self.factor is None:
+            return None
+        return self.factor @ jnp.swapaxes(self.factor, -1, -2)
+
     @classmethod
     def force_at(cls, force, point) -> WrenchSet:
         """The single wrench of a force [N] acting at ``point`` (object frame), e.g. gravity at the
@@ -208,16 +243,16 @@ class WrenchSet:
         if self.kind == "polytope":
             return jnp.max(jnp.einsum("...r,mr->...m", l, self.vertices), axis=-1)
         lin = jnp.einsum("...r,r->...", l, self.center)
-        return lin + _safe_norm(jnp.einsum("...r,rq->...q", l, self.shape))
+        return lin + _safe_norm(jnp.einsum("...r,rq->...q", l, self.factor))
 
     def maximizer(self, direction) -> jax.Array:
         """A wrench attaining h_W(direction)."""
         l = jnp.asarray(direction)
         if self.kind == "polytope":
             return self.vertices[jnp.argmax(self.vertices @ l)]
-        u = self.shape.T @ l
+        u = self.factor.T @ l
         n = jnp.linalg.norm(u)
-        return self.center + jnp.where(n > 0, self.shape @ (u / jnp.where(n > 0, n, 1.0)), 0.0)
+        return self.center + jnp.where(n > 0, self.factor @ (u / jnp.where(n > 0, n, 1.0)), 0.0)
 
     def sample(self, key, n) -> jax.Array:
         """n random wrenches in W (uniform mixture weights on vertices / uniform in the ball)."""
@@ -231,7 +266,7 @@ class WrenchSet:
         g = jax.random.normal(k1, (n, r), self.center.dtype)
         g = g / jnp.linalg.norm(g, axis=-1, keepdims=True)
         rad = jax.random.uniform(k2, (n, 1), self.center.dtype) ** (1.0 / r)
-        return self.center[None, :] + (rad * g) @ self.shape.T
+        return self.center[None, :] + (rad * g) @ self.factor.T
 
     def scale(self, s) -> WrenchSet:
         """s W (about the origin of wrench space); s a finite number (negative flips W)."""
@@ -244,7 +279,7 @@ class WrenchSet:
                 raise ValueError(f"s: expected a finite number (a scalar), got {s!r}")
         if self.kind == "polytope":
             return WrenchSet(self.vertices * s, None, None, "polytope")
-        return WrenchSet(None, self.center * s, self.shape * s, "ellipsoid")
+        return WrenchSet(None, self.center * s, self.factor * s, "ellipsoid")
 
     def __rmul__(self, s):
         return self.scale(s)
@@ -254,8 +289,6 @@ class WrenchSet:
 
     def translate(self, w0) -> WrenchSet:
         """The Minkowski sum W + {w0}, e.g. a disturbance box plus gravity; w0 of shape (r,)."""
-        if isinstance(w0, WrenchSet):  # pragma: no cover - handled in __add__
-            raise TypeError
         if not is_traced(w0):
             w0 = _as_float(w0, "w0")
             if w0.shape != (self.dim,):
@@ -268,7 +301,7 @@ class WrenchSet:
             raise ValueError(f"w0: expected a wrench of shape ({self.dim},), got {w0.shape}")
         if self.kind == "polytope":
             return WrenchSet(self.vertices + w0[None, :], None, None, "polytope")
-        return WrenchSet(None, self.center + w0, self.shape, "ellipsoid")
+        return WrenchSet(None, self.center + w0, self.factor, "ellipsoid")
 
     def __add__(self, other):
         if isinstance(other, WrenchSet):
@@ -287,9 +320,26 @@ class WrenchSet:
     __radd__ = __add__
 
     def __repr__(self):
+        arr = self.vertices if self.kind == "polytope" else self.center
         if self.kind == "polytope":
-            return f"WrenchSet.polytope(dim={self.dim}, n_vertices={self.vertices.shape[0]})"
-        return f"WrenchSet.ellipsoid(dim={self.dim})"
+            ok = not is_traced(arr) and arr.ndim == 2 and arr.shape[0] <= _REPR_VERTICES
+            if not ok:
+                return (f"<WrenchSet.from_vertices: {arr.shape[-2]} vertices in {arr.shape[-1]}-D"
+                        f"{', traced' if is_traced(arr) else ''}, shape {tuple(arr.shape)}>")
+            return f"WrenchSet.from_vertices({_floats(self.vertices)})"
+        if is_traced(arr) or arr.ndim != 1:
+            return f"<WrenchSet.ellipsoid: {arr.shape[-1]}-D, shape {tuple(arr.shape)}>"
+        L = np.asarray(self.factor, np.float64)
+        return f"WrenchSet.ellipsoid(center={_floats(self.center)}, matrix={_floats(L @ L.T)})"
+
+
+#: polytopes with more vertices print a summary instead of their constructor call
+_REPR_VERTICES = 256
+
+
+def _floats(x) -> str:
+    """Nested lists of Python floats (their repr round-trips exactly)."""
+    return repr(np.asarray(x, np.float64).tolist())
 
 
 def _halfspace_vertices(A, b, tol=1e-9):
@@ -385,5 +435,5 @@ def _safe_norm(x):
 
 
 jax.tree_util.register_dataclass(
-    WrenchSet, data_fields=["vertices", "center", "shape"], meta_fields=["kind"]
+    WrenchSet, data_fields=["vertices", "center", "factor"], meta_fields=["kind"]
 )
