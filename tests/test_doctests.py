@@ -49,18 +49,13 @@ STRICT = (
 #: public objects defined outside STRICT that have no ``Examples:`` section yet (module -> names)
 MISSING_EXAMPLES = {
     "robustgrasp._bound": ["Bound", "polyhedral_bound", "stiffness_solution", "vertex_maps"],
-    "robustgrasp._cache": ["enable_persistent_cache"],
     "robustgrasp._certify": ["Certificate", "certify"],
     "robustgrasp._grasp": ["equilibrium_residual", "grasp_matrix", "null_space",
                            "particular_solution", "plucker_lines", "wrench_basis"],
     "robustgrasp._numerics": ["feas_tol", "singular_tol"],
-    "robustgrasp._pieces": ["Piece", "Pieces", "bound_pieces", "occupied_quadrants"],
     "robustgrasp._robust": ["PreloadResult", "force_bounds", "is_robust",
                             "lemma51_preload", "robust_constraints",
                             "robust_margin", "smooth_robust_margin"],
-    "robustgrasp.cones": ["Cone", "ConeType", "Polytope", "conv", "half", "lin", "pos",
-                          "positively_spans"],
-    "robustgrasp.sweep._tasks": ["Preload", "Synthesize", "Task"],
 }
 
 #: modules whose examples compile a search, a batched LP or a MuJoCo model (run as slow tests)

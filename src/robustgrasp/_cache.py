@@ -23,7 +23,27 @@ def default_cache_dir() -> str:
 def enable_persistent_cache(cache_dir: str | None = None) -> str | None:
     """Store every compiled executable in ``cache_dir`` (default :func:`default_cache_dir`).
 
-    Returns the directory, or None if it cannot be created (then JAX compiles as usual).
+    Later processes that compile the same functions (same shapes, dtypes and JAX version) load
+    them from disk instead: the first design of a fresh process then skips most of its
+    compilation. It sets JAX's ``jax_compilation_cache_dir`` and caches every executable,
+    however fast it compiled.
+
+    Args:
+        cache_dir: a directory (created if missing); None: :func:`default_cache_dir`.
+
+    Returns:
+        The directory, or None if it cannot be created (then JAX compiles as usual).
+
+    Examples:
+        >>> import tempfile
+        >>> names = ["jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+        ...          "jax_persistent_cache_min_entry_size_bytes"]
+        >>> old = {n: getattr(jax.config, n) for n in names}
+        >>> d = tempfile.mkdtemp()
+        >>> rg.enable_persistent_cache(d) == d, jax.config.jax_compilation_cache_dir == d
+        (True, True)
+        >>> for n, v in old.items():                     # undo, for this example
+        ...     jax.config.update(n, v)
     """
     import jax
 

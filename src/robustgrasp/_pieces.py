@@ -235,6 +235,14 @@ def occupied_quadrants(Gbar, method: str = "auto", tol: float | None = None) -> 
 
     Returns:
         (Q, D) int8 array of +-1 (0 only for zero columns), rows unique, lexicographically sorted.
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> Q = rg.occupied_quadrants(rg.grasp_matrix(c))
+        >>> Q.shape, 2 * 3 * (2 * 3 - 1) + 2            # generic planar k = 3: 2k(2k-1) + 2
+        ((32, 6), 32)
+        >>> bool(np.all(np.abs(Q) == 1))
+        True
     """
     G = _as_gbar(Gbar)
     tol = singular_tol(np.float64) if tol is None else float(tol)
@@ -268,6 +276,15 @@ class Piece:
         vertices_nu: (V, m) vertices in nu-coordinates.
         vertices: (V, D) the same vertices as force changes Delta f [N] (basic solutions, F2).
         dim: affine dimension of the piece (m generically; less for touching cases).
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> piece = rg.bound_pieces(rg.grasp_matrix(c), np.array([0.3, -1.0, 0.01]))[0]
+        >>> piece.dim, piece.Z.shape, piece.vertices.shape[1]       # m = D - r = 3
+        (3, (6,), 6)
+        >>> centre = piece.vertices_nu.mean(axis=0)
+        >>> piece.contains(centre), piece.contains(centre + 100.0)
+        (True, False)
     """
 
     Z: np.ndarray
@@ -304,6 +321,14 @@ class Pieces:
             within the vertex tolerance: empty unless U_w grazes a quadrant at the LP's
             tolerance. Such quadrants are left out of ``pieces`` (a bounded nonempty polyhedron
             has a vertex, so this is a tolerance artefact, reported rather than hidden).
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> P = rg.bound_pieces(rg.grasp_matrix(c), np.array([0.3, -1.0, 0.01]))
+        >>> len(P), P.null_dim, len(P.faces)     # generic planar k = 3: C(2k - 1, 2) pieces
+        (10, 3, 0)
+        >>> P.vertices.shape                     # distinct vertices of P_w [N]
+        (20, 6)
     """
 
     pieces: tuple
@@ -480,6 +505,15 @@ def bound_pieces(Gbar, w, quadrants=None, tol: float | None = None) -> Pieces:
 
     Returns:
         :class:`Pieces`.
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> G, w = rg.grasp_matrix(c), np.array([0.3, -1.0, 0.01])
+        >>> P = rg.bound_pieces(G, w)
+        >>> len(P), P.n_lp                       # |J| + D |I| = 32 + 6 * 10 LPs
+        (10, 92)
+        >>> bool(np.allclose(P.vertices @ np.asarray(G).T, -w))   # every vertex balances w
+        True
     """
     try:
         G0 = np.asarray(Gbar, dtype=np.float64)

@@ -298,6 +298,13 @@ class ConeType:
         lineality_dim: l = dim (C cap -C).
         n_edges: size of the minimal edge set (extreme rays of the pointed part + l + 1).
         n_faces: size of the minimal face set in R^n.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> cones.pos([[1.0, 0, 0], [0, 1, 0], [0, 0, 1]]).kind      # the positive octant
+        ConeType(name='solid cone', span_dim=3, lineality_dim=0, n_edges=3, n_faces=3)
+        >>> cones.half([0.0, 0.0, 1.0]).kind.name, cones.half([0.0, 0.0, 1.0]).kind.n_edges
+        ('half-space', 4)
     """
 
     name: str
@@ -335,6 +342,14 @@ class Cone:
             of no half-spaces is R^n.
         form: "edges" or "faces".
         tol: relative tolerance (module docstring).
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> C = cones.Cone.from_edges([[1.0, 0.0], [0.0, 1.0]])       # the first quadrant
+        >>> C.faces.tolist(), C.contains([1.0, 2.0]), C.contains([-1.0, 0.0])
+        ([[1.0, 0.0], [0.0, 1.0]], True, False)
+        >>> C.polar().equals(C), C.kind.name                          # self-dual
+        (True, 'sector')
     """
 
     vectors: np.ndarray
@@ -494,12 +509,25 @@ class Cone:
 
 # ----------------------------------------------------------------------------- helpers
 def pos(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
-    """pos{v_i}, the positive linear span (Mason eq. (3)), as an edge-form :class:`Cone`."""
+    """pos{v_i}, the positive linear span (Mason eq. (3)), as an edge-form :class:`Cone`.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> cones.pos([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]]).kind.name
+        'half-plane'
+    """
     return Cone.from_edges(vectors, dim, tol)
 
 
 def half(normal, tol: float = DEFAULT_TOL) -> Cone:
-    """half(n) = {v : n . v >= 0} (Mason eq. (7)), as a face-form :class:`Cone`."""
+    """half(n) = {v : n . v >= 0} (Mason eq. (7)), as a face-form :class:`Cone`.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> H = cones.half([0.0, 1.0])
+        >>> H.contains([5.0, 0.0]), H.contains([0.0, -1.0]), H.kind.name
+        (True, False, 'half-plane')
+    """
     return Cone.from_faces(_as_vectors(normal, "normal", None), tol=tol)
 
 
@@ -507,6 +535,12 @@ def lin(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
     """lin{v_i}, the linear span (Mason eq. (4)), as a cone: pos{v_i, -v_i}.
 
     Its ``span`` is an orthonormal basis and its ``kind`` names it ("line", "plane", ...).
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> L = cones.lin([[1.0, 0, 0], [0, 1, 0]])
+        >>> L.kind.name, L.span.shape, L.contains([-3.0, 2.0, 0.0])
+        ('plane', (2, 3), True)
     """
     v = _as_vectors(vectors, "vectors", dim)
     return Cone.from_edges(np.vstack([v, -v]), v.shape[1], tol)
@@ -522,6 +556,12 @@ class Polytope:
     Attributes:
         points: (m, n) the given points.
         cone: the homogenised cone in R^(n+1).
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> P = cones.conv([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.2, 0.2]])   # one interior
+        >>> P.vertices.shape, P.contains([0.3, 0.3]), P.contains([0.8, 0.8])
+        ((3, 2), True, False)
     """
 
     points: np.ndarray
@@ -553,7 +593,14 @@ class Polytope:
 
 
 def conv(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Polytope:
-    """conv{v_i}, the convex hull (Mason eq. (5)), as a :class:`Polytope`."""
+    """conv{v_i}, the convex hull (Mason eq. (5)), as a :class:`Polytope`.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> A, b = cones.conv([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]).inequalities
+        >>> A.shape, bool(np.all(A @ np.array([0.5, 0.5]) + b >= 0))     # three facets
+        ((3, 2), True)
+    """
     v = _as_vectors(vectors, "vectors", dim)
     if v.shape[0] == 0:
         raise ValueError("vectors: the convex hull of no points is empty")
@@ -571,6 +618,13 @@ def positively_spans(vectors, tol: float = DEFAULT_TOL) -> bool:
     Args:
         vectors: (m, n).
         tol: relative rank tolerance.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> cones.positively_spans([[1.0, 0], [0, 1], [-1, -1]])   # 0 inside their hull
+        True
+        >>> cones.positively_spans([[1.0, 0], [0, 1], [-1, 0]])    # nothing points down
+        False
     """
     v = _as_vectors(vectors, "vectors", None)
     n = v.shape[1]

@@ -57,7 +57,18 @@ def _error_text(e: BaseException) -> str:
 
 
 class Task:
-    """Base of a sweep task. Subclasses define the variables and :meth:`compute`."""
+    """Base of a sweep task. Subclasses define the variables and :meth:`compute`.
+
+    A task is a picklable object holding only its options (and data): the executors send it
+    to worker processes with each chunk. The two tasks of the library are :class:`Synthesize`
+    and :class:`Preload`.
+
+    Examples:
+        >>> [issubclass(t, rg.sweep.Task) for t in (rg.sweep.Synthesize, rg.sweep.Preload)]
+        [True, True]
+        >>> rg.sweep.Synthesize().kind, rg.sweep.Synthesize.defaults["objective"]
+        ('synthesize', 'max')
+    """
 
     kind = "task"
     default_chunk = 8
@@ -163,6 +174,18 @@ class Synthesize(Task):
     ``message``, ``error``, ``evaluations``, ``time`` [s], ``params`` (contact, param),
     ``points`` and ``normals`` (contact, xyz) [m], ``preload`` (coord) [N], padded with NaN
     beyond a cell's k when ``n_contacts`` is swept.
+
+    Examples:
+        >>> task = rg.sweep.Synthesize(search=rg.CEM(n_samples=64, n_iters=2), facets=8)
+        >>> task.options()["search"]["name"], task.options()["facets"]     # stored as JSON
+        ('cem', 8)
+        >>> W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+        >>> space = rg.sweep.Space(shape=shapes.Ellipse(0.05, 0.025), wrenches=W, mu=[0.5, 1.0])
+        >>> cell = task.cell(space, [1])                   # the second cell: mu = 1.0
+        >>> cell["mu"], cell["n_contacts"], cell["shape"]["type"]
+        (1.0, 3, 'Ellipse')
+        >>> rg.sweep.Synthesize(steps=10).options()["search"]["adam"]["steps"]  # a shorthand
+        10
     """
 
     kind = "synthesize"
@@ -263,6 +286,18 @@ class Preload(Task):
     ``not_converged``, ``rank_deficient``; ``error`` for a cell that raised), ``error``,
     ``preload`` (coord) [N]; and, over ``grasp`` only, the grasps' ``grasp_points``,
     ``grasp_normals`` [m] and ``grasp_mu``.
+
+    Examples:
+        >>> tri = np.array([[1.0, 0.0], [-0.5, 0.75 ** 0.5], [-0.5, -(0.75 ** 0.5)]])
+        >>> batch = jax.vmap(lambda p: rg.Contacts.planar(p, -p / 0.05, mu=0.5))(
+        ...     np.stack([0.05 * tri, 0.04 * tri]))            # two fixed grasps
+        >>> task = rg.sweep.Preload(batch, cone="exact")
+        >>> task.kind, task.options(), task.data_dims()
+        ('preload', {'cone': 'exact'}, {'grasp': 2})
+        >>> space = rg.sweep.Space(wrenches=rg.WrenchSet.box([-1.0, -1.0, -0.01],
+        ...                                                  [1.0, 1.0, 0.01]), mu=[0.5, 1.0])
+        >>> sorted(task.variables(space))
+        ['error', 'feasible', 'preload', 'required_preload', 'status']
     """
 
     kind = "preload"
