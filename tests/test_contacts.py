@@ -76,3 +76,20 @@ def test_bad_flags_are_refused():
         rg.Contacts.planar(P2, -P2, mu=0.5, mu_may_be_zero="no")
     with pytest.raises(ValueError, match="mu_may_be_zero"):
         rg.Contacts.planar(P2, -P2, mu=0.5).replace(mu_may_be_zero=1)
+
+
+def test_public_annotations_resolve_with_shapes():
+    # the annotations are jaxtyping types that resolve at run time (documentation tools and type
+    # checkers read them); their shape strings name the paper's dimensions
+    import typing
+
+    from robustgrasp import _closure, _pieces, cones
+
+    hints = typing.get_type_hints(rg.Contacts.planar)
+    assert "k d" in str(hints["points"]) and "k" in str(hints["mu"])
+    assert "*b k d d" in str(typing.get_type_hints(rg.Contacts)["frames"])
+    assert "r r" in str(typing.get_type_hints(rg.WrenchSet.ellipsoid)["matrix"])
+    assert "*b r" in str(typing.get_type_hints(rg.WrenchSet.support)["directions"])
+    assert "m n" in str(typing.get_type_hints(cones.pos)["vectors"])
+    assert "Q D" in str(typing.get_type_hints(_pieces.occupied_quadrants)["return"])
+    assert "m r" in str(typing.get_type_hints(_closure.task_wrench_quality)["wrenches"])

@@ -41,18 +41,17 @@ import dataclasses
 import math
 from typing import Literal
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
 import scipy.spatial
-from numpy.typing import ArrayLike
 
 from . import cones
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
 from ._numerics import contact_length, feas_tol
 from ._status import ClosureStatus
+from ._typing import Wrenches, WrenchesLike
 from ._wrenches import WrenchSet
 
 __all__ = [
@@ -75,7 +74,7 @@ _COULOMB_FACETS = (8, 32, 128, 512, 2048)
 
 
 # ----------------------------------------------------------------------------- wrenches
-def contact_screws(contacts: Contacts) -> jax.Array:
+def contact_screws(contacts: Contacts) -> Wrenches:
     """Contact screws of frictionless contacts: the unit normal wrench (n_i, p_i x n_i).
 
     Mason's frictionless contact is the ray pos(w_i) in wrench space. Jit/vmap-able.
@@ -546,11 +545,11 @@ def epsilon_metric(
 
 def task_wrench_quality(
     contacts: Contacts,
-    wrenches: WrenchSet | ArrayLike | None = None,
+    wrenches: WrenchSet | WrenchesLike | None = None,
     norm: Literal["linf", "l1"] = "linf",
     facets: int = 8,
     *,
-    wrench_vertices: ArrayLike | None = None,
+    wrench_vertices: WrenchesLike | None = None,
     n_facets: int | None = None,
 ) -> float:
     """Largest scale t such that every wrench of t W is resisted with bounded normal forces.

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._numerics import default_float, is_traced, lower_precision, safe_normalize
+from ._typing import Frames, Normals, PerContact, PerContactLike, Points, PointsLike
 
 __all__ = ["Contacts", "PLANAR_MODELS", "SPATIAL_MODELS"]
 
@@ -85,11 +86,11 @@ class Contacts:
         [True]
     """
 
-    points: jax.Array
-    normals: jax.Array
-    frames: jax.Array
-    mu: jax.Array
-    torsion: jax.Array
+    points: Points
+    normals: Normals
+    frames: Frames
+    mu: PerContact
+    torsion: PerContact
     model: str = dataclasses.field(default="point", metadata=dict(static=True))
     precision: str = dataclasses.field(default="float64", metadata=dict(static=True))
     mu_may_be_zero: bool | None = dataclasses.field(default=None, metadata=dict(static=True))
@@ -107,9 +108,9 @@ class Contacts:
     @classmethod
     def planar(
         cls,
-        points,
-        normals,
-        mu=0.5,
+        points: PointsLike,
+        normals: PointsLike,
+        mu: PerContactLike = 0.5,
         model: Literal["point", "frictionless"] = "point",
         check_rank: bool = True,
         *,
@@ -155,12 +156,12 @@ class Contacts:
     @classmethod
     def spatial(
         cls,
-        points,
-        normals,
-        mu=0.5,
+        points: PointsLike,
+        normals: PointsLike,
+        mu: PerContactLike = 0.5,
         model: Literal["point", "soft", "frictionless"] = "point",
-        torsion=0.0,
-        tangents=None,
+        torsion: PerContactLike = 0.0,
+        tangents: PointsLike | None = None,
         check_rank: bool = True,
         *,
         mu_may_be_zero: bool | None = None,
@@ -278,7 +279,7 @@ class Contacts:
         return np.arange(self.k)[:, None] * c + np.array(cols, dtype=int)[None, :]
 
     @property
-    def tangents(self) -> jax.Array:
+    def tangents(self) -> Normals:
         """(k, d) first tangent t (planar) or t1 (spatial)."""
         return self.frames[..., :, 0]
 

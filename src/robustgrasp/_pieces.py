@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from typing import Literal
 
 import jax
 import numpy as np
 
 from ._numerics import nondimensional, raw_rank_ok, singular_tol, torque_length
+from ._typing import GraspMatrixLike, SignVectors, WrenchLike
 
 __all__ = ["Piece", "Pieces", "occupied_quadrants", "bound_pieces"]
 
@@ -193,7 +195,11 @@ def _quadrants_lp(G: np.ndarray, tol: float, margin: float):
     return _unique_rows(Z), n_lp
 
 
-def occupied_quadrants(Gbar, method: str = "auto", tol: float | None = None) -> np.ndarray:
+def occupied_quadrants(
+    Gbar: GraspMatrixLike,
+    method: Literal["auto", "arrangement", "lp"] = "auto",
+    tol: float | None = None,
+) -> SignVectors:
     """The D-quadrants K_Z occupied by V = {-Sigma G^T qdot : qdot, Sigma > 0} (Lemma B.1).
 
     Z is occupied iff Z = sign(G^T qdot) for some qdot with no zero entry -- the sign vectors of
@@ -481,7 +487,12 @@ def _null_and_particular(G: np.ndarray, w: np.ndarray):
     return E, x0
 
 
-def bound_pieces(Gbar, w, quadrants=None, tol: float | None = None) -> Pieces:
+def bound_pieces(
+    Gbar: GraspMatrixLike,
+    w: WrenchLike,
+    quadrants: SignVectors | None = None,
+    tol: float | None = None,
+) -> Pieces:
     """P_w = U_w cap cl(V) as a union of convex pieces: the Appendix C algorithm.
 
     Steps (paper, Appendix C): (1) E = ``null_space(Gbar)``, x0 = ``particular_solution(Gbar, w)``,

@@ -21,6 +21,21 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._numerics import default_float, is_traced
+from ._typing import (
+    Array,
+    Directions,
+    HalfspacesLike,
+    OffsetsLike,
+    Scalar,
+    Values,
+    VectorLike,
+    Wrench,
+    Wrenches,
+    WrenchesLike,
+    WrenchLike,
+    WrenchMatrix,
+    WrenchMatrixLike,
+)
 
 __all__ = ["WrenchSet"]
 
@@ -78,14 +93,14 @@ class WrenchSet:
         WrenchSet.from_vertices([[0.0, -9.81, 0.0]])
     """
 
-    vertices: jax.Array | None
-    center: jax.Array | None
-    factor: jax.Array | None
+    vertices: Wrenches | None
+    center: Wrench | None
+    factor: WrenchMatrix | None
     kind: str = dataclasses.field(default="polytope", metadata=dict(static=True))
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_vertices(cls, vertices) -> WrenchSet:
+    def from_vertices(cls, vertices: WrenchesLike | WrenchLike) -> WrenchSet:
         """W = conv(vertices); any finite set (m, r), r in {3, 6}: a point, a segment, a polytope.
 
         Repeated rows are kept (they are harmless); interior points are kept too (exactness does
@@ -107,7 +122,7 @@ class WrenchSet:
         return cls(V, None, None, "polytope")
 
     @classmethod
-    def point(cls, w) -> WrenchSet:
+    def point(cls, w: WrenchLike) -> WrenchSet:
         """A single wrench (r,)."""
         if is_traced(w):
             return cls.from_vertices(jnp.asarray(w)[None, :])
@@ -117,7 +132,7 @@ class WrenchSet:
         return cls.from_vertices(w[None, :])
 
     @classmethod
-    def box(cls, lower, upper) -> WrenchSet:
+    def box(cls, lower: WrenchLike, upper: WrenchLike) -> WrenchSet:
         """The axis-aligned box lower <= w <= upper (componentwise); 2^(#nondegenerate) vertices."""
         lo = _as_float(lower, "lower")
         hi = _as_float(upper, "upper")
@@ -136,7 +151,7 @@ class WrenchSet:
         return cls.from_vertices(V)
 
     @classmethod
-    def from_halfspaces(cls, A, b) -> WrenchSet:
+    def from_halfspaces(cls, A: HalfspacesLike, b: OffsetsLike) -> WrenchSet:
         """The polytope {w : A w <= b}, by exact vertex enumeration (qhull's half-space
         intersection, scipy.spatial.HalfspaceIntersection).
 
@@ -161,7 +176,7 @@ class WrenchSet:
         return cls.from_vertices(V)
 
     @classmethod
-    def ellipsoid(cls, center, matrix) -> WrenchSet:
+    def ellipsoid(cls, center: WrenchLike, matrix: WrenchMatrixLike) -> WrenchSet:
         """The ellipsoid {w : (w - c)^T M^{-1} (w - c) <= 1} for a symmetric PSD ``matrix`` M.
 
         (M = diag(a_j^2) gives semi-axes a_j; a singular PSD M gives a flat ellipsoid.) Stored as
@@ -186,19 +201,19 @@ class WrenchSet:
         return cls(None, jnp.asarray(c, dt), jnp.asarray(L, dt), "ellipsoid")
 
     @property
-    def shape(self) -> jax.Array | None:
+    def shape(self) -> WrenchMatrix | None:
         """Older name of :attr:`factor` (the ellipsoid's L, not an array shape)."""
         return self.factor
 
     @property
-    def matrix(self) -> jax.Array | None:
+    def matrix(self) -> WrenchMatrix | None:
         """(r, r) an ellipsoid's M = L L^T (the constructor's ``matrix``); None for a polytope."""
         if self.factor is None:
             return None
         return self.factor @ jnp.swapaxes(self.factor, -1, -2)
 
     @classmethod
-    def force_at(cls, force, point) -> WrenchSet:
+    def force_at(cls, force: VectorLike, point: VectorLike) -> WrenchSet:
         """The single wrench of a force [N] acting at ``point`` (object frame), e.g. gravity at the
         centre of mass: (f, x x f)."""
         f = _as_float(force, "force")
@@ -224,7 +239,7 @@ class WrenchSet:
     def is_polytope(self) -> bool:
         return self.kind == "polytope"
 
-    def require_vertices(self) -> jax.Array:
+    def require_vertices(self) -> Wrenches:
         """The vertices, or a ValueError for an ellipsoid (which has none)."""
         if self.kind != "polytope":
             raise ValueError(
@@ -234,7 +249,7 @@ class WrenchSet:
         return self.vertices
 
     # ------------------------------------------------------------------ operations
-    def support(self, directions) -> jax.Array:
+    def support(self, directions: Directions) -> Values:
         """h_W(l) = max_{w in W} l . w for directions (..., r)."""
         l = jnp.asarray(directions)
         if l.shape[-1:] != (self.dim,):
@@ -245,7 +260,7 @@ class WrenchSet:
         lin = jnp.einsum("...r,r->...", l, self.center)
         return lin + _safe_norm(jnp.einsum("...r,rq->...q", l, self.factor))
 
-    def maximizer(self, direction) -> jax.Array:
+    def maximizer(self, direction: WrenchLike) -> Wrench:
         """A wrench attaining h_W(direction)."""
         l = jnp.asarray(direction)
         if self.kind == "polytope":
@@ -254,7 +269,7 @@ class WrenchSet:
         n = jnp.linalg.norm(u)
         return self.center + jnp.where(n > 0, self.factor @ (u / jnp.where(n > 0, n, 1.0)), 0.0)
 
-    def sample(self, key, n) -> jax.Array:
+    def sample(self, key: Array, n: int) -> Wrenches:
         """n random wrenches in W (uniform mixture weights on vertices / uniform in the ball)."""
         if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"n: expected an int >= 0, got {n!r}")
@@ -268,7 +283,7 @@ class WrenchSet:
         rad = jax.random.uniform(k2, (n, 1), self.center.dtype) ** (1.0 / r)
         return self.center[None, :] + (rad * g) @ self.factor.T
 
-    def scale(self, s) -> WrenchSet:
+    def scale(self, s: float | Scalar) -> WrenchSet:
         """s W (about the origin of wrench space); s a finite number (negative flips W)."""
         if not is_traced(s):
             try:
@@ -287,7 +302,7 @@ class WrenchSet:
     def __mul__(self, s):
         return self.scale(s)
 
-    def translate(self, w0) -> WrenchSet:
+    def translate(self, w0: WrenchLike) -> WrenchSet:
         """The Minkowski sum W + {w0}, e.g. a disturbance box plus gravity; w0 of shape (r,)."""
         if not is_traced(w0):
             w0 = _as_float(w0, "w0")

@@ -49,6 +49,8 @@ import numpy as np
 import scipy.optimize
 import scipy.spatial
 
+from ._typing import Vectors, VectorsLike
+
 __all__ = [
     "Cone",
     "ConeType",
@@ -352,7 +354,7 @@ class Cone:
         (True, 'sector')
     """
 
-    vectors: np.ndarray
+    vectors: Vectors
     form: Literal["edges", "faces"] = "edges"
     tol: float = DEFAULT_TOL
 
@@ -368,12 +370,16 @@ class Cone:
 
     # -------------------------------------------------------------- constructors
     @classmethod
-    def from_edges(cls, edges, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+    def from_edges(
+        cls, edges: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL
+    ) -> Cone:
         """pos{e_i} (Mason eq. (3)). ``edges``: (m, n); pass ``dim`` when m = 0."""
         return cls(_as_vectors(edges, "edges", dim), "edges", tol)
 
     @classmethod
-    def from_faces(cls, normals, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+    def from_faces(
+        cls, normals: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL
+    ) -> Cone:
         """cap half(n_i) (Mason eq. (8)). ``normals``: (m, n) inward; pass ``dim`` when m = 0."""
         return cls(_as_vectors(normals, "normals", dim), "faces", tol)
 
@@ -508,7 +514,7 @@ class Cone:
 
 
 # ----------------------------------------------------------------------------- helpers
-def pos(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+def pos(vectors: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
     """pos{v_i}, the positive linear span (Mason eq. (3)), as an edge-form :class:`Cone`.
 
     Examples:
@@ -531,7 +537,7 @@ def half(normal, tol: float = DEFAULT_TOL) -> Cone:
     return Cone.from_faces(_as_vectors(normal, "normal", None), tol=tol)
 
 
-def lin(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+def lin(vectors: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
     """lin{v_i}, the linear span (Mason eq. (4)), as a cone: pos{v_i, -v_i}.
 
     Its ``span`` is an orthonormal basis and its ``kind`` names it ("line", "plane", ...).
@@ -592,7 +598,7 @@ class Polytope:
         return self.cone.contains(xh, tol, strict)
 
 
-def conv(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Polytope:
+def conv(vectors: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL) -> Polytope:
     """conv{v_i}, the convex hull (Mason eq. (5)), as a :class:`Polytope`.
 
     Examples:
@@ -608,7 +614,7 @@ def conv(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Polytope:
     return Polytope(v, Cone.from_edges(vh, tol=tol))
 
 
-def positively_spans(vectors, tol: float = DEFAULT_TOL) -> bool:
+def positively_spans(vectors: VectorsLike, tol: float = DEFAULT_TOL) -> bool:
     """pos{v_i} = R^n? (Mason's theorem (6): iff 0 is in the interior of conv{v_i}.)
 
     Decided directly, without a face enumeration: pos{v_i} = R^n iff the v_i have rank n and some
