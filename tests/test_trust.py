@@ -686,7 +686,7 @@ BAD = [
     ("tol", lambda: rg.polyhedral_bound(rg.grasp_matrix(C3), np.ones(3), tol="a")),
     ("direction", lambda: rg.min_preload(C3, W3, direction="d")),
     ("vertices", lambda: rg.WrenchSet.from_vertices("abc")),
-    ("wrench_vertices", lambda: rg.task_wrench_quality(C3, "abc")),
+    ("wrenches", lambda: rg.task_wrench_quality(C3, "abc")),
     ("Gbar", lambda: rg.bound_pieces("G", np.ones(3))),
     ("edges", lambda: rg.cones.pos("abc")),
     ("mu", lambda: rg.synthesize(ELL, 3, W3, mu="x")),

@@ -593,8 +593,8 @@ def task_wrench_quality(
     try:
         wv = np.asarray(wrenches, dtype=np.float64)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"wrenches (wrench_vertices): expected a WrenchSet or an (m, {r}) "
-                         f"array of numbers ({e})") from None
+        raise ValueError(f"wrenches: expected a WrenchSet or an (m, {r}) array of vertices "
+                         f"({e})") from None
     if wv.ndim == 1:
         wv = wv[None]
     if wv.ndim != 2 or wv.shape[1] != r:
