@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from typing import Literal
 
 import jax
 import numpy as np
 
 from ._numerics import nondimensional, raw_rank_ok, singular_tol, torque_length
+from ._typing import GraspMatrixLike, SignVectors, WrenchLike
 
 __all__ = ["Piece", "Pieces", "occupied_quadrants", "bound_pieces"]
 
@@ -193,7 +195,11 @@ def _quadrants_lp(G: np.ndarray, tol: float, margin: float):
     return _unique_rows(Z), n_lp
 
 
-def occupied_quadrants(Gbar, method: str = "auto", tol: float | None = None) -> np.ndarray:
+def occupied_quadrants(
+    Gbar: GraspMatrixLike,
+    method: Literal["auto", "arrangement", "lp"] = "auto",
+    tol: float | None = None,
+) -> SignVectors:
     """The D-quadrants K_Z occupied by V = {-Sigma G^T qdot : qdot, Sigma > 0} (Lemma B.1).
 
     Z is occupied iff Z = sign(G^T qdot) for some qdot with no zero entry -- the sign vectors of
@@ -235,6 +241,14 @@ def occupied_quadrants(Gbar, method: str = "auto", tol: float | None = None) -> 
 
     Returns:
         (Q, D) int8 array of +-1 (0 only for zero columns), rows unique, lexicographically sorted.
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> Q = rg.occupied_quadrants(rg.grasp_matrix(c))
+        >>> Q.shape, 2 * 3 * (2 * 3 - 1) + 2            # generic planar k = 3: 2k(2k-1) + 2
+        ((32, 6), 32)
+        >>> bool(np.all(np.abs(Q) == 1))
+        True
     """
     G = _as_gbar(Gbar)
     tol = singular_tol(np.float64) if tol is None else float(tol)
@@ -268,6 +282,15 @@ class Piece:
         vertices_nu: (V, m) vertices in nu-coordinates.
         vertices: (V, D) the same vertices as force changes Delta f [N] (basic solutions, F2).
         dim: affine dimension of the piece (m generically; less for touching cases).
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> piece = rg.bound_pieces(rg.grasp_matrix(c), np.array([0.3, -1.0, 0.01]))[0]
+        >>> piece.dim, piece.Z.shape, piece.vertices.shape[1]       # m = D - r = 3
+        (3, (6,), 6)
+        >>> centre = piece.vertices_nu.mean(axis=0)
+        >>> piece.contains(centre), piece.contains(centre + 100.0)
+        (True, False)
     """
 
     Z: np.ndarray
@@ -304,6 +327,14 @@ class Pieces:
             within the vertex tolerance: empty unless U_w grazes a quadrant at the LP's
             tolerance. Such quadrants are left out of ``pieces`` (a bounded nonempty polyhedron
             has a vertex, so this is a tolerance artefact, reported rather than hidden).
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> P = rg.bound_pieces(rg.grasp_matrix(c), np.array([0.3, -1.0, 0.01]))
+        >>> len(P), P.null_dim, len(P.faces)     # generic planar k = 3: C(2k - 1, 2) pieces
+        (10, 3, 0)
+        >>> P.vertices.shape                     # distinct vertices of P_w [N]
+        (20, 6)
     """
 
     pieces: tuple
@@ -456,7 +487,12 @@ def _null_and_particular(G: np.ndarray, w: np.ndarray):
     return E, x0
 
 
-def bound_pieces(Gbar, w, quadrants=None, tol: float | None = None) -> Pieces:
+def bound_pieces(
+    Gbar: GraspMatrixLike,
+    w: WrenchLike,
+    quadrants: SignVectors | None = None,
+    tol: float | None = None,
+) -> Pieces:
     """P_w = U_w cap cl(V) as a union of convex pieces: the Appendix C algorithm.
 
     Steps (paper, Appendix C): (1) E = ``null_space(Gbar)``, x0 = ``particular_solution(Gbar, w)``,
@@ -480,6 +516,15 @@ def bound_pieces(Gbar, w, quadrants=None, tol: float | None = None) -> Pieces:
 
     Returns:
         :class:`Pieces`.
+
+    Examples:
+        >>> c = shapes.Ellipse(0.05, 0.025).contacts(jnp.array([0.1, 0.45, 0.75]), mu=0.8)
+        >>> G, w = rg.grasp_matrix(c), np.array([0.3, -1.0, 0.01])
+        >>> P = rg.bound_pieces(G, w)
+        >>> len(P), P.n_lp                       # |J| + D |I| = 32 + 6 * 10 LPs
+        (10, 92)
+        >>> bool(np.allclose(P.vertices @ np.asarray(G).T, -w))   # every vertex balances w
+        True
     """
     try:
         G0 = np.asarray(Gbar, dtype=np.float64)

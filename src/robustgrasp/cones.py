@@ -49,6 +49,8 @@ import numpy as np
 import scipy.optimize
 import scipy.spatial
 
+from ._typing import Vectors, VectorsLike
+
 __all__ = [
     "Cone",
     "ConeType",
@@ -298,6 +300,13 @@ class ConeType:
         lineality_dim: l = dim (C cap -C).
         n_edges: size of the minimal edge set (extreme rays of the pointed part + l + 1).
         n_faces: size of the minimal face set in R^n.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> cones.pos([[1.0, 0, 0], [0, 1, 0], [0, 0, 1]]).kind      # the positive octant
+        ConeType(name='solid cone', span_dim=3, lineality_dim=0, n_edges=3, n_faces=3)
+        >>> cones.half([0.0, 0.0, 1.0]).kind.name, cones.half([0.0, 0.0, 1.0]).kind.n_edges
+        ('half-space', 4)
     """
 
     name: str
@@ -335,9 +344,17 @@ class Cone:
             of no half-spaces is R^n.
         form: "edges" or "faces".
         tol: relative tolerance (module docstring).
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> C = cones.Cone.from_edges([[1.0, 0.0], [0.0, 1.0]])       # the first quadrant
+        >>> C.faces.tolist(), C.contains([1.0, 2.0]), C.contains([-1.0, 0.0])
+        ([[1.0, 0.0], [0.0, 1.0]], True, False)
+        >>> C.polar().equals(C), C.kind.name                          # self-dual
+        (True, 'sector')
     """
 
-    vectors: np.ndarray
+    vectors: Vectors
     form: Literal["edges", "faces"] = "edges"
     tol: float = DEFAULT_TOL
 
@@ -353,12 +370,16 @@ class Cone:
 
     # -------------------------------------------------------------- constructors
     @classmethod
-    def from_edges(cls, edges, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+    def from_edges(
+        cls, edges: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL
+    ) -> Cone:
         """pos{e_i} (Mason eq. (3)). ``edges``: (m, n); pass ``dim`` when m = 0."""
         return cls(_as_vectors(edges, "edges", dim), "edges", tol)
 
     @classmethod
-    def from_faces(cls, normals, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+    def from_faces(
+        cls, normals: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL
+    ) -> Cone:
         """cap half(n_i) (Mason eq. (8)). ``normals``: (m, n) inward; pass ``dim`` when m = 0."""
         return cls(_as_vectors(normals, "normals", dim), "faces", tol)
 
@@ -493,20 +514,39 @@ class Cone:
 
 
 # ----------------------------------------------------------------------------- helpers
-def pos(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
-    """pos{v_i}, the positive linear span (Mason eq. (3)), as an edge-form :class:`Cone`."""
+def pos(vectors: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+    """pos{v_i}, the positive linear span (Mason eq. (3)), as an edge-form :class:`Cone`.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> cones.pos([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]]).kind.name
+        'half-plane'
+    """
     return Cone.from_edges(vectors, dim, tol)
 
 
 def half(normal, tol: float = DEFAULT_TOL) -> Cone:
-    """half(n) = {v : n . v >= 0} (Mason eq. (7)), as a face-form :class:`Cone`."""
+    """half(n) = {v : n . v >= 0} (Mason eq. (7)), as a face-form :class:`Cone`.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> H = cones.half([0.0, 1.0])
+        >>> H.contains([5.0, 0.0]), H.contains([0.0, -1.0]), H.kind.name
+        (True, False, 'half-plane')
+    """
     return Cone.from_faces(_as_vectors(normal, "normal", None), tol=tol)
 
 
-def lin(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
+def lin(vectors: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL) -> Cone:
     """lin{v_i}, the linear span (Mason eq. (4)), as a cone: pos{v_i, -v_i}.
 
     Its ``span`` is an orthonormal basis and its ``kind`` names it ("line", "plane", ...).
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> L = cones.lin([[1.0, 0, 0], [0, 1, 0]])
+        >>> L.kind.name, L.span.shape, L.contains([-3.0, 2.0, 0.0])
+        ('plane', (2, 3), True)
     """
     v = _as_vectors(vectors, "vectors", dim)
     return Cone.from_edges(np.vstack([v, -v]), v.shape[1], tol)
@@ -522,6 +562,12 @@ class Polytope:
     Attributes:
         points: (m, n) the given points.
         cone: the homogenised cone in R^(n+1).
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> P = cones.conv([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.2, 0.2]])   # one interior
+        >>> P.vertices.shape, P.contains([0.3, 0.3]), P.contains([0.8, 0.8])
+        ((3, 2), True, False)
     """
 
     points: np.ndarray
@@ -552,8 +598,15 @@ class Polytope:
         return self.cone.contains(xh, tol, strict)
 
 
-def conv(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Polytope:
-    """conv{v_i}, the convex hull (Mason eq. (5)), as a :class:`Polytope`."""
+def conv(vectors: VectorsLike, dim: int | None = None, tol: float = DEFAULT_TOL) -> Polytope:
+    """conv{v_i}, the convex hull (Mason eq. (5)), as a :class:`Polytope`.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> A, b = cones.conv([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]).inequalities
+        >>> A.shape, bool(np.all(A @ np.array([0.5, 0.5]) + b >= 0))     # three facets
+        ((3, 2), True)
+    """
     v = _as_vectors(vectors, "vectors", dim)
     if v.shape[0] == 0:
         raise ValueError("vectors: the convex hull of no points is empty")
@@ -561,7 +614,7 @@ def conv(vectors, dim: int | None = None, tol: float = DEFAULT_TOL) -> Polytope:
     return Polytope(v, Cone.from_edges(vh, tol=tol))
 
 
-def positively_spans(vectors, tol: float = DEFAULT_TOL) -> bool:
+def positively_spans(vectors: VectorsLike, tol: float = DEFAULT_TOL) -> bool:
     """pos{v_i} = R^n? (Mason's theorem (6): iff 0 is in the interior of conv{v_i}.)
 
     Decided directly, without a face enumeration: pos{v_i} = R^n iff the v_i have rank n and some
@@ -571,6 +624,13 @@ def positively_spans(vectors, tol: float = DEFAULT_TOL) -> bool:
     Args:
         vectors: (m, n).
         tol: relative rank tolerance.
+
+    Examples:
+        >>> from robustgrasp import cones
+        >>> cones.positively_spans([[1.0, 0], [0, 1], [-1, -1]])   # 0 inside their hull
+        True
+        >>> cones.positively_spans([[1.0, 0], [0, 1], [-1, 0]])    # nothing points down
+        False
     """
     v = _as_vectors(vectors, "vectors", None)
     n = v.shape[1]
