@@ -103,3 +103,22 @@ def test_task_wrench_quality_takes_a_wrench_set():
         rg.task_wrench_quality(c, rg.WrenchSet.ellipsoid([0.0, 0, 0], np.eye(3)))
     with pytest.raises(ValueError, match="given twice"):
         rg.task_wrench_quality(c, W, wrench_vertices=np.asarray(W.vertices))
+
+
+@pytest.mark.parametrize("s", [1e3, 1e6])
+def test_ellipsoid_support_is_unit_invariant(s):
+    """Lengths in s-times smaller units scale W's torque axis by s (M's torque row and column by
+    s, s^2): h_{W'}(l) must equal h_W(D l), D = diag(1, 1, s). An eigendecomposition of the badly
+    scaled M' (entries 0.27 next to 8e14) lost the force extents by up to 12 %."""
+    c = np.array([0.0637, 0.0712, -0.58])
+    M = np.array([[0.269, 0.111, 0.895], [0.111, 0.293, -0.689], [0.895, -0.689, 834.36]])
+    D = np.array([1.0, 1.0, s])
+    W = rg.WrenchSet.ellipsoid(c, M)
+    Ws = rg.WrenchSet.ellipsoid(D * c, D[:, None] * M * D[None, :])
+    rng = np.random.default_rng(0)
+    ls = rng.normal(size=(50, 3)) / D  # directions that weigh forces and torques alike
+    Lc = np.linalg.cholesky(M)  # reference: h_W(l) = c . l + ||L^T l|| on the unscaled M
+    want = (D * ls) @ c + np.linalg.norm((D * ls) @ Lc, axis=1)
+    got = np.asarray(Ws.support(jnp.asarray(ls)))
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(W.support(jnp.asarray(D * ls))), want, rtol=1e-12)

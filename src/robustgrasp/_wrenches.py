@@ -191,12 +191,19 @@ class WrenchSet:
             )
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(M))):
             raise ValueError("center/matrix: must be finite")
-        if not np.allclose(M, M.T, atol=1e-12 * max(1.0, np.abs(M).max())):
+        # equilibrate first: M = D Me D with D = sqrt(diag M). A change of length unit scales the
+        # torque rows and columns of M by s and s^2 (entries 1e-1 next to 1e15 in micrometres);
+        # an eigendecomposition of M itself loses the small eigenvalues (absolute error eps ||M||)
+        # and with them the force extents, while Me is unit-free
+        d = np.sqrt(np.clip(np.diag(M), 0.0, None))
+        d = np.where(d > 0, d, 1.0)
+        Me = M / d[:, None] / d[None, :]
+        if not np.allclose(Me, Me.T, atol=1e-12 * max(1.0, np.abs(Me).max())):
             raise ValueError("matrix: must be symmetric")
-        evals, evecs = np.linalg.eigh(M)
+        evals, evecs = np.linalg.eigh((Me + Me.T) / 2)
         if evals.min() < -1e-12 * max(1.0, evals.max()):
             raise ValueError(f"matrix: must be positive semidefinite (eigenvalue {evals.min()})")
-        L = evecs * np.sqrt(np.clip(evals, 0.0, None))
+        L = d[:, None] * evecs * np.sqrt(np.clip(evals, 0.0, None))
         dt = default_float()
         return cls(None, jnp.asarray(c, dt), jnp.asarray(L, dt), "ellipsoid")
 
