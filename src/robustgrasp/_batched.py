@@ -41,6 +41,7 @@ import numpy as np
 
 from ._bound import _corner_maps_soa, support_indices
 from ._contacts import Contacts
+from ._friction import cone_rows as _cone_rows
 from ._grasp import grasp_matrix
 from ._numerics import contact_length, lp_rtol, singular_tol, soa_jit
 from ._robust import (
@@ -49,7 +50,6 @@ from ._robust import (
     _check_bool,
     _check_facets,
     _check_wrenches,
-    _cone_rows,
     _float32_safety,
     _singular_tol,
     _unit_rows,

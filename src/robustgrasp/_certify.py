@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ._contacts import Contacts
+from ._friction import cone_rows
 from ._numerics import (
     MU_MAX,
     contact_length,
@@ -324,7 +325,7 @@ def certify(
     else:
         c = np.asarray(wrenches.center, np.float64)
         L = np.asarray(wrenches.shape, np.float64)
-        for row, owner in _linear_rows(contacts):
+        for row in cone_rows(contacts, "pyramid", 64, include_normal=True, xp=np)[0]:
             for n_ in range(A.shape[0]):
                 ell = -A[n_].T @ row  # maximise -row . (A w) over the ellipsoid
                 u = L.T @ ell
@@ -456,40 +457,11 @@ def certify(
     )
 
 
-def _linear_rows(contacts: Contacts, facets: int = 64):
-    """Rows (D,) of the planar cones / inscribed spatial pyramid, with their contact index."""
-    D = contacts.n_coords
-    ni, ti, si = contacts.normal_index, contacts.tangent_index, contacts.torsion_index
-    mu = np.asarray(contacts.mu, np.float64)
-    out = []
-    for i in range(contacts.k):
-        def row(entries, i=i):
-            v = np.zeros(D)
-            for idx, val in entries:
-                v[idx] = val
-            out.append((v, i))
-
-        row([(ni[i], 1.0)])
-        if ti.shape[1] == 1:
-            row([(ti[i, 0], -1.0), (ni[i], mu[i])])
-            row([(ti[i, 0], 1.0), (ni[i], mu[i])])
-        elif ti.shape[1] == 2:
-            cf = math.cos(math.pi / facets)
-            for ell in range(facets):
-                phi = 2 * math.pi * ell / facets
-                row([(ti[i, 0], -math.cos(phi)), (ti[i, 1], -math.sin(phi)), (ni[i], mu[i] * cf)])
-        if si.shape[1]:
-            g = float(np.asarray(contacts.torsion)[i])
-            row([(si[i, 0], -1.0), (ni[i], g)])
-            row([(si[i, 0], 1.0), (ni[i], g)])
-    return out
-
-
 def _pyramid_slack(contacts, F, facets, unit=True):
     """(P, k) worst row slack per contact; unit rows (a distance in N) unless ``unit=False``."""
-    rows = _linear_rows(contacts, facets)
+    C, owner = cone_rows(contacts, "pyramid", facets, include_normal=True, xp=np)
     S = np.full((F.shape[0], contacts.k), np.inf)
-    for v, i in rows:
+    for v, i in zip(C, owner):
         if unit:
             v = v / np.max(np.abs(v))
             v = v / np.linalg.norm(v)

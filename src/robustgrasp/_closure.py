@@ -48,6 +48,7 @@ import scipy.spatial
 
 from . import cones
 from ._contacts import Contacts
+from ._friction import cone_edges, local_rows
 from ._grasp import grasp_matrix
 from ._numerics import contact_length, feas_tol
 
@@ -112,28 +113,9 @@ def friction_edges(contacts: Contacts, n_facets: int = 8) -> np.ndarray:
         (k, m, c) numpy array, m edges per contact, c coordinates, every edge with f_n = 1.
     """
     contacts = _check_contacts(contacts)
-    mu = np.asarray(contacts.mu, dtype=np.float64)
-    k = contacts.k
-    if contacts.model == "frictionless":
-        return np.ones((k, 1, 1))
-    if contacts.dim == 2:
-        e = np.stack([np.stack([-mu, np.ones(k)], -1), np.stack([mu, np.ones(k)], -1)], axis=1)
-        return e
-    p = _check_facets(n_facets)
-    th = 2 * np.pi * (np.arange(p) + 0.5) / p  # edges between the facets at 2 pi j / p
-    d = np.stack([np.cos(th), np.sin(th)], -1)  # (p, 2)
-    ft = mu[:, None, None] * d[None]  # (k, p, 2)
-    e = np.concatenate([ft, np.ones((k, p, 1))], axis=-1)
-    if contacts.model == "soft":
-        g = np.asarray(contacts.torsion, dtype=np.float64)[:, None, None]
-        e = np.concatenate(
-            [
-                np.concatenate([e, g * np.ones((k, p, 1))], -1),
-                np.concatenate([e, -g * np.ones((k, p, 1))], -1),
-            ],
-            axis=1,
-        )
-    return e
+    if contacts.model != "frictionless" and contacts.dim == 3:
+        _check_facets(n_facets)
+    return cone_edges(contacts, n_facets)
 
 
 def _gbar_blocks(contacts: Contacts) -> np.ndarray:
@@ -218,28 +200,12 @@ class ClosureResult:
 
 def _cone_rows(contacts: Contacts, n_facets: int, outer: bool) -> list[np.ndarray]:
     """Per contact, rows H (h, c) with FC_i = {f : H f >= 0}; the first row is always e_n."""
-    k, mu, gam = contacts.k, np.asarray(contacts.mu, float), np.asarray(contacts.torsion, float)
-    rows = []
-    for i in range(k):
-        if contacts.model == "frictionless":
-            rows.append(np.array([[1.0]]))
-        elif contacts.dim == 2:
-            rows.append(np.array([[0.0, 1.0], [-1.0, mu[i]], [1.0, mu[i]]]))
-        else:
-            p = _check_facets(n_facets)
-            ph = 2 * np.pi * np.arange(p) / p  # outward facet normals (module docstring)
-            off = mu[i] if outer else mu[i] * math.cos(math.pi / p)
-            h = np.concatenate(
-                [
-                    np.array([[0.0, 0.0, 1.0]]),
-                    np.stack([-np.cos(ph), -np.sin(ph), np.full(p, off)], -1),
-                ]
-            )
-            if contacts.model == "soft":
-                h = np.hstack([h, np.zeros((h.shape[0], 1))])
-                h = np.vstack([h, [[0.0, 0.0, gam[i], -1.0], [0.0, 0.0, gam[i], 1.0]]])
-            rows.append(h)
-    return rows
+    if contacts.model != "frictionless" and contacts.dim == 3:
+        _check_facets(n_facets)
+    H = local_rows(contacts.dim, contacts.model, np.asarray(contacts.mu, float),
+                   np.asarray(contacts.torsion, float), cone="pyramid", facets=n_facets,
+                   normal="first", outer=outer, xp=np)
+    return list(H)
 
 
 def _margin_lp(gbar: np.ndarray, rows: list[np.ndarray], n_index: np.ndarray):

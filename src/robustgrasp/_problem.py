@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import jax
 import numpy as np
 
 from ._bound import _check_ratio
@@ -104,8 +103,8 @@ def highs_lp(contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem, n
     the bound points) and the normal indices ``ni``.
     """
     from ._certify import numpy_bound_maps, numpy_grasp_matrix
+    from ._friction import cone_rows
     from ._numerics import contact_length, lower_precision, singular_tol
-    from ._robust import _cone_rows
 
     G = numpy_grasp_matrix(contacts)
     r, D = G.shape
@@ -115,8 +114,7 @@ def highs_lp(contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem, n
     A, _, _ = numpy_bound_maps(G, problem.stiffness_ratio, stol, Lc)
     if A.shape[0] == 0:
         return None
-    C, _ = _cone_rows(contacts, "pyramid", problem.facets, normal_rows)
-    C = np.asarray(jax.device_get(C), np.float64)
+    C, _ = cone_rows(contacts, "pyramid", problem.facets, normal_rows, xp=np)
     nrm = np.linalg.norm(C, axis=1, keepdims=True)
     C = C / np.where(nrm > 0, nrm, 1.0)
     if wrenches.is_polytope:

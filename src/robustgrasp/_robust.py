@@ -28,6 +28,7 @@ import numpy as np
 
 from ._bound import _check_ratio, _maps, _ratio_is_inf, rank_ok, support_indices
 from ._contacts import Contacts
+from ._friction import cone_rows
 from ._grasp import grasp_matrix
 from ._lp import solve_lp
 from ._numerics import (
@@ -136,45 +137,8 @@ jax.tree_util.register_dataclass(
 
 
 # ----------------------------------------------------------------------------- cone rows
-def _cone_rows(contacts: Contacts, cone: str, facets: int, include_normal: bool):
-    """Linear rows F with F f_i >= 0 for each contact's cone (or its inscribed pyramid).
-
-    Returns (C (L, D), row_contact (L,) numpy int).
-    """
-    D = contacts.n_coords
-    k = contacts.k
-    ni = contacts.normal_index
-    ti = contacts.tangent_index
-    si = contacts.torsion_index
-    mu = contacts.mu
-    rows, owner = [], []
-
-    def row(i, entries):
-        r = jnp.zeros(D, contacts.points.dtype)
-        for idx, val in entries:
-            r = r.at[idx].set(val)
-        rows.append(r)
-        owner.append(i)
-
-    for i in range(k):
-        if contacts.model == "frictionless":
-            row(i, [(ni[i], 1.0)])
-            continue
-        if contacts.dim == 2:
-            row(i, [(ti[i, 0], -1.0), (ni[i], mu[i])])
-            row(i, [(ti[i, 0], 1.0), (ni[i], mu[i])])
-        elif cone == "pyramid":
-            c = math.cos(math.pi / facets)
-            for ell in range(facets):
-                phi = 2 * math.pi * ell / facets
-                row(i, [(ti[i, 0], -math.cos(phi)), (ti[i, 1], -math.sin(phi)), (ni[i], mu[i] * c)])
-        if contacts.model == "soft":
-            g = contacts.torsion[i]
-            row(i, [(si[i, 0], -1.0), (ni[i], g)])
-            row(i, [(si[i, 0], 1.0), (ni[i], g)])
-        if include_normal or (contacts.dim == 3 and cone == "exact"):
-            row(i, [(ni[i], 1.0)])
-    return jnp.stack(rows), np.array(owner)
+# the library's one cone-row builder (rows C_l with C_l f >= 0; contact-major, normal row last)
+_cone_rows = cone_rows
 
 
 def _unit_rows(C):
