@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._linalg import safe_solve_lead
 from ._numerics import singular_tol
 
 __all__ = ["LPSolution", "solve_lp", "n_bases"]
@@ -77,15 +78,7 @@ def _violation(A, b, x):
 
 def _solve_basis(A_S, b_S, return_inverse=False):
     """x = A_S^{-1} b_S with a double where on singular bases; returns (x, ok[, inverse])."""
-    from ._bound import _hadamard_ratio, _inv
-
-    n = A_S.shape[-1]
-    ok = _hadamard_ratio(A_S) > singular_tol(A_S.dtype)
-    eye = jnp.eye(n, dtype=A_S.dtype)
-    M = jnp.where(ok[..., None, None], A_S, eye)
-    inv = _inv(M) if n <= 3 else jnp.linalg.inv(M)
-    x = jnp.where(ok[..., None], jnp.einsum("...ij,...j->...i", inv, b_S), 0.0)
-    return (x, ok, inv) if return_inverse else (x, ok)
+    return safe_solve_lead(A_S, b_S, return_inverse=return_inverse)
 
 
 def _dual_tol(dtype) -> float:

@@ -30,6 +30,7 @@ from ._bound import _check_ratio, _maps, _ratio_is_inf, rank_ok, support_indices
 from ._contacts import Contacts
 from ._friction import cone_rows
 from ._grasp import grasp_matrix
+from ._linalg import inv_lead
 from ._lp import solve_lp
 from ._numerics import (
     MU_MAX,
@@ -385,9 +386,7 @@ def _null_basis(Gbar, support_had):
     N = jnp.argsort(mask, stable=True)[: D - r]  # complement, in increasing order
     GS = Gbar[:, S]
     GN = Gbar[:, N]
-    from ._bound import _inv
-
-    X = -(_inv(GS) @ GN) if r == 3 else -jnp.linalg.solve(GS, GN)  # (r, m)
+    X = -(inv_lead(GS) @ GN) if r == 3 else -jnp.linalg.solve(GS, GN)  # (r, m)
     E = jnp.zeros((D, D - r), Gbar.dtype).at[N].set(jnp.eye(D - r, dtype=Gbar.dtype))
     E = E.at[S].set(X)
     return E
