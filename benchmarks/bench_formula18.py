@@ -31,7 +31,7 @@ def _ratios(c, W):
     lam18 = float(rg.lemma51_preload(c, W, d))
     lam_pr = float(rg.lemma51_preload(c, W, d, printed=True))
     lam_dir = float(rg.min_preload(c, W, direction=d).value)
-    best = float(rg.min_preload(c, W).value)
+    best = float(rg.min_preload(c, W, objective="sum").value)
     tot = d[ni].sum()
     printed_ok = rg.certify(c, lam_pr * (1 + 1e-9) * d, W).robust
     return dict(

@@ -138,7 +138,8 @@ def main(quick: bool = False):
     for method in ("vertex", "ipm"):
         def fn(P, N, method=method):
             return jax.vmap(
-                lambda p, n: rg.min_preload(rg.Contacts.planar(p, n, mu=mu), W, method=method).value
+                lambda p, n: rg.min_preload(rg.Contacts.planar(p, n, mu=mu), W, method=method,
+                    objective="sum").value
             )(P, N)
 
         vals, t_c, t_run = _timed(fn, Pj, Nj)
@@ -148,12 +149,12 @@ def main(quick: bool = False):
     # inside; compile = first call minus a warm call
     C = jax.vmap(lambda p, n: rg.Contacts.planar(p, n, mu=mu))(Pj, Nj)
     t0 = time.perf_counter()
-    jax.block_until_ready(rg.min_preload_batch(C, W))
+    jax.block_until_ready(rg.min_preload_batch(C, W, objective="sum"))
     t_first = time.perf_counter() - t0
     best = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
-        res = rg.min_preload_batch(C, W)
+        res = rg.min_preload_batch(C, W, objective="sum")
         jax.block_until_ready(res)
         best = min(best, time.perf_counter() - t0)
     report("robustgrasp `min_preload_batch` (batch last)", res.value, t_first - best, best, B)

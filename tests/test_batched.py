@@ -99,8 +99,8 @@ def test_matches_vmapped_engine_planar_k4_and_frictionless(rng):
     _, _, C5 = _planar_batch(rng, 32, 5, 0.0)
     C5 = C5.replace(model="frictionless")
     Wf = rg.WrenchSet.box([-0.1, -0.1, -0.001], [0.1, 0.1, 0.001])
-    mine = rg.min_preload_batch(C5, Wf)
-    ref = jax.vmap(lambda c: rg.min_preload(c, Wf))(C5)
+    mine = rg.min_preload_batch(C5, Wf, objective="sum")
+    ref = jax.vmap(lambda c: rg.min_preload(c, Wf, objective="sum"))(C5)
     np.testing.assert_array_equal(np.asarray(mine.feasible), np.asarray(ref.feasible))
     fin = np.asarray(ref.feasible)
     assert fin.sum() >= 5
@@ -114,8 +114,8 @@ def test_spatial_pyramid_matches_engine(rng):
     n = -p / np.linalg.norm(p, axis=-1, keepdims=True)
     C = jax.vmap(lambda a, b: rg.Contacts.spatial(a, b, mu=0.8))(jnp.asarray(p), jnp.asarray(n))
     W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
-    mine = rg.min_preload_batch(C, W, facets=4)
-    ref = jax.vmap(lambda c: rg.min_preload(c, W, cone="pyramid", facets=4))(C)
+    mine = rg.min_preload_batch(C, W, facets=4, objective="sum")
+    ref = jax.vmap(lambda c: rg.min_preload(c, W, cone="pyramid", facets=4, objective="sum"))(C)
     np.testing.assert_array_equal(np.asarray(mine.feasible), np.asarray(ref.feasible))
     fin = np.asarray(ref.feasible)
     assert fin.sum() >= 3
@@ -133,8 +133,9 @@ def test_singular_and_unresistible_grasps_have_their_status():
                   [[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]]])
     C = jax.vmap(lambda a, b: rg.Contacts.planar(a, b, mu=0.5, check_rank=False))(
         jnp.asarray(p), jnp.asarray(n))
-    res = rg.min_preload_batch(C, W_BOX)
-    ref = [rg.min_preload(rg.Contacts.planar(p[i], n[i], mu=0.5, check_rank=False), W_BOX)
+    res = rg.min_preload_batch(C, W_BOX, objective="sum")
+    ref = [rg.min_preload(rg.Contacts.planar(p[i], n[i], mu=0.5, check_rank=False), W_BOX,
+        objective="sum")
            for i in range(3)]
     S = rg.PreloadStatus
     assert [int(s) for s in res.status] == [S.OPTIMAL, S.RANK_DEFICIENT, S.INFEASIBLE]
@@ -163,21 +164,21 @@ def test_bad_input():
     one = rg.Contacts.planar(p, n, mu=0.5)
     batch = jax.vmap(lambda a, b: rg.Contacts.planar(a, b, mu=0.5))(p[None], n[None])
     with pytest.raises(ValueError, match="contacts: expected one leading batch axis"):
-        rg.min_preload_batch(one, W_BOX)
+        rg.min_preload_batch(one, W_BOX, objective="sum")
     with pytest.raises(ValueError, match="contacts"):
-        rg.min_preload_batch(p, W_BOX)
+        rg.min_preload_batch(p, W_BOX, objective="sum")
     with pytest.raises(ValueError, match="wrenches"):
-        rg.min_preload_batch(batch, rg.WrenchSet.box(-np.ones(6), np.ones(6)))
+        rg.min_preload_batch(batch, rg.WrenchSet.box(-np.ones(6), np.ones(6)), objective="sum")
     with pytest.raises(ValueError, match="objective"):
         rg.min_preload_batch(batch, W_BOX, objective="mean")
     with pytest.raises(ValueError, match="stiffness_ratio"):
-        rg.min_preload_batch(batch, W_BOX, 0.5)
+        rg.min_preload_batch(batch, W_BOX, 0.5, objective="sum")
     sp = jnp.array([[0.04, 0, 0], [-0.04, 0, 0], [0, 0.04, 0], [0, 0, 0.04]])
     pt = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5))(sp[None])
     with pytest.raises(ValueError, match="cone: .*polyhedral"):
         rg.min_preload_batch(pt, rg.WrenchSet.box(-np.ones(6), np.ones(6)), cone="exact",
-                             method="vertex")
+                             method="vertex", objective="sum")
     soft = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5, model="soft",
                                                   torsion=0.01))(sp[None])
     with pytest.raises(ValueError, match="soft"):
-        rg.min_preload_batch(soft, rg.WrenchSet.box(-np.ones(6), np.ones(6)))
+        rg.min_preload_batch(soft, rg.WrenchSet.box(-np.ones(6), np.ones(6)), objective="sum")

@@ -138,8 +138,8 @@ def test_every_consumer_gets_the_same_rows(name, make):
     C_r, _ = _robust._cone_rows(c, "pyramid", 8, True)
     np.testing.assert_allclose(np.asarray(C_r), ref, atol=1e-15)
     # robust_constraints exposes them
-    C_rc, _, _ = rg.robust_constraints(c, rg.WrenchSet.box(-0.1 * np.ones(c.wrench_dim),
-                                                           0.1 * np.ones(c.wrench_dim)))
+    box = rg.WrenchSet.box(-0.1 * np.ones(c.wrench_dim), 0.1 * np.ones(c.wrench_dim))
+    C_rc, _, _ = rg.robust_constraints(c, box, cone="pyramid")
     nrm = _robust._needs_normal_rows(c)
     np.testing.assert_allclose(np.asarray(C_rc), _hand_rows(c, 8, nrm), atol=1e-15)
     # the HiGHS LP data: the same rows, scaled to unit norm

@@ -186,7 +186,7 @@ def test_min_preload_vs_lp_over_appendix_c_pieces(rng):
     cost = np.tile([0.0, 1.0], 3)
     ref = linprog(cost, A_ub=np.array(A_ub), b_ub=np.array(b_ub), A_eq=G, b_eq=np.zeros(3),
                   bounds=[(None, None)] * 6, method="highs")
-    res = rg.min_preload(c, W)
+    res = rg.min_preload(c, W, objective="sum")
     assert ref.status == 0
     assert float(res.value) == pytest.approx(ref.fun, rel=1e-7)
 
@@ -196,7 +196,7 @@ def test_above_optimum_holds_under_dense_sampling_below_has_witness(rng):
     W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
     for _ in range(20):
         c = random_grasp(rng, 3, mu=0.9)
-        res = rg.min_preload(c, W)
+        res = rg.min_preload(c, W, objective="sum")
         if bool(res.feasible):
             break
     assert bool(res.feasible)
@@ -225,7 +225,7 @@ def test_above_optimum_holds_under_dense_sampling_below_has_witness(rng):
 def test_smooth_margin_is_a_lower_bound_with_gradients(rng):
     W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
     c = random_grasp(rng, 3, mu=1.2)
-    f0 = 1.2 * rg.min_preload(c, W).forces
+    f0 = 1.2 * rg.min_preload(c, W, objective="sum").forces
     exact = rg.robust_margin(c, f0, W)
     for T in (0.1, 0.01, 0.001):
         sm = rg.smooth_robust_margin(c, f0, W, temperature=T)
@@ -239,7 +239,7 @@ def test_smooth_margin_is_a_lower_bound_with_gradients(rng):
 def test_ellipsoid_wrench_set_exact_via_support_function(rng):
     c = random_grasp(rng, 3, mu=1.0)
     Wel = rg.WrenchSet.ellipsoid([0.2, 0.0, 0.0], np.diag([1.0, 0.5, 0.05]) ** 2)
-    res = rg.min_preload(c, Wel)
+    res = rg.min_preload(c, Wel, objective="sum")
     # polytopes inscribed in / circumscribing the ellipsoid bracket the exact value: points U
     # on the unit sphere span a polytope containing the ball of radius rho (its nearest facet,
     # qhull), so conv(U / rho) contains the ball and maps onto a polytope containing W
@@ -252,8 +252,8 @@ def test_ellipsoid_wrench_set_exact_via_support_function(rng):
     L = np.asarray(Wel.shape)
     inner = rg.WrenchSet.from_vertices(np.asarray(Wel.center) + U @ L.T)
     outer = rg.WrenchSet.from_vertices(np.asarray(Wel.center) + (U / rho) @ L.T)
-    lo = float(rg.min_preload(c, inner).value)
-    hi = float(rg.min_preload(c, outer).value)
+    lo = float(rg.min_preload(c, inner, objective="sum").value)
+    hi = float(rg.min_preload(c, outer, objective="sum").value)
     assert lo <= float(res.value) + 1e-9 * lo
     assert float(res.value) <= hi + 1e-9 * hi
     assert hi <= lo * 1.02  # the bracket is tight, so the comparison means something
@@ -274,9 +274,10 @@ def test_spatial_socp_between_circumscribed_and_inscribed_pyramids(rng):
     p = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
     c = rg.Contacts.spatial(p, -p + 0.1 * rng.normal(size=(3, 3)), mu=0.8)
     W = rg.WrenchSet.box([-0.3] * 3 + [-0.05] * 3, [0.3] * 3 + [0.05] * 3)
-    soc = rg.min_preload(c, W, cone="exact")
+    soc = rg.min_preload(c, W, cone="exact", objective="sum")
     assert int(soc.status) == rg.PreloadStatus.OPTIMAL, soc.reason
-    vals = [float(rg.min_preload(c, W, cone="pyramid", facets=p).value) for p in (4, 8, 16, 32)]
+    vals = [float(rg.min_preload(c, W, cone="pyramid", facets=p,
+        objective="sum").value) for p in (4, 8, 16, 32)]
     assert all(v >= float(soc.value) - 1e-6 for v in vals)  # the pyramid is never less safe
     assert all(a >= b - 1e-9 for a, b in zip(vals[1:], vals[2:]))
     assert vals[-1] <= float(soc.value) * 1.02  # and it converges to the SOCP
@@ -307,11 +308,11 @@ def test_spatial_socp_between_circumscribed_and_inscribed_pyramids(rng):
 def test_min_preload_gradient_vs_finite_differences(rng, fd_grad):
     W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
     c = random_grasp(rng, 3, mu=1.0)
-    while not bool(rg.min_preload(c, W).feasible):
+    while not bool(rg.min_preload(c, W, objective="sum").feasible):
         c = random_grasp(rng, 3, mu=1.0)
 
     def f(p):
-        return rg.min_preload(rg.Contacts.planar(p, c.normals, mu=1.0), W).value
+        return rg.min_preload(rg.Contacts.planar(p, c.normals, mu=1.0), W, objective="sum").value
 
     g = jax.grad(f)(c.points)
     np.testing.assert_allclose(g, fd_grad(f, c.points), rtol=1e-4, atol=1e-6)
@@ -322,10 +323,12 @@ def test_vmap_over_grasps_matches_loop(rng):
     cs = [random_grasp(rng, 3) for _ in range(8)]
     P = jnp.stack([c.points for c in cs])
     N = jnp.stack([c.normals for c in cs])
-    f = jax.jit(jax.vmap(lambda p, n: rg.min_preload(rg.Contacts.planar(p, n, mu=0.8), W).value))
+    f = jax.jit(jax.vmap(lambda p, n: rg.min_preload(rg.Contacts.planar(p, n, mu=0.8), W,
+        objective="sum").value))
     vals = f(P, N)
     for c, v in zip(cs, vals):
-        assert float(v) == pytest.approx(float(rg.min_preload(c, W).value), rel=1e-10)
+        assert float(v) == pytest.approx(float(rg.min_preload(c, W,
+            objective="sum").value), rel=1e-10)
 
 
 def test_float32_preload_certified_in_float64(rng, float32):
@@ -346,7 +349,7 @@ def test_float32_preload_certified_in_float64(rng, float32):
             continue
         ref = sol.value
         checked += 1
-        res = rg.min_preload(c, W)
+        res = rg.min_preload(c, W, objective="sum")
         assert res.forces.dtype == jnp.float32
         assert bool(res.feasible), res.reason
         raw = np.asarray(res.forces, np.float64)
@@ -360,7 +363,7 @@ def test_float32_preload_certified_in_float64(rng, float32):
 def test_mu_zero_with_tangential_load_is_infeasible():
     c = two_finger(0.0)
     W = rg.WrenchSet.box([-1, -1, 0], [1, 1, 0])
-    res = rg.min_preload(c, W)
+    res = rg.min_preload(c, W, objective="sum")
     assert not bool(res.feasible)
     assert int(res.status) == rg.PreloadStatus.INFEASIBLE
     assert np.isinf(float(res.value)) and np.all(np.isnan(res.forces))
@@ -373,7 +376,7 @@ def test_frictionless_form_closure_grasp_min_preload(rng):
     n = np.array([[-1, 0], [1, 0], [0, 1], [0, -1.0]])
     c = rg.Contacts.planar(p, n, model="frictionless")
     W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
-    res = rg.min_preload(c, W)
+    res = rg.min_preload(c, W, objective="sum")
     assert bool(res.feasible)
     assert rg.certify(c, np.asarray(res.forces) * 1.0001, W).robust
     ref = highs_frictionless(c, W)
@@ -393,7 +396,7 @@ def highs_frictionless(c, W):
 def test_bad_input_errors():
     c = two_finger(2.0)
     with pytest.raises(ValueError, match="wrenches"):
-        rg.min_preload(c, rg.WrenchSet.point(np.zeros(6)))
+        rg.min_preload(c, rg.WrenchSet.point(np.zeros(6)), objective="sum")
     with pytest.raises(ValueError, match="empty"):
         rg.WrenchSet.from_halfspaces(np.vstack([np.eye(3), -np.eye(3)]), np.r_[[1, 1, 1], [-2] * 3])
     with pytest.raises(ValueError, match="unbounded"):
@@ -431,14 +434,16 @@ def test_traced_mu_keeps_normal_rows_and_gradient_in_mu_matches_fd(rng):
     """mu as a traced value (gradients w.r.t. friction): same value, and d value / d mu vs FD."""
     W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
     c = random_grasp(rng, 3, mu=1.0)
-    while not bool(rg.min_preload(c, W).feasible):
+    while not bool(rg.min_preload(c, W, objective="sum").feasible):
         c = random_grasp(rng, 3, mu=1.0)
 
     def f(mu):
-        return rg.min_preload(rg.Contacts.planar(c.points, c.normals, mu=mu), W).value
+        return rg.min_preload(rg.Contacts.planar(c.points, c.normals, mu=mu), W,
+            objective="sum").value
 
     v_traced = jax.jit(f)(jnp.asarray(1.0))
-    assert float(v_traced) == pytest.approx(float(rg.min_preload(c, W).value), rel=1e-10)
+    assert float(v_traced) == pytest.approx(float(rg.min_preload(c, W,
+        objective="sum").value), rel=1e-10)
     g = jax.grad(f)(jnp.asarray(1.0))
     eps = 1e-6
     fd = (f(1.0 + eps) - f(1.0 - eps)) / (2 * eps)
@@ -454,12 +459,13 @@ def test_float32_does_not_drop_genuinely_near_singular_supports():
     p = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
     n = -p + 0.1 * rng.normal(size=(3, 3))
     W = rg.WrenchSet.box([-0.3] * 3 + [-0.05] * 3, [0.3] * 3 + [0.05] * 3)
-    ref = float(rg.min_preload(rg.Contacts.spatial(p, n, mu=0.8), W, cone="pyramid").value)
+    ref = float(rg.min_preload(rg.Contacts.spatial(p, n, mu=0.8), W, cone="pyramid",
+        objective="sum").value)
     jax.config.update("jax_enable_x64", False)
     try:
         c32 = rg.Contacts.spatial(p, n, mu=0.8)
         W32 = rg.WrenchSet.box([-0.3] * 3 + [-0.05] * 3, [0.3] * 3 + [0.05] * 3)
-        v32 = float(rg.min_preload(c32, W32, cone="pyramid").value)
+        v32 = float(rg.min_preload(c32, W32, cone="pyramid", objective="sum").value)
     finally:
         jax.config.update("jax_enable_x64", True)
     assert v32 == pytest.approx(ref, rel=1e-3)

@@ -228,7 +228,7 @@ def test_ipm_mu_zero_contact_is_refused_not_certified_at_1e27():
 
 def test_certificate_tolerance_is_newtons_from_the_load_not_the_preload():
     c = planar(TRI, -TRI, 0.5)
-    f = np.asarray(rg.min_preload(c, W3).forces)
+    f = np.asarray(rg.min_preload(c, W3, objective="sum").forces)
     G = ref_gbar(TRI, -TRI)
     pts = ref_points(G, np.asarray(W3.vertices), length=1.0)
     load = np.abs(pts).max()
@@ -236,7 +236,7 @@ def test_certificate_tolerance_is_newtons_from_the_load_not_the_preload():
     assert c1.robust and c2.robust
     assert c1.tol_newton == pytest.approx(load_rtol(np.float64) * load, rel=1e-12)
     assert c2.tol_newton == c1.tol_newton and c1.load_scale == pytest.approx(load, rel=1e-12)
-    assert float(rg.min_preload(c, W3).tol_newton) == pytest.approx(
+    assert float(rg.min_preload(c, W3, objective="sum").tol_newton) == pytest.approx(
         lp_rtol(np.float64) * load, rel=1e-12)
     assert rg.certify(c, 1e12 * f, W3).too_large  # round-off 4 eps |f| exceeds the tolerance
 
@@ -248,7 +248,7 @@ def test_finite_kappa_planar_two_fingers_uses_a_support_as_null_basis():
     G = ref_gbar(p, n)
     _, ref = highs_planar(G, ref_points(G, np.asarray(W3.vertices), 10.0), [0.5, 0.5])
     assert ref == pytest.approx(4.21826, rel=1e-5)
-    r = rg.min_preload(planar(p, n, 0.5), W3, stiffness_ratio=10.0)
+    r = rg.min_preload(planar(p, n, 0.5), W3, stiffness_ratio=10.0, objective="sum")
     assert int(r.status) == OK and float(r.value) == pytest.approx(ref, rel=1e-7)
 
 
@@ -267,8 +267,8 @@ def test_spatial_finite_kappa_is_feasible_and_never_harder_than_kappa_inf(cone):
         status, ref = highs_pyramid(G, pts, mu)
         assert status == 0
         rtol = 1e-7
-    r10 = rg.min_preload(g, W6, stiffness_ratio=10.0, cone=cone)
-    rinf = rg.min_preload(g, W6, cone=cone)
+    r10 = rg.min_preload(g, W6, stiffness_ratio=10.0, cone=cone, objective="sum")
+    rinf = rg.min_preload(g, W6, cone=cone, objective="sum")
     assert int(r10.status) == OK == int(rinf.status)
     assert float(r10.value) == pytest.approx(ref, rel=rtol)
     assert float(r10.value) <= float(rinf.value)
@@ -310,7 +310,7 @@ def test_exact_cones_converge_match_clarabel_and_certify(rng):
         G = ref_gbar(p, n, np.asarray(g.frames[:, :, 0]))
         status, ref = clarabel_spatial(G, ref_points(G, np.asarray(Wb.vertices),
                                                      length=np.abs(p).max()), mu)
-        r = rg.min_preload(g, Wb)
+        r = rg.min_preload(g, Wb, objective="sum")
         if status != "optimal":
             assert not bool(r.feasible)
             continue
@@ -331,10 +331,10 @@ def test_repeated_contact_exact_cone_matches_clarabel():
     pts = ref_points(G, np.asarray(W6.vertices))
     status, ref = clarabel_spatial(G, pts, [0.5] * 4)
     assert status == "optimal"
-    r = rg.min_preload(g, W6)
+    r = rg.min_preload(g, W6, objective="sum")
     assert int(r.status) == OK and float(r.value) == pytest.approx(ref, rel=1e-6)
     assert rg.certify(g, np.asarray(r.forces), W6).robust
-    rp = rg.min_preload(g, W6, cone="pyramid")
+    rp = rg.min_preload(g, W6, cone="pyramid", objective="sum")
     assert float(rp.value) >= float(r.value)  # the inscribed pyramid is conservative
 
 
@@ -346,11 +346,12 @@ def test_large_kappa_is_not_rank_deficient(kappa):
     c = planar(TRI, -TRI, 0.5)
     G = ref_gbar(TRI, -TRI)
     _, ref = highs_planar(G, ref_points(G, np.asarray(W3.vertices), kappa), [0.5] * 3)
-    r = rg.min_preload(c, W3, stiffness_ratio=kappa)
+    r = rg.min_preload(c, W3, stiffness_ratio=kappa, objective="sum")
     assert int(r.status) == OK
     assert float(r.value) == pytest.approx(ref, rel=1e-6)
-    assert float(r.value) <= float(rg.min_preload(c, W3).value) * (1 + 1e-9)
-    rb = rg.min_preload_batch(jax.tree.map(lambda x: x[None], c), W3, stiffness_ratio=kappa)
+    assert float(r.value) <= float(rg.min_preload(c, W3, objective="sum").value) * (1 + 1e-9)
+    rb = rg.min_preload_batch(jax.tree.map(lambda x: x[None], c), W3, stiffness_ratio=kappa,
+        objective="sum")
     assert float(rb.value[0]) == pytest.approx(ref, rel=1e-6)
     assert rg.certify(c, np.asarray(r.forces), W3, stiffness_ratio=kappa).robust
 
@@ -381,7 +382,7 @@ def test_answers_do_not_depend_on_the_length_unit(rng):
         for s in (1.0, 1e3, 1e6):  # m, mm, um; normals as a user computes them, in the unit
             Ws = rg.WrenchSet.from_vertices(Vm * np.r_[1, 1, s])
             cs = planar(s * np.asarray(p), s * np.asarray(n), mu)
-            r = rg.min_preload(cs, Ws)
+            r = rg.min_preload(cs, Ws, objective="sum")
             vals.append(float(r.value))
             if status == 0:
                 assert int(r.status) == OK
@@ -402,7 +403,7 @@ def test_float32_input_in_x64_uses_the_input_precision():
     assert c.precision == "float32" and c.points.dtype == jnp.float64
     G = ref_gbar(TRI, -TRI)
     _, ref = highs_planar(G, ref_points(G, np.asarray(W3.vertices)), [0.5] * 3)
-    r = rg.min_preload(c, W3)
+    r = rg.min_preload(c, W3, objective="sum")
     assert float(r.value) == pytest.approx(ref, rel=1e-5)
     cert = rg.certify(c, np.asarray(r.forces), W3)
     assert cert.robust and cert.conditional and cert.singular_tol > 1e-7
@@ -411,7 +412,7 @@ def test_float32_input_in_x64_uses_the_input_precision():
 # ============================================================================ 8: equilibrium
 def test_robust_margin_and_is_robust_check_equilibrium():
     c = planar(TRI, -TRI, 0.5)
-    f0 = np.asarray(rg.min_preload(c, W3).forces)
+    f0 = np.asarray(rg.min_preload(c, W3, objective="sum").forces)
     bad = f0 + np.array([0, 100, 0, 100, 0, 0.0])  # pushes the object: not an equilibrium
     assert not bool(rg.is_robust(c, bad, W3))
     assert float(rg.robust_margin(c, bad, W3)) == -math.inf
@@ -422,7 +423,7 @@ def test_robust_margin_and_is_robust_check_equilibrium():
 
 def test_certify_reports_projection_and_refuses_large_residual():
     c = planar(TRI, -TRI, 0.5)
-    f0 = 1.01 * np.asarray(rg.min_preload(c, W3).forces)
+    f0 = 1.01 * np.asarray(rg.min_preload(c, W3, objective="sum").forces)
     G = ref_gbar(TRI, -TRI)
     e = np.linalg.lstsq(G, np.array([0.0, 0.0, 1.0]), rcond=None)[0]  # G e = (0, 0, 1)
     e /= np.linalg.norm(e)
@@ -448,7 +449,7 @@ def test_polyhedral_bound_refuses_nan_and_rank_deficient():
         rg.polyhedral_bound(rg.grasp_matrix(c3), np.array([1.0, 0, 0]))
     B = jax.jit(lambda g: rg.polyhedral_bound(g, jnp.array([1.0, 0, 0])))(rg.grasp_matrix(c3))
     assert bool(B.rank_deficient) and not np.any(np.asarray(B.valid))
-    assert int(rg.min_preload(c3, W3).status) == rg.PreloadStatus.RANK_DEFICIENT
+    assert int(rg.min_preload(c3, W3, objective="sum").status) == rg.PreloadStatus.RANK_DEFICIENT
 
 
 # ============================================================================ 10: epsilon metric
@@ -479,9 +480,11 @@ def test_huge_normals_and_friction_do_not_overflow():
     """Item 11: normals longer than 1e154 normalised to zero; mu = 1e10 gave NOT_CONVERGED and
     1e200 INFEASIBLE; cones.pos of huge vectors was the origin."""
     c = planar(TRI, -TRI, 0.5)
-    v = float(rg.min_preload(c, W3).value)
-    assert float(rg.min_preload(planar(TRI, -1e160 * TRI, 0.5), W3).value) == pytest.approx(v)
-    assert float(rg.min_preload(planar(TRI, -1e-160 * TRI, 0.5), W3).value) == pytest.approx(v)
+    v = float(rg.min_preload(c, W3, objective="sum").value)
+    assert float(rg.min_preload(planar(TRI, -1e160 * TRI, 0.5), W3,
+        objective="sum").value) == pytest.approx(v)
+    assert float(rg.min_preload(planar(TRI, -1e-160 * TRI, 0.5), W3,
+        objective="sum").value) == pytest.approx(v)
     assert rg.cones.pos([[1e160, 0], [0, 1e160]]).kind.name == "sector"
     G = ref_gbar(TRI, -TRI)
     pts = np.vstack([ref_points(G, np.asarray(W3.vertices)), np.zeros(6)])
@@ -496,7 +499,7 @@ def test_huge_normals_and_friction_do_not_overflow():
                 rhs.append(np.max(-(pts @ row)))
         ref = linprog(np.tile([0.0, 1.0], 3), A_ub=-np.array(rows), b_ub=-np.array(rhs),
                       A_eq=G, b_eq=np.zeros(3), bounds=[(None, None)] * 6, method="highs")
-        r = rg.min_preload(planar(TRI, -TRI, mu), W3)
+        r = rg.min_preload(planar(TRI, -TRI, mu), W3, objective="sum")
         assert int(r.status) == OK
         assert float(r.value) == pytest.approx(ref.fun, rel=1e-7)
 
@@ -580,7 +583,7 @@ def test_float32_preload_with_its_safety_factor_certifies_in_float64(float32, rn
         p, n, mu = random_planar(rng, 3, (0.6, 1.2))
         c = rg.Contacts.planar(p, n, mu=mu)
         W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
-        r = rg.min_preload(c, W)
+        r = rg.min_preload(c, W, objective="sum")
         if not bool(r.feasible):
             continue
         s = float(r.safety_factor)
@@ -600,7 +603,7 @@ def test_float32_preload_with_its_safety_factor_certifies_in_float64(float32, rn
 def test_min_preload_batch_empty_jit_and_grad(fd_grad):
     batch = jax.vmap(lambda p: planar(p, -p, 0.8))(jnp.asarray(TRI[None] * 0.05))
     empty = jax.tree.map(lambda x: x[:0], batch)
-    r0 = rg.min_preload_batch(empty, W3)
+    r0 = rg.min_preload_batch(empty, W3, objective="sum")
     assert r0.value.shape == (0,) and r0.forces.shape == (0, 6)
     W = rg.WrenchSet.box([-1, -1, -0.01], [1, 1, 0.01])
     n = -TRI + 0.2 * np.array([[1.0, 0], [0, 1], [-1, 0]])
@@ -664,16 +667,17 @@ BAD = [
     ("stiffness_ratio", lambda: rg.certify(C3, F0, W3, stiffness_ratio=0.5)),
     ("stiffness_ratio", lambda: rg.certify(C3, F0, W3, stiffness_ratio=math.nan)),
     ("stiffness_ratio", lambda: rg.certify(C3, F0, W3, stiffness_ratio=0)),
-    ("stiffness_ratio", lambda: rg.min_preload(C3, W3, stiffness_ratio="x")),
+    ("stiffness_ratio", lambda: rg.min_preload(C3, W3, stiffness_ratio="x", objective="sum")),
     ("s", lambda: W3.scale(math.nan)),
     ("s", lambda: W3.scale(math.inf)),
     ("w0", lambda: W3.translate([math.nan, 0, 0])),
     ("w0", lambda: W3.translate([5.0])),
     ("params", lambda: rg.required_preload(np.array([np.nan, .2, .5]), ELL, W3, 0.5)),
     ("preload", lambda: rg.robust_margin(C3, F0 * np.nan, W3)),
-    ("cut_rounds", lambda: rg.min_preload(SPATIAL, W6, cut_rounds=-1)),
-    ("include_unloaded", lambda: rg.min_preload(C3, W3, include_unloaded="no")),
-    ("include_unloaded", lambda: rg.min_preload_batch(BATCH, W3, include_unloaded="no")),
+    ("cut_rounds", lambda: rg.min_preload(SPATIAL, W6, cut_rounds=-1, objective="sum")),
+    ("include_unloaded", lambda: rg.min_preload(C3, W3, include_unloaded="no", objective="sum")),
+    ("include_unloaded", lambda: rg.min_preload_batch(BATCH, W3, include_unloaded="no",
+        objective="sum")),
     ("contacts", lambda: rg.grasp_matrix(np.ones((3, 2)))),
     ("tol", lambda: rg.force_closure(C3, tol=-1)),
     ("tol", lambda: rg.force_closure(C3, tol=math.nan)),
@@ -713,7 +717,7 @@ def test_bad_input_is_a_value_error_naming_the_argument(name, call):
 def test_sim_verify_n_stiffness_is_validated():
     pytest.importorskip("mujoco")
     c = planar(0.05 * TRI, -TRI, 0.8)
-    f0 = 1.01 * np.asarray(rg.min_preload(c, W3, stiffness_ratio=10.0).forces)
+    f0 = 1.01 * np.asarray(rg.min_preload(c, W3, stiffness_ratio=10.0, objective="sum").forces)
     design = (c, f0, rg.shapes.Ellipse(0.05, 0.05))
     for bad in (0, -1, 2.5, True):
         with pytest.raises(ValueError, match="^n_stiffness: "):
@@ -725,7 +729,7 @@ def test_contacts_in_vmap_check_what_is_concrete():
         jax.vmap(lambda p: rg.Contacts.planar(p, -p, mu=-1.0))(jnp.stack([jnp.asarray(TRI)] * 2))
     # traced NaN geometry cannot be checked; the solver never certifies a number for it
     bad = jax.vmap(lambda p: rg.Contacts.planar(p, -p, mu=0.5))(jnp.full((1, 3, 2), jnp.nan))
-    r = jax.vmap(lambda c: rg.min_preload(c, W3))(bad)
+    r = jax.vmap(lambda c: rg.min_preload(c, W3, objective="sum"))(bad)
     assert not bool(r.feasible[0]) and int(r.status[0]) != OK
 
 

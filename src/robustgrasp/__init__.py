@@ -44,8 +44,10 @@ from ._grasp import wrench_basis as wrench_basis
 from ._margins import Margins as Margins
 from ._margins import MarginSpec as MarginSpec
 from ._margins import margins as margins
+from ._numerics import Tolerances as Tolerances
 from ._numerics import feas_tol as feas_tol
 from ._numerics import singular_tol as singular_tol
+from ._numerics import tolerances as tolerances
 from ._pieces import Piece as Piece
 from ._pieces import Pieces as Pieces
 from ._pieces import bound_pieces as bound_pieces
@@ -118,6 +120,8 @@ __all__ = [
     "plucker_lines",
     "polyhedral_bound",
     "singular_tol",
+    "Tolerances",
+    "tolerances",
     "stiffness_solution",
     "support_indices",
     "vertex_maps",

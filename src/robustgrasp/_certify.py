@@ -22,18 +22,15 @@ from ._numerics import (
     MU_MAX,
     contact_length,
     equilibrium_tol,
-    load_rtol,
     lower_precision,
     nondimensional,
     raw_rank_ok,
     singular_tol,
+    tolerances,
 )
 from ._wrenches import WrenchSet
 
 __all__ = ["Certificate", "certify", "numpy_bound_maps", "numpy_grasp_matrix"]
-
-#: round-off of a cone slack, in units of eps times the largest force entry (see ``certify``)
-_RESOLUTION = 4.0
 
 
 @dataclasses.dataclass
@@ -75,12 +72,25 @@ class Certificate:
         projection: ||preload - given preload|| [N] (0 when nothing was projected).
         too_large: the forces are so large against the load that float64 round-off
             (4 eps max |f|) exceeds ``tol_newton``: nothing can be certified (not robust).
+        tolerances: the :class:`robustgrasp.Tolerances` record used (float64; its
+            ``certificate`` is ``rtol``, its ``singular`` that of the contacts' precision, its
+            ``equilibrium`` the ``equilibrium_tol`` above).
         safety_factor: the smallest s >= 1 of the scaling rule such that s * preload is robust:
             1 when robust; 1 + max violation / (smallest cone distance of the preload alone)
             otherwise (s f0 + b = s (f0 + b / s) and the cone distance is concave and
             homogeneous); inf when the preload alone is not strictly inside every cone or the
             verdict is refused (equilibrium, too large).
         message: a readable summary.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> cert = rg.certify(c, rg.min_preload(c, W, objective="sum").forces, W)
+        >>> cert.robust, cert.tol_newton < 1e-7, cert.tolerances.certificate
+        (True, True, 1e-08)
     """
 
     robust: bool
@@ -107,6 +117,7 @@ class Certificate:
     projection: float = 0.0
     too_large: bool = False
     safety_factor: float = 1.0
+    tolerances: object = None
 
     @property
     def certified(self) -> bool:
@@ -272,6 +283,19 @@ def certify(
     Raises:
         ValueError: for a wrong type, shape or value of any argument (NaN / inf preload, kappa
             < 1 or NaN, a non-bool ``include_unloaded``).
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> f0 = rg.min_preload(c, W, objective="sum").forces
+        >>> rg.certify(c, f0, W).robust
+        True
+        >>> bad = rg.certify(c, 0.9 * f0, W)   # 10 % too little: a witness wrench
+        >>> bad.robust, bad.witness_w is not None, round(bad.safety_factor, 3)
+        (False, True, 1.114)
     """
     from ._bound import _check_ratio
 
@@ -283,8 +307,9 @@ def certify(
     kappa = _check_ratio(stiffness_ratio)
     if not isinstance(include_unloaded, (bool, np.bool_)):
         raise ValueError(f"include_unloaded: expected True or False, got {include_unloaded!r}")
+    tols = tolerances(np.float64, contacts.precision)
     if rtol is None:
-        rtol = load_rtol(np.float64)
+        rtol = tols.certificate
     elif not (isinstance(rtol, (int, float, np.floating)) and math.isfinite(rtol) and rtol >= 0):
         raise ValueError(f"rtol: expected a finite number >= 0, got {rtol!r}")
     G = numpy_grasp_matrix(contacts)
@@ -306,7 +331,7 @@ def certify(
     # project onto ker G (round-off of the preload's own precision)
     f0 = f_in - Ghat.T @ np.linalg.solve(Ghat @ Ghat.T, Ghat @ f_in)
     projection = float(np.linalg.norm(f0 - f_in))
-    stol = singular_tol(lower_precision(contacts.precision))
+    stol = tols.singular
     A, keys, dropped = numpy_bound_maps(G, kappa, stol, Lc)
     ni = contacts.normal_index
     scale = max(float(np.max(np.abs(f0[ni]))), 1e-300)
@@ -357,7 +382,7 @@ def certify(
     pi, ci = divmod(flat, S.shape[1])
     slack_n = float(S[pi, ci])
     margin = float(np.min(raw) / scale)
-    resolution = _RESOLUTION * np.finfo(np.float64).eps * float(np.max(np.abs(F)))
+    resolution = tols.resolution * np.finfo(np.float64).eps * float(np.max(np.abs(F)))
     too_large = bool(resolution > tol_n) and eq <= eq_tol
     balanced = eq <= eq_tol
     robust = bool(slack_n >= -tol_n) and balanced and not too_large and A.shape[0] > 0
@@ -454,6 +479,7 @@ def certify(
         projection=projection,
         too_large=too_large,
         safety_factor=float(factor),
+        tolerances=dataclasses.replace(tols, certificate=float(rtol), equilibrium=eq_tol),
     )
 
 

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._linalg import safe_solve_lead
-from ._numerics import singular_tol
+from ._numerics import tolerances
 
 __all__ = ["LPSolution", "solve_lp", "n_bases"]
 
@@ -65,8 +65,8 @@ def _bases(L: int, n: int) -> np.ndarray:
 
 
 def _rel_tol(dtype) -> float:
-    # relative violation of a "large" point: 1e3 eps (2e-13 in float64, 1e-4 in float32)
-    return singular_tol(dtype)
+    # relative violation of a "large" point: 1e3 eps (2e-13 in float64), 10 eps (float32)
+    return tolerances(dtype).near
 
 
 def _violation(A, b, x):
@@ -82,7 +82,7 @@ def _solve_basis(A_S, b_S, return_inverse=False):
 
 
 def _dual_tol(dtype) -> float:
-    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+    return tolerances(dtype).dual
 
 
 def _lp_vertex(c, A, b, atol):
@@ -145,7 +145,7 @@ def _lp_ipm(c, A, b, atol, max_iter=60):
 
     # certificate of the interior point itself: dual feasible (z >= 0, A^T z = c) and a small
     # duality gap c.x - b.z (scaled problem)
-    gap_tol = 1e-7 if A.dtype == jnp.float64 else 1e-3
+    gap_tol = tolerances(A.dtype).ipm_gap
     cnorm = jnp.linalg.norm(c) + 1.0
     xs = x_ipm / sb
     dual_ok = (
@@ -190,7 +190,7 @@ def _qpax(c, A, b, max_iter):
     with jax.numpy_rank_promotion("allow"):  # qpax broadcasts implicitly inside
         out = qpax.solve_qp(
             Q, sg(c), jnp.zeros((0, n), A.dtype), jnp.zeros((0,), A.dtype), -sg(A), -sg(b),
-            solver_tol=1e-9 if A.dtype == jnp.float64 else 1e-5, max_iter=max_iter,
+            solver_tol=tolerances(A.dtype).ipm_solver, max_iter=max_iter,
             linear_solver=qpax.LinearSolver.QR,
         )
     return sg(out[0]), sg(out[2])

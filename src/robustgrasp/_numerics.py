@@ -13,19 +13,25 @@ reader can find and change them here, and results report the exact values they u
 * :func:`equilibrium_tol`: the largest relative equilibrium residual of a preload accepted (and
   then projected onto ker G-bar).
 * :func:`feas_tol`: sqrt(eps), relative tolerances of scipy-based analysis (closure margins).
+
+:class:`Tolerances` gathers every tolerance of the engine in one frozen record per dtype
+(:func:`tolerances`); the functions above read it, and :class:`robustgrasp.PreloadResult` and
+:class:`robustgrasp.Certificate` report the record they used (``.tolerances``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 __all__ = [
-    "singular_tol", "feas_tol", "load_rtol", "lp_rtol", "equilibrium_tol", "torque_length",
-    "contact_length", "raw_rank_ok",
+    "Tolerances", "tolerances", "singular_tol", "feas_tol", "load_rtol", "lp_rtol",
+    "equilibrium_tol", "torque_length", "contact_length", "raw_rank_ok",
     "nondimensional", "lower_precision", "safe_norm", "safe_normalize", "is_traced",
     "default_float", "soa_jit", "soa_compiler_options", "MU_MAX",
 ]
@@ -34,6 +40,117 @@ __all__ = [
 def default_float():
     """The floating dtype JAX uses now (float32 unless ``jax_enable_x64``)."""
     return jnp.zeros(()).dtype
+
+
+@dataclasses.dataclass(frozen=True)
+class Tolerances:
+    """Every tolerance of the preload engine and its certificate, for one dtype (frozen).
+
+    Force tolerances are stated in newtons as a fraction of the *load scale*, the largest bound
+    force change max |Delta f| over the bound points of W: they cannot grow with the preload
+    (a tolerance relative to the preload would certify any astronomically large preload).
+
+    Attributes:
+        dtype: the floating dtype of the computation (``"float64"`` or ``"float32"``).
+        singular: threshold on the Hadamard ratio |det| / prod ||column|| of a support of the
+            nondimensional grasp matrix (:func:`singular_tol`; of the input's precision when
+            that is lower than ``dtype``, e.g. float32 contacts in x64 mode).
+        feasibility: sqrt(eps), relative slack of scipy-based analyses (closure margins).
+        certificate: the certificate's force tolerance, a fraction of the load scale
+            (:func:`load_rtol`: 1e-8 float64, 1e-3 float32); ``tol_newton`` = this times the
+            load scale [N].
+        lp: the preload LP's feasibility tolerance, a fraction of the load scale
+            (:func:`lp_rtol` = certificate / 10, so that what the LP accepts certifies).
+        equilibrium: the largest relative equilibrium residual ||G-hat f0|| / ||f0|| of a
+            preload accepted (:func:`equilibrium_tol`, sqrt(eps)).
+        direction: the largest relative residual ||G-bar d|| / ||d|| of a preload direction
+            (float64 check of the user's input).
+        dual: the LP's dual-feasibility tolerance (relative to ||c|| + 1), sqrt(eps).
+        near: relative constraint violation under which an infeasible LP is reported TOO_LARGE
+            (a point meets the rows relative to its own size), 1e3 eps.
+        ipm_gap: the interior point's duality-gap / dual-residual certificate (scaled LP).
+        ipm_solver: qpax's own convergence tolerance.
+        cut_stop: the cutting planes stop once the worst exact-cone violation is below
+            ``cut_stop`` times the force tolerance (half: the forces then meet the cones to the
+            force tolerance after an independent re-check's round-off).
+        recheck: the LP solution f = E nu re-evaluated against the rows is accepted to
+            ``recheck`` times the force tolerance (the round-off of the product).
+        resolution: the certificate's round-off of a cone slack, in eps times the largest force
+            entry; a preload whose resolution exceeds ``tol_newton`` is refused as too large.
+        highs: scipy HiGHS's primal and dual feasibility tolerance (the float64 reference).
+        mu_max: friction coefficients above this are treated as this value (squares overflow).
+
+    Examples:
+        >>> import numpy as np
+        >>> from robustgrasp._numerics import tolerances
+        >>> t = tolerances(np.float64)
+        >>> t.certificate, t.lp, t.singular
+        (1e-08, 1e-09, 2.220446049250313e-13)
+        >>> tolerances(np.float32).certificate
+        0.001
+    """
+
+    dtype: str
+    singular: float
+    feasibility: float
+    certificate: float
+    lp: float
+    equilibrium: float
+    direction: float
+    dual: float
+    near: float
+    ipm_gap: float
+    ipm_solver: float
+    cut_stop: float = 0.5
+    recheck: float = 2.0
+    resolution: float = 4.0
+    highs: float = 1e-10
+    mu_max: float = 1e8
+
+
+@functools.cache
+def _tolerances(dtype: str, precision: str) -> Tolerances:
+    eps = float(np.finfo(np.dtype(dtype)).eps)
+    f64 = np.dtype(dtype) == np.float64
+    prec = lower_precision(dtype, precision)
+    peps = float(np.finfo(prec).eps)
+    certificate = 1e-8 if f64 else 1e-3
+    return Tolerances(
+        dtype=str(np.dtype(dtype)),
+        singular=(1e3 if prec == np.float64 else 10.0) * peps,
+        feasibility=math.sqrt(eps),
+        certificate=certificate,
+        lp=0.1 * certificate,
+        equilibrium=math.sqrt(eps),
+        direction=1e-6,
+        dual=math.sqrt(eps),
+        near=(1e3 if f64 else 10.0) * eps,
+        ipm_gap=1e-7 if f64 else 1e-3,
+        ipm_solver=1e-9 if f64 else 1e-5,
+    )
+
+
+def tolerances(dtype=None, precision=None) -> Tolerances:
+    """The :class:`Tolerances` record of ``dtype`` (default: :func:`default_float`).
+
+    ``precision``: the precision the inputs are known to (e.g. ``Contacts.precision``); when it
+    is lower than ``dtype`` the singular-support threshold is that of ``precision`` (float32
+    geometry evaluated in float64 is still only float32-accurate). Records are cached: equal
+    arguments give the same object.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> rg.tolerances(np.float64).lp
+        1e-09
+        >>> rg.tolerances(np.float64, precision="float32").singular == rg.singular_tol(np.float32)
+        True
+    """
+    dtype = default_float() if dtype is None else dtype
+    d = np.dtype(dtype)
+    if not np.issubdtype(d, np.floating):
+        d = np.dtype(np.float64)
+    prec = d if precision is None else np.dtype(precision)
+    return _tolerances(str(d), str(prec))
 
 
 def singular_tol(dtype) -> float:
@@ -45,20 +162,31 @@ def singular_tol(dtype) -> float:
 
     float64: 1e3 eps = 2.2e-13. Exactly singular supports compute at <= 1e-17 (Example 3,
     planar) and <= 6e-18 (spatial k = 3), while a contact moved by 1e-6 must still register as a
-    genuine (huge) vertex (Example 3, F5).
+    genuine (huge) vertex (Example 3: the bound is discontinuous at singular supports).
 
     float32: 10 eps = 1.2e-6. Exactly singular supports compute at <= 1e-8 (measured as above),
     and genuine near-singular supports of real grasps reach ~2e-5 (a spatial k = 3 grasp with
     coplanar contacts): a larger threshold (1e3 eps = 1.2e-4 was tried) drops those, and a
-    float32 search then *exploits* the hidden vertices — optimistic, which F6 forbids.
+    float32 search then *exploits* the hidden vertices — an optimistic bound, which must never
+    happen.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> rg.singular_tol(np.float64), rg.singular_tol(np.float32)
+        (2.220446049250313e-13, 1.1920928955078125e-06)
     """
-    eps = float(np.finfo(np.dtype(dtype)).eps)
-    return (1e3 if np.dtype(dtype) == np.float64 else 10.0) * eps
+    return tolerances(dtype).singular
 
 
 def feas_tol(dtype) -> float:
-    """Relative slack tolerance for friction-cone checks: sqrt(eps) (3.5e-4 f32, 1.5e-8 f64)."""
-    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+    """Relative slack tolerance for friction-cone checks: sqrt(eps) (3.5e-4 f32, 1.5e-8 f64).
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> rg.feas_tol(np.float64)
+        1.4901161193847656e-08
+    """
+    return tolerances(dtype).feasibility
 
 
 def load_rtol(dtype) -> float:
@@ -74,7 +202,7 @@ def load_rtol(dtype) -> float:
     float64: 1e-8. float32: 1e-3 (the float32 engine's own feasibility decisions; its preloads
     are re-checked in float64 at 1e-8, see ``PreloadResult.safety_factor``).
     """
-    return 1e-8 if np.dtype(dtype) == np.float64 else 1e-3
+    return tolerances(dtype).certificate
 
 
 def lp_rtol(dtype) -> float:
@@ -83,12 +211,12 @@ def lp_rtol(dtype) -> float:
     Tighter than the certificate's, so that what the LP accepts passes :func:`certify` after the
     float64 re-computation (the two differ by round-off).
     """
-    return 0.1 * load_rtol(dtype)
+    return tolerances(dtype).lp
 
 
 #: Friction coefficients above this are treated as this value by the preload LPs (the cone is
 #: then the half-space f^n >= 0 to within 1e-8 relative); larger values overflow squares.
-MU_MAX = 1e8
+MU_MAX = Tolerances.mu_max
 
 
 def equilibrium_tol(dtype) -> float:
@@ -98,7 +226,7 @@ def equilibrium_tol(dtype) -> float:
     a preload computed in that precision. G-hat is the nondimensional grasp matrix
     (:func:`nondimensional`). Larger residuals are refused: such a preload does not balance.
     """
-    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+    return tolerances(dtype).equilibrium
 
 
 def lower_precision(*dtypes):
@@ -115,7 +243,7 @@ def contact_length(points, xp=jnp):
     """The characteristic length L [m] of a grasp: the largest contact distance from the object
     origin, max_i ||p_i|| (1 when every contact is at the origin).
 
-    G-bar's torque rows are divided by L for every singular-support and rank decision (F6), so
+    G-bar's torque rows are divided by L for every singular-support and rank decision, so
     that they do not depend on the length unit: scaling every length by s scales L by s. (The
     closure margin and rank of :func:`robustgrasp.force_closure` use the same length.) No
     gradient: a decision only. ``points`` (..., k, d); returns (...).

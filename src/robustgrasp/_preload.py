@@ -13,7 +13,7 @@ import numpy as np
 
 from ._numerics import is_traced
 from ._problem import PreloadProblem, check_inputs
-from ._solvers import Auto, InteriorPoint, Vertex
+from ._solvers import Auto, DualSimplex, InteriorPoint, Vertex
 
 __all__ = ["min_preload", "min_preload_batch"]
 
@@ -25,7 +25,7 @@ def min_preload(
     wrenches,
     *,
     stiffness_ratio=math.inf,
-    objective="sum",
+    objective="max",
     include_unloaded=True,
     cone="exact",
     facets=8,
@@ -46,8 +46,8 @@ def min_preload(
             planar / 6 spatial.
         stiffness_ratio: kappa >= 1 (math.inf: the paper's bound); finite kappa uses the
             2^D - 1 stiffness corners and never needs more preload than kappa = inf.
-        objective: ``"sum"`` (sum of the normal preloads) or ``"max"`` (the largest) [N]. Ignored
-            with ``direction``.
+        objective: ``"max"`` (the largest normal preload, the default, as in synthesis) or
+            ``"sum"`` (their sum) [N]. Ignored with ``direction``.
         include_unloaded: also require f0 alone (w = 0) in the cones.
         cone: spatial only: ``"exact"`` Coulomb cones (SOCP, cutting planes) or ``"pyramid"``
             (inscribed ``facets``-pyramid, an LP, conservative); planar cones are exact.
@@ -124,10 +124,9 @@ def _raise_if_not_optimal(res):
         raise RuntimeError(f"min_preload: {where}{_REASONS[PreloadStatus(int(st[i]))]}")
 
 
-def min_preload_batch(contacts, wrenches, stiffness_ratio=math.inf, objective="sum",
-                      include_unloaded=True, cone="pyramid", facets=8, method="auto"):
-    """:func:`min_preload` of a batch (a thin alias kept for older code; note its older
-    default ``cone="pyramid"``).
+def min_preload_batch(contacts, wrenches, stiffness_ratio=math.inf, objective="max",
+                      include_unloaded=True, cone="exact", facets=8, method="auto"):
+    """:func:`min_preload` of a batch (a thin alias kept for older code, same defaults).
 
     Examples:
         >>> import jax, numpy as np, robustgrasp as rg
@@ -138,16 +137,10 @@ def min_preload_batch(contacts, wrenches, stiffness_ratio=math.inf, objective="s
         >>> rg.min_preload_batch(cs, W, objective="sum").value.shape
         (2,)
     """
-    from ._batched import min_preload_batch as _many
-
     if not check_inputs(contacts, wrenches):
         raise ValueError(f"contacts: expected one leading batch axis (points (B, k, d)), got "
                          f"points of shape {contacts.points.shape}; for one grasp use "
                          "robustgrasp.min_preload")
-    if (contacts.dim == 3 and cone == "exact" and contacts.model != "frictionless"
-            and method == "auto"):
-        return min_preload(contacts, wrenches, stiffness_ratio=stiffness_ratio,
-                           objective=objective, include_unloaded=include_unloaded, cone=cone,
-                           facets=facets)
-    return _many(contacts, wrenches, stiffness_ratio, objective, include_unloaded, cone, facets,
-                 method)
+    kw = dict(solver=DualSimplex()) if method == "spatial" else dict(method=method)
+    return min_preload(contacts, wrenches, stiffness_ratio=stiffness_ratio, objective=objective,
+                       include_unloaded=include_unloaded, cone=cone, facets=facets, **kw)

@@ -34,6 +34,7 @@ from ._linalg import inv_lead
 from ._lp import solve_lp
 from ._numerics import (
     MU_MAX,
+    Tolerances,
     contact_length,
     equilibrium_tol,
     is_traced,
@@ -43,6 +44,7 @@ from ._numerics import (
     nondimensional,
     safe_normalize,
     singular_tol,
+    tolerances,
 )
 from ._wrenches import WrenchSet
 
@@ -113,6 +115,20 @@ class PreloadResult:
             arithmetic) and s = 1 + rho is a round-off estimate, up to ~1e-3 for well-conditioned
             grasps (see :func:`min_preload`). An estimate, not a proof:
             ``certify(...).safety_factor`` is the exact float64 factor.
+        tolerances: the :class:`robustgrasp.Tolerances` record the solve used (static pytree
+            metadata; None only for results assembled by code that does not set it).
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> r = rg.min_preload(c, W, objective="sum")
+        >>> round(float(r.value), 2), bool(r.feasible), r.forces.shape
+        (8.85, True, (6,))
+        >>> r.tolerances.lp  # the LP's force tolerance, a fraction of the load scale
+        1e-09
     """
 
     forces: jax.Array
@@ -122,6 +138,7 @@ class PreloadResult:
     violation: jax.Array
     tol_newton: jax.Array
     safety_factor: jax.Array
+    tolerances: Tolerances | None = None
 
     @property
     def reason(self) -> str:
@@ -133,7 +150,7 @@ jax.tree_util.register_dataclass(
     PreloadResult,
     data_fields=["forces", "value", "feasible", "status", "violation", "tol_newton",
                  "safety_factor"],
-    meta_fields=[],
+    meta_fields=["tolerances"],
 )
 
 
@@ -213,17 +230,44 @@ def robust_constraints(
     wrenches: WrenchSet,
     stiffness_ratio=math.inf,
     include_unloaded=True,
-    cone="pyramid",
+    cone="exact",
     facets=8,
 ):
-    """The linear robust constraints C f0 >= c of F4 (exact for planar cones).
+    """The linear robust constraints C f0 >= c: f0 is robust for W iff G-bar f0 = 0 and these hold.
 
-    Returns ``(C (L, D), c (L,), row_contact (L,))``. For spatial contacts the Coulomb cone is
-    replaced by the inscribed pyramid with ``facets`` faces (conservative).
+    Each cone row C_l (:mod:`robustgrasp._friction`) becomes C_l f0 >= c_l with
+    c_l = max_n h_W(-A_n^T C_l), A_n the bound maps (exact for planar cones and pyramids).
+
+    Args:
+        cone: ``"exact"`` (the default; planar cones are exact, and for spatial frictional
+            contacts the Coulomb cone is not linear, so this raises ValueError: pass
+            ``"pyramid"``) or ``"pyramid"`` (spatial cones as the inscribed ``facets``-pyramid,
+            conservative).
+
+    Returns:
+        ``(C (L, D), c (L,), row_contact (L,))`` [C unitless, c in N].
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> C, b, owner = rg.robust_constraints(c, W)
+        >>> C.shape, owner.tolist()
+        ((6, 6), [0, 0, 1, 1, 2, 2])
+        >>> f0 = rg.min_preload(c, W, objective="sum").forces
+        >>> bool(np.all(C @ f0 - b >= -1e-9))
+        True
     """
     _check_contacts(contacts)
     _check_wrenches(contacts, wrenches)
     facets = _check_facets(facets)
+    if cone not in ("exact", "pyramid"):
+        raise ValueError(f"cone: expected 'exact' or 'pyramid', got {cone!r}")
+    if cone == "exact" and contacts.dim == 3 and contacts.model != "frictionless":
+        raise ValueError("cone: the exact spatial Coulomb cone is not linear; robust_constraints "
+                         "needs cone='pyramid' (the inscribed facets-pyramid) for spatial contacts")
     _, A, valid, _, _ = _bound_maps(contacts, _check_ratio(stiffness_ratio))
     C, owner = _cone_rows(contacts, "pyramid", facets, _needs_normal_rows(contacts))
     return C, _row_offsets(A, valid, C, wrenches, _check_bool(include_unloaded,
@@ -275,6 +319,16 @@ def force_bounds(contacts: Contacts, wrenches: WrenchSet, stiffness_ratio=math.i
 
     Returns:
         (m (k,), M (k,)) in N. M is 0 for frictionless contacts.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> m, M = rg.force_bounds(c, W)
+        >>> np.round(np.asarray(m), 3).tolist(), np.round(np.asarray(M), 3).tolist()
+        ([-1.808, -1.808, -1.808], [1.044, 1.044, 1.044])
     """
     _check_contacts(contacts)
     _check_wrenches(contacts, wrenches)
@@ -330,6 +384,18 @@ def lemma51_preload(
 
     Returns:
         () the scale lambda [dimensionless; lambda * direction is in N].
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> r = rg.min_preload(c, W, objective="sum")
+        >>> d = np.asarray(r.forces) / float(r.value)   # an equilibrium direction
+        >>> lam = float(rg.lemma51_preload(c, W, d))     # formula (18): sufficient, not minimal
+        >>> lam > 1.0
+        True
     """
     _check_wrenches(contacts, wrenches)
     d = _check_direction(contacts, direction)
@@ -360,7 +426,7 @@ def _check_direction(contacts: Contacts, direction):
         G = np.asarray(grasp_matrix(contacts), np.float64)
         dd = np.asarray(d, np.float64)
         res = np.linalg.norm(G @ dd) / max(np.linalg.norm(dd), 1e-300)
-        if not np.isfinite(res) or res > 1e-6:
+        if not np.isfinite(res) or res > tolerances(np.float64).direction:
             raise ValueError(
                 "direction: must be an equilibrium preload (G-bar d = 0); "
                 f"||G d|| / ||d|| = {res:.3g}"
@@ -396,7 +462,7 @@ def min_preload(
     contacts: Contacts,
     wrenches: WrenchSet,
     stiffness_ratio=math.inf,
-    objective="sum",
+    objective="max",
     include_unloaded=True,
     cone="exact",
     facets=8,
@@ -502,6 +568,7 @@ def _min_preload_jit(
     Gbar, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
     full = rank_ok(sup_had, tol)
     dtype = Gbar.dtype
+    tols = tolerances(dtype, getattr(contacts, "precision", None))
     C, owner = _cone_rows(contacts, "exact" if spatial_exact else "pyramid", facets, normal_rows)
     C = _unit_rows(C)
     c = _row_offsets(A, valid, C, wrenches, include_unloaded)
@@ -532,7 +599,7 @@ def _min_preload_jit(
             rnd, _, _, sol, _, viol = st
             # stop half a tolerance inside: the returned forces then meet the exact cones to
             # atol even after the round-off of an independent re-check
-            return (rnd < cut_rounds) & sol.feasible & (viol > 0.5 * atol)
+            return (rnd < cut_rounds) & sol.feasible & (viol > tols.cut_stop * atol)
 
         def one_round(st):
             rnd, C, c, _, f, _ = st
@@ -548,8 +615,8 @@ def _min_preload_jit(
     else:
         sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol)
         viol = jnp.max(c - C @ f)
-    # f = E nu re-evaluated against the rows: round-off of the product, hence 2 atol
-    viol_ok = viol <= 2.0 * atol
+    # f = E nu re-evaluated against the rows: round-off of the product, hence recheck * atol
+    viol_ok = viol <= tols.recheck * atol
     feasible = sol.feasible & full & viol_ok
     status = jnp.where(
         ~full,
@@ -575,6 +642,7 @@ def _min_preload_jit(
         violation=viol,
         tol_newton=atol,
         safety_factor=factor,
+        tolerances=tols,
     )
 
 
@@ -671,7 +739,8 @@ def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_row
     lam = jnp.maximum(lam, 0.0)
     f = lam * d
     viol = jnp.max(c - C @ f)
-    large = full & ~jnp.any(bad) & (viol > 2.0 * atol)
+    tols = tolerances(d.dtype, getattr(contacts, "precision", None))
+    large = full & ~jnp.any(bad) & (viol > tols.recheck * atol)
     feasible = full & ~jnp.any(bad) & ~large
     status = jnp.where(
         ~full, PreloadStatus.RANK_DEFICIENT,
@@ -687,6 +756,7 @@ def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_row
         violation=jnp.where(feasible, viol, jnp.inf),
         tol_newton=atol,
         safety_factor=factor,
+        tolerances=tols,
     )
 
 
@@ -841,6 +911,18 @@ def robust_margin(
     The preload must be an equilibrium: when ||G-hat f0|| / ||f0|| (G-hat: G-bar with torque rows
     divided by the largest moment arm) exceeds :func:`robustgrasp._numerics.equilibrium_tol` of
     the preload's precision (1.5e-8 float64, 3.5e-4 float32), the margin is -inf.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> f0 = rg.min_preload(c, W, objective="sum").forces
+        >>> round(float(rg.robust_margin(c, 2 * f0, W)), 4)   # twice the minimum: robust
+        0.2474
+        >>> abs(float(rg.robust_margin(c, f0, W))) < 1e-12    # the minimum: on the boundary
+        True
     """
     args = _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone,
                         facets)
@@ -879,6 +961,18 @@ def smooth_robust_margin(
 
     Always <= the exact margin (a soft minimum), and within T log(#slacks) of it; for gradients.
     -inf for a preload that is not an equilibrium (as :func:`robust_margin`).
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> f0 = 2 * rg.min_preload(c, W, objective="sum").forces
+        >>> soft = float(rg.smooth_robust_margin(c, f0, W, temperature=0.01))
+        >>> exact = float(rg.robust_margin(c, f0, W))
+        >>> round(soft, 4), soft <= exact
+        (0.2359, True)
     """
     args = _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone,
                         facets)
@@ -907,6 +1001,16 @@ def is_robust(contacts, preload, wrenches, stiffness_ratio=math.inf, tol=None, *
     does not grow with the preload). ``tol`` defaults to
     :func:`robustgrasp._numerics.load_rtol` (1e-8 float64, 1e-3 float32), the tolerance of
     :func:`robustgrasp.certify`. Keywords as :func:`robust_margin`.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> f0 = rg.min_preload(c, W, objective="sum").forces
+        >>> bool(rg.is_robust(c, f0, W)), bool(rg.is_robust(c, 0.9 * f0, W))
+        (True, False)
     """
     unknown = set(kw) - {"include_unloaded", "cone", "facets"}
     if unknown:

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._contacts import Contacts
+from ._numerics import tolerances
 from ._problem import PreloadProblem, highs_lp
 from ._wrenches import WrenchSet
 
@@ -50,8 +51,12 @@ def _single(contacts, wrenches, problem, method, cut_rounds=40, direction=None):
 def _batch(contacts, wrenches, problem, method):
     from ._batched import min_preload_batch as _many
 
-    return _many(contacts, wrenches, problem.stiffness_ratio, problem.objective,
-                 problem.include_unloaded, problem.cone, problem.facets, method=method)
+    res = _many(contacts, wrenches, problem.stiffness_ratio, problem.objective,
+                problem.include_unloaded, problem.cone, problem.facets, method=method)
+    if getattr(res, "tolerances", None) is None:
+        res = dataclasses.replace(res, tolerances=tolerances(res.value.dtype,
+                                                             contacts.precision))
+    return res
 
 
 def _is_batch(contacts) -> bool:
@@ -170,7 +175,8 @@ class HiGHS:
     """scipy's HiGHS on the float64 LP (planar cones, spatial pyramids); not jittable.
 
     Attributes:
-        tol: HiGHS primal and dual feasibility tolerance.
+        tol: HiGHS primal and dual feasibility tolerance (default: ``Tolerances.highs``,
+            1e-10).
 
     Examples:
         >>> import numpy as np, robustgrasp as rg
@@ -183,7 +189,7 @@ class HiGHS:
         8.85
     """
 
-    tol: float = 1e-10
+    tol: float | None = None
 
     def solve(self, contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem):
         if contacts.dim == 3 and problem.cone == "exact" and contacts.model != "frictionless":
@@ -195,7 +201,8 @@ class HiGHS:
             if not outs:
                 return _batch(contacts, wrenches, problem, "auto")
             return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
-        return _highs_one(contacts, wrenches, problem, self.tol)
+        tol = tolerances(np.float64).highs if self.tol is None else self.tol
+        return _highs_one(contacts, wrenches, problem, tol)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,7 +233,7 @@ def _highs_one(contacts, wrenches, problem, tol):
     """One grasp with HiGHS: a :class:`robustgrasp.PreloadResult` in float64."""
     from scipy.optimize import linprog
 
-    from ._numerics import default_float, lp_rtol
+    from ._numerics import default_float
     from ._robust import PreloadResult, PreloadStatus, _needs_normal_rows
 
     D = contacts.n_coords
@@ -239,14 +246,15 @@ def _highs_one(contacts, wrenches, problem, tol):
             forces=jnp.asarray(f, dt), value=jnp.asarray(value, dt),
             feasible=jnp.asarray(status == PreloadStatus.OPTIMAL),
             status=jnp.asarray(int(status), jnp.int32), violation=jnp.asarray(viol, dt),
-            tol_newton=jnp.asarray(tol_n, dt), safety_factor=jnp.ones((), dt))
+            tol_newton=jnp.asarray(tol_n, dt), safety_factor=jnp.ones((), dt),
+            tolerances=tolerances(np.float64, contacts.precision))
 
     if data is None:
         return result(PreloadStatus.RANK_DEFICIENT)
     res = linprog(data["c"], A_ub=data["A_ub"], b_ub=data["b_ub"], A_eq=data["A_eq"],
                   b_eq=data["b_eq"], bounds=[(None, None)] * len(data["c"]), method="highs",
                   options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol))
-    tol_n = lp_rtol(np.float64) * data["load"]
+    tol_n = tolerances(np.float64).lp * data["load"]
     if res.status == 2:
         return result(PreloadStatus.INFEASIBLE, tol_n=tol_n)
     if res.status != 0:
@@ -266,7 +274,7 @@ def highs_preload(contacts: Contacts, wrenches: WrenchSet, *, stiffness_ratio=ma
     ``facets``-pyramid).
     """
     prob = PreloadProblem(stiffness_ratio, objective, "pyramid", facets, include_unloaded)
-    r = _highs_one(contacts, wrenches, prob, 1e-10)
+    r = _highs_one(contacts, wrenches, prob, tolerances(np.float64).highs)
     if not bool(r.feasible):
         return None, math.inf
     return np.asarray(r.forces), float(r.value)
