@@ -47,6 +47,7 @@ from ._linalg import esum as _esum
 from ._linalg import safe_inverse_last as _safe_inverse
 from ._linalg import safe_solve_last as _safe_solve
 from ._numerics import contact_length, lp_rtol, singular_tol, soa_jit
+from ._problem import _singular_tol, _unit_rows
 from ._robust import (
     PreloadResult,
     PreloadStatus,
@@ -54,8 +55,6 @@ from ._robust import (
     _check_facets,
     _check_wrenches,
     _float32_safety,
-    _singular_tol,
-    _unit_rows,
 )
 from ._wrenches import WrenchSet
 

@@ -14,21 +14,37 @@ row becomes the robust row C_l f0 >= c_l with c_l = max_n h_W(-A_n^T C_l^T), A_n
 
 :class:`PreloadProblem` holds the options; the solvers of :mod:`robustgrasp._solvers` solve it
 (one grasp or a leading batch axis). :func:`highs_lp` is the float64 numpy form of the LP data
-(rows, offsets, equality, objective) used by the HiGHS solver.
+(rows, offsets, equality, objective) used by the HiGHS solver; :func:`lp_data` is its jnp form
+(traceable, one grasp), from which the engine's vertex / interior-point / cutting-plane solves of
+:func:`robustgrasp.min_preload` start.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from ._bound import _check_ratio
+from ._bound import _check_ratio, _maps, support_indices
 from ._contacts import Contacts
+from ._friction import cone_rows
+from ._grasp import grasp_matrix
+from ._linalg import inv_lead
+from ._numerics import (
+    contact_length,
+    is_traced,
+    lower_precision,
+    lp_rtol,
+    safe_normalize,
+    singular_tol,
+)
 from ._wrenches import WrenchSet
 
-__all__ = ["PreloadProblem"]
+__all__ = ["PreloadProblem", "LPData", "lp_data", "highs_lp"]
 
 
 def _check_bool(x, name):
@@ -148,3 +164,140 @@ def highs_lp(contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem, n
         A_ub, b_ub, A_eq = -C, -off, G
     return dict(c=c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.zeros(r), C=C, off=off,
                 load=load if load > 0 else 1.0, ni=ni, D=D)
+
+
+# ----------------------------------------------------------------------------- jnp form
+def _unit_rows(C):
+    """Rows scaled to unit norm, without overflow for mu up to 1e300 (zero rows stay zero).
+
+    The LP then measures every row's slack as a distance in N, so one force tolerance serves
+    every row whatever mu is.
+    """
+    return safe_normalize(C, axis=-1)
+
+
+def _needs_normal_rows(contacts: Contacts) -> bool:
+    # mu > 0 makes f^n >= 0 implied by the two Coulomb rows (their sum is 2 mu f^n); keep the
+    # explicit row only when mu may be zero. A traced mu keeps it: safe, but the vertex LP then
+    # enumerates C(3k, k) instead of C(2k, k) bases (84 instead of 20 for k = 3), so Contacts
+    # keeps a mu given as a number concrete (numpy) even inside jit / vmap.
+    if contacts.model == "frictionless":
+        return False
+    if is_traced(contacts.mu):
+        return True
+    return bool(np.any(np.asarray(contacts.mu) <= 0))
+
+
+def _singular_tol(contacts: Contacts, dtype) -> float:
+    """The singular-support tolerance for these contacts: of the input's precision.
+
+    Contacts given as float32 arrays are only known to float32 precision even in x64 mode: a
+    support that is exactly singular for the intended geometry computes at a Hadamard ratio of
+    ~1e-8 there, which the float64 tolerance would keep as a huge genuine vertex.
+    """
+    return singular_tol(lower_precision(getattr(contacts, "precision", "float64"), dtype))
+
+
+def _bound_maps(contacts, stiffness_ratio):
+    """(G-bar, A, valid, support Hadamard ratios, tol) for one grasp."""
+    Gbar = grasp_matrix(contacts)
+    tol = _singular_tol(contacts, Gbar.dtype)
+    A, valid, _, tol, sup_had = _maps(Gbar, stiffness_ratio, tol,
+                                      contact_length(contacts.points))
+    return Gbar, A, valid, sup_had, tol
+
+
+def _load_scale(A, valid, W: WrenchSet):
+    """max |Delta f| over the valid bound points of W [N] (the scale of force tolerances).
+
+    = max over maps n and coordinates d of h_W(+-A_n[d]); exact for polytopes and ellipsoids.
+    """
+    A = jax.lax.stop_gradient(A)
+    h = W.support(jnp.concatenate([A, -A], axis=1))  # (N, 2D)
+    return jnp.max(jnp.where(valid[:, None], h, 0.0))
+
+
+def _force_tol(load_scale, dtype):
+    """The LP's force tolerance [N]: lp_rtol * load scale (tiny when W = {0})."""
+    return lp_rtol(dtype) * jnp.maximum(load_scale, jnp.finfo(dtype).tiny)
+
+
+def _row_offsets(A, valid, C, W: WrenchSet, include_unloaded: bool):
+    """c_l = max over valid maps n of h_W(-A_n^T C_l): the robust right-hand sides."""
+    dirs = -jnp.einsum("ndr,ld->nlr", A, C)  # (N, L, r)
+    h = W.support(dirs)  # (N, L)
+    h = jnp.where(valid[:, None], h, -jnp.inf)
+    c = jnp.max(h, axis=0)
+    if include_unloaded:
+        c = jnp.maximum(c, 0.0)
+    return c
+
+
+# ----------------------------------------------------------------------------- LP data
+def _null_basis(Gbar, support_had):
+    """E (D, m) with f = E nu: nu are the coordinates off the best-conditioned support S*.
+
+    E[S*] = -G_S*^{-1} G_N, E[N] = I. Differentiable (no SVD) and exact. ``support_had`` (C(D, r),)
+    are the supports' Hadamard ratios (:func:`robustgrasp._bound.support_hadamard`); for finite
+    kappa too (the bound's own ratios then index stiffness corners, not supports).
+    """
+    r, D = Gbar.shape
+    S_all = support_indices(D, r)
+    best = jnp.argmax(support_had)
+    S = jnp.asarray(S_all)[best]  # (r,)
+    mask = jnp.zeros(D, bool).at[S].set(True)
+    N = jnp.argsort(mask, stable=True)[: D - r]  # complement, in increasing order
+    GS = Gbar[:, S]
+    GN = Gbar[:, N]
+    X = -(inv_lead(GS) @ GN) if r == 3 else -jnp.linalg.solve(GS, GN)  # (r, m)
+    E = jnp.zeros((D, D - r), Gbar.dtype).at[N].set(jnp.eye(D - r, dtype=Gbar.dtype))
+    E = E.at[S].set(X)
+    return E
+
+
+class LPData(NamedTuple):
+    """The preload LP of one grasp in jnp (a pytree; built inside the solvers' jit).
+
+    Attributes:
+        Gbar: (r, D) grasp matrix.
+        A: (N, D, r) bound maps (basic solutions or stiffness corners); ``valid`` (N,) mask.
+        sup_had: Hadamard ratios of the supports (nondimensional G-bar).
+        full: () G-bar has full rank (some support is nonsingular).
+        C: (L, D) unit cone rows (:func:`robustgrasp._friction.cone_rows`, scaled to unit norm).
+        owner: (L,) numpy, the contact of each row.
+        c: (L,) robust offsets c_l = max_n h_W(-A_n^T C_l) [N] (0 where G-bar is rank deficient).
+        E: (D, m) null basis of G-bar (f0 = E nu).
+        atol: () the LP's force tolerance [N]: ``Tolerances.lp`` times the load scale.
+    """
+
+    Gbar: jax.Array
+    A: jax.Array
+    valid: jax.Array
+    sup_had: jax.Array
+    full: jax.Array
+    C: jax.Array
+    owner: np.ndarray
+    c: jax.Array
+    E: jax.Array
+    atol: jax.Array
+
+
+def lp_data(contacts: Contacts, wrenches: WrenchSet, stiffness_ratio, *, cone: str,
+            facets: int, include_unloaded: bool, normal_rows: bool) -> LPData:
+    """The robust preload LP's data for one grasp (jnp, traceable): see :class:`LPData`.
+
+    ``cone``: ``"pyramid"`` (planar cones, spatial pyramids) or ``"exact"`` (spatial Coulomb:
+    only the torsion and normal rows here; the solver adds cutting planes).
+    ``stiffness_ratio`` may be a traced finite value or ``math.inf``.
+    """
+    from ._bound import rank_ok
+
+    Gbar, A, valid, sup_had, tol = _bound_maps(contacts, stiffness_ratio)
+    full = rank_ok(sup_had, tol)
+    C, owner = cone_rows(contacts, cone, facets, normal_rows)
+    C = _unit_rows(C)
+    c = _row_offsets(A, valid, C, wrenches, include_unloaded)
+    c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank deficient: no valid map (masked by `full`)
+    atol = _force_tol(_load_scale(A, valid, wrenches), Gbar.dtype)
+    E = _null_basis(Gbar, sup_had)
+    return LPData(Gbar, A, valid, sup_had, full, C, owner, c, E, atol)

@@ -26,11 +26,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._bound import _check_ratio, _maps, _ratio_is_inf, rank_ok, support_indices
+from ._bound import _check_ratio, _ratio_is_inf
 from ._contacts import Contacts
 from ._friction import cone_rows
 from ._grasp import grasp_matrix
-from ._linalg import inv_lead
 from ._lp import solve_lp
 from ._numerics import (
     MU_MAX,
@@ -40,11 +39,17 @@ from ._numerics import (
     is_traced,
     load_rtol,
     lower_precision,
-    lp_rtol,
     nondimensional,
-    safe_normalize,
     singular_tol,
     tolerances,
+)
+from ._problem import (
+    _bound_maps,
+    _load_scale,
+    _needs_normal_rows,
+    _row_offsets,
+    _unit_rows,
+    lp_data,
 )
 from ._wrenches import WrenchSet
 
@@ -157,72 +162,6 @@ jax.tree_util.register_dataclass(
 # ----------------------------------------------------------------------------- cone rows
 # the library's one cone-row builder (rows C_l with C_l f >= 0; contact-major, normal row last)
 _cone_rows = cone_rows
-
-
-def _unit_rows(C):
-    """Rows scaled to unit norm, without overflow for mu up to 1e300 (zero rows stay zero).
-
-    The LP then measures every row's slack as a distance in N, so one force tolerance serves
-    every row whatever mu is.
-    """
-    return safe_normalize(C, axis=-1)
-
-
-def _needs_normal_rows(contacts: Contacts) -> bool:
-    # mu > 0 makes f^n >= 0 implied by the two Coulomb rows (their sum is 2 mu f^n); keep the
-    # explicit row only when mu may be zero. A traced mu keeps it: safe, but the vertex LP then
-    # enumerates C(3k, k) instead of C(2k, k) bases (84 instead of 20 for k = 3), so Contacts
-    # keeps a mu given as a number concrete (numpy) even inside jit / vmap.
-    if contacts.model == "frictionless":
-        return False
-    if is_traced(contacts.mu):
-        return True
-    return bool(np.any(np.asarray(contacts.mu) <= 0))
-
-
-def _singular_tol(contacts: Contacts, dtype) -> float:
-    """The singular-support tolerance for these contacts: of the input's precision (F6).
-
-    Contacts given as float32 arrays are only known to float32 precision even in x64 mode: a
-    support that is exactly singular for the intended geometry computes at a Hadamard ratio of
-    ~1e-8 there, which the float64 tolerance would keep as a huge genuine vertex.
-    """
-    return singular_tol(lower_precision(getattr(contacts, "precision", "float64"), dtype))
-
-
-def _bound_maps(contacts, stiffness_ratio):
-    """(G-bar, A, valid, support Hadamard ratios, tol) for one grasp."""
-    Gbar = grasp_matrix(contacts)
-    tol = _singular_tol(contacts, Gbar.dtype)
-    A, valid, _, tol, sup_had = _maps(Gbar, stiffness_ratio, tol,
-                                      contact_length(contacts.points))
-    return Gbar, A, valid, sup_had, tol
-
-
-def _load_scale(A, valid, W: WrenchSet):
-    """max |Delta f| over the valid bound points of W [N] (the scale of force tolerances).
-
-    = max over maps n and coordinates d of h_W(+-A_n[d]); exact for polytopes and ellipsoids.
-    """
-    A = jax.lax.stop_gradient(A)
-    h = W.support(jnp.concatenate([A, -A], axis=1))  # (N, 2D)
-    return jnp.max(jnp.where(valid[:, None], h, 0.0))
-
-
-def _force_tol(load_scale, dtype):
-    """The LP's force tolerance [N]: lp_rtol * load scale (tiny when W = {0})."""
-    return lp_rtol(dtype) * jnp.maximum(load_scale, jnp.finfo(dtype).tiny)
-
-
-def _row_offsets(A, valid, C, W: WrenchSet, include_unloaded: bool):
-    """c_l = max over valid maps n of h_W(-A_n^T C_l): the robust right-hand sides (F3, F4)."""
-    dirs = -jnp.einsum("ndr,ld->nlr", A, C)  # (N, L, r)
-    h = W.support(dirs)  # (N, L)
-    h = jnp.where(valid[:, None], h, -jnp.inf)
-    c = jnp.max(h, axis=0)
-    if include_unloaded:
-        c = jnp.maximum(c, 0.0)
-    return c
 
 
 def robust_constraints(
@@ -437,27 +376,6 @@ def _check_direction(contacts: Contacts, direction):
 
 
 # ----------------------------------------------------------------------------- min preload
-def _null_basis(Gbar, support_had):
-    """E (D, m) with f = E nu: nu are the coordinates off the best-conditioned support S*.
-
-    E[S*] = -G_S*^{-1} G_N, E[N] = I. Differentiable (no SVD) and exact. ``support_had`` (C(D, r),)
-    are the supports' Hadamard ratios (:func:`robustgrasp._bound.support_hadamard`); for finite
-    kappa too (the bound's own ratios then index stiffness corners, not supports).
-    """
-    r, D = Gbar.shape
-    S_all = support_indices(D, r)
-    best = jnp.argmax(support_had)
-    S = jnp.asarray(S_all)[best]  # (r,)
-    mask = jnp.zeros(D, bool).at[S].set(True)
-    N = jnp.argsort(mask, stable=True)[: D - r]  # complement, in increasing order
-    GS = Gbar[:, S]
-    GN = Gbar[:, N]
-    X = -(inv_lead(GS) @ GN) if r == 3 else -jnp.linalg.solve(GS, GN)  # (r, m)
-    E = jnp.zeros((D, D - r), Gbar.dtype).at[N].set(jnp.eye(D - r, dtype=Gbar.dtype))
-    E = E.at[S].set(X)
-    return E
-
-
 def min_preload(
     contacts: Contacts,
     wrenches: WrenchSet,
@@ -565,17 +483,13 @@ def _min_preload_jit(
 ):
     # a finite kappa is data (one compilation for every finite value), inf is static
     kappa = kappa_data if finite else math.inf
-    Gbar, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
-    full = rank_ok(sup_had, tol)
+    # the LP data from the one builder (robustgrasp._problem), as every solver of it
+    Gbar, A, valid, sup_had, full, C, _, c, E, atol = lp_data(
+        contacts, wrenches, kappa, cone="exact" if spatial_exact else "pyramid", facets=facets,
+        include_unloaded=include_unloaded, normal_rows=normal_rows)
     dtype = Gbar.dtype
     tols = tolerances(dtype, getattr(contacts, "precision", None))
-    C, owner = _cone_rows(contacts, "exact" if spatial_exact else "pyramid", facets, normal_rows)
-    C = _unit_rows(C)
-    c = _row_offsets(A, valid, C, wrenches, include_unloaded)
-    c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank deficient: no valid map (masked by `full`)
-    atol = _force_tol(_load_scale(A, valid, wrenches), dtype)
     ni = contacts.normal_index
-    E = _null_basis(Gbar, sup_had)
     if spatial_exact:
         # Cutting planes, static shapes: start from the circumscribed square |t1|, |t2| <= mu f^n
         # (valid cuts of the Coulomb cone); each round adds, per contact, the supporting plane of
@@ -725,13 +639,9 @@ def _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol):
 @functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
 def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_rows):
     """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over (C d)_l > 0."""
-    _, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
-    full = rank_ok(sup_had, tol)
-    C, _ = _cone_rows(contacts, "pyramid", facets, normal_rows)
-    C = _unit_rows(C)
-    c = _row_offsets(A, valid, C, W, include_unloaded)
-    c = jnp.where(jnp.isfinite(c), c, 0.0)
-    atol = _force_tol(_load_scale(A, valid, W), d.dtype)
+    _, A, valid, sup_had, full, C, _, c, _, atol = lp_data(
+        contacts, W, kappa, cone="pyramid", facets=facets, include_unloaded=include_unloaded,
+        normal_rows=normal_rows)
     Cd = C @ d
     pos = Cd > singular_tol(d.dtype) * jnp.linalg.norm(d)
     bad = (~pos) & (c > atol)

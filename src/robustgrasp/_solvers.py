@@ -63,8 +63,28 @@ def _is_batch(contacts) -> bool:
     return contacts.points.ndim == 3
 
 
+class _Solver:
+    """The dispatch every solver shares: one grasp -> :meth:`solve_one`, a batch (a leading
+    axis) -> :meth:`solve_batch`. A subclass names its engine ``method`` (the one-grasp engine's
+    and the batch-last kernel's LP method) or overrides the two methods."""
+
+    method = "auto"
+
+    def solve(self, contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem):
+        """The :class:`robustgrasp.PreloadResult` of ``problem`` at these contacts."""
+        if _is_batch(contacts):
+            return self.solve_batch(contacts, wrenches, problem)
+        return self.solve_one(contacts, wrenches, problem)
+
+    def solve_one(self, contacts, wrenches, problem):
+        return _single(contacts, wrenches, problem, self.method)
+
+    def solve_batch(self, contacts, wrenches, problem):
+        return _batch(contacts, wrenches, problem, self.method)
+
+
 @dataclasses.dataclass(frozen=True)
-class Vertex:
+class Vertex(_Solver):
     """Exact vertex enumeration of the preload LP (jit / vmap / grad-able).
 
     Examples:
@@ -78,14 +98,11 @@ class Vertex:
         8.85
     """
 
-    def solve(self, contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem):
-        if _is_batch(contacts):
-            return _batch(contacts, wrenches, problem, "vertex")
-        return _single(contacts, wrenches, problem, "vertex")
+    method = "vertex"
 
 
 @dataclasses.dataclass(frozen=True)
-class InteriorPoint:
+class InteriorPoint(_Solver):
     """Dense interior point (qpax) with an exact vertex polish, for LPs too large to enumerate.
 
     Examples:
@@ -99,14 +116,11 @@ class InteriorPoint:
         8.85
     """
 
-    def solve(self, contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem):
-        if _is_batch(contacts):
-            return _batch(contacts, wrenches, problem, "ipm")
-        return _single(contacts, wrenches, problem, "ipm")
+    method = "ipm"
 
 
 @dataclasses.dataclass(frozen=True)
-class CuttingPlanes:
+class CuttingPlanes(_Solver):
     """Exact Coulomb cones by cutting planes (one supporting plane per contact and round).
 
     Attributes:
@@ -135,16 +149,19 @@ class CuttingPlanes:
         if contacts.dim != 3 or problem.cone != "exact":
             raise ValueError("solver: CuttingPlanes solves exact spatial cones (cone='exact', "
                              "spatial contacts)")
-        if _is_batch(contacts):
-            if contacts.model == "point" and contacts.k >= 3:
-                return _batch(contacts, wrenches, problem, "spatial")
-            return jax.vmap(lambda c: _single(c, wrenches, problem, "auto", self.rounds))(
-                contacts)
+        return super().solve(contacts, wrenches, problem)
+
+    def solve_one(self, contacts, wrenches, problem):
         return _single(contacts, wrenches, problem, "auto", self.rounds)
+
+    def solve_batch(self, contacts, wrenches, problem):
+        if contacts.model == "point" and contacts.k >= 3:
+            return _batch(contacts, wrenches, problem, "spatial")
+        return jax.vmap(lambda c: self.solve_one(c, wrenches, problem))(contacts)
 
 
 @dataclasses.dataclass(frozen=True)
-class DualSimplex:
+class DualSimplex(_Solver):
     """The batch-last spatial kernel: spatial point contacts (k >= 3) in float64.
 
     Pyramid cones: one LP per grasp over the null-space coordinates (dual simplex, exact vertex
@@ -161,17 +178,20 @@ class DualSimplex:
         True
     """
 
+    method = "spatial"
+
     def solve(self, contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem):
         if contacts.dim != 3 or contacts.model != "point" or contacts.k < 3:
             raise ValueError("solver: DualSimplex needs spatial point contacts, k >= 3")
-        if _is_batch(contacts):
-            return _batch(contacts, wrenches, problem, "spatial")
-        res = _batch(jax.tree.map(lambda x: x[None], contacts), wrenches, problem, "spatial")
+        return super().solve(contacts, wrenches, problem)
+
+    def solve_one(self, contacts, wrenches, problem):  # a batch of one
+        res = self.solve_batch(jax.tree.map(lambda x: x[None], contacts), wrenches, problem)
         return jax.tree.map(lambda x: x[0], res)
 
 
 @dataclasses.dataclass(frozen=True)
-class HiGHS:
+class HiGHS(_Solver):
     """scipy's HiGHS on the float64 LP (planar cones, spatial pyramids); not jittable.
 
     Attributes:
@@ -195,18 +215,22 @@ class HiGHS:
         if contacts.dim == 3 and problem.cone == "exact" and contacts.model != "frictionless":
             raise ValueError("solver: HiGHS solves LPs; exact spatial cones are an SOCP (use "
                              "cone='pyramid' or solver=CuttingPlanes())")
-        if _is_batch(contacts):
-            outs = [self.solve(jax.tree.map(lambda x, i=i: x[i], contacts), wrenches, problem)
-                    for i in range(contacts.points.shape[0])]
-            if not outs:
-                return _batch(contacts, wrenches, problem, "auto")
-            return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
+        return super().solve(contacts, wrenches, problem)
+
+    def solve_one(self, contacts, wrenches, problem):
         tol = tolerances(np.float64).highs if self.tol is None else self.tol
         return _highs_one(contacts, wrenches, problem, tol)
 
+    def solve_batch(self, contacts, wrenches, problem):  # one linprog per grasp
+        outs = [self.solve_one(jax.tree.map(lambda x, i=i: x[i], contacts), wrenches, problem)
+                for i in range(contacts.points.shape[0])]
+        if not outs:
+            return _batch(contacts, wrenches, problem, "auto")
+        return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
+
 
 @dataclasses.dataclass(frozen=True)
-class Auto:
+class Auto(_Solver):
     """Chooses a solver by problem size (see the module docstring of the solvers).
 
     Examples:
@@ -219,14 +243,12 @@ class Auto:
         8.85
     """
 
-    def solve(self, contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem):
-        if _is_batch(contacts):
-            if contacts.model == "soft":  # one grasp at a time, under jax.vmap
-                return jax.vmap(lambda c: _single(c, wrenches, problem, "auto"))(contacts)
-            if contacts.dim == 3 and problem.cone == "exact" and contacts.model != "frictionless":
-                return CuttingPlanes().solve(contacts, wrenches, problem)
-            return _batch(contacts, wrenches, problem, "auto")
-        return _single(contacts, wrenches, problem, "auto")
+    def solve_batch(self, contacts, wrenches, problem):
+        if contacts.model == "soft":  # one grasp at a time, under jax.vmap
+            return jax.vmap(lambda c: self.solve_one(c, wrenches, problem))(contacts)
+        if contacts.dim == 3 and problem.cone == "exact" and contacts.model != "frictionless":
+            return CuttingPlanes().solve(contacts, wrenches, problem)
+        return _batch(contacts, wrenches, problem, "auto")
 
 
 def _highs_one(contacts, wrenches, problem, tol):
