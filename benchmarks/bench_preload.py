@@ -179,7 +179,8 @@ def main(quick: bool = False):
     for cone, kw in (("pyramid", dict(cone="pyramid", facets=8)), ("exact", dict(cone="exact"))):
         def fs(P, N, kw=kw):
             return jax.vmap(
-                lambda p, n: rg.min_preload(rg.Contacts.spatial(p, n, mu=0.8), Ws, **kw).value
+                lambda p, n: rg.min_preload(rg.Contacts.spatial(p, n, mu=0.8), Ws, objective="sum",
+                                       **kw).value
             )(P, N)
 
         vals, t_c, t_run = _timed(fs, jnp.asarray(p), jnp.asarray(n), repeats=1)

@@ -114,7 +114,7 @@ def test_spatial_pyramid_matches_engine(rng):
     n = -p / np.linalg.norm(p, axis=-1, keepdims=True)
     C = jax.vmap(lambda a, b: rg.Contacts.spatial(a, b, mu=0.8))(jnp.asarray(p), jnp.asarray(n))
     W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
-    mine = rg.min_preload_batch(C, W, facets=4, objective="sum")
+    mine = rg.min_preload_batch(C, W, cone="pyramid", facets=4, objective="sum")
     ref = jax.vmap(lambda c: rg.min_preload(c, W, cone="pyramid", facets=4, objective="sum"))(C)
     np.testing.assert_array_equal(np.asarray(mine.feasible), np.asarray(ref.feasible))
     fin = np.asarray(ref.feasible)
@@ -180,5 +180,8 @@ def test_bad_input():
                              method="vertex", objective="sum")
     soft = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5, model="soft",
                                                   torsion=0.01))(sp[None])
-    with pytest.raises(ValueError, match="soft"):
-        rg.min_preload_batch(soft, rg.WrenchSet.box(-np.ones(6), np.ones(6)), objective="sum")
+    # soft fingers: solved one grasp at a time (no batch-last kernel), same answer as one grasp
+    Wb = rg.WrenchSet.box(-np.ones(6), np.ones(6))
+    rs = rg.min_preload_batch(soft, Wb, cone="pyramid", objective="sum")
+    r1 = rg.min_preload(jax.tree.map(lambda x: x[0], soft), Wb, cone="pyramid", objective="sum")
+    assert int(rs.status[0]) == int(r1.status)
