@@ -25,8 +25,8 @@ from ._numerics import singular_tol
 
 __all__ = [
     "det2", "adjugate_lists", "eliminate", "gauss_det", "gauss_solve", "hadamard_last",
-    "safe_inverse_last", "safe_solve_last", "esum", "det3", "det_lead", "inv_lead", "hadamard_ratio",
-    "safe_solve_lead",
+    "safe_inverse_last", "safe_solve_last", "esum", "det3", "det_lead", "inv_lead",
+    "hadamard_ratio", "safe_solve_lead",
 ]
 
 
