@@ -49,13 +49,8 @@ STRICT = (
 #: public objects defined outside STRICT that have no ``Examples:`` section yet (module -> names)
 MISSING_EXAMPLES = {
     "robustgrasp._bound": ["Bound", "polyhedral_bound", "stiffness_solution", "vertex_maps"],
-    "robustgrasp._certify": ["Certificate", "certify"],
     "robustgrasp._grasp": ["equilibrium_residual", "grasp_matrix", "null_space",
                            "particular_solution", "plucker_lines", "wrench_basis"],
-    "robustgrasp._numerics": ["feas_tol", "singular_tol"],
-    "robustgrasp._robust": ["PreloadResult", "force_bounds", "is_robust",
-                            "lemma51_preload", "robust_constraints",
-                            "robust_margin", "smooth_robust_margin"],
 }
 
 #: modules whose examples compile a search, a batched LP or a MuJoCo model (run as slow tests)

@@ -30,7 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import singular_tol
+from ._linalg import safe_solve_lead
+from ._numerics import tolerances
 
 __all__ = ["LPSolution", "solve_lp", "n_bases"]
 
@@ -64,8 +65,8 @@ def _bases(L: int, n: int) -> np.ndarray:
 
 
 def _rel_tol(dtype) -> float:
-    # relative violation of a "large" point: 1e3 eps (2e-13 in float64, 1e-4 in float32)
-    return singular_tol(dtype)
+    # relative violation of a "large" point: 1e3 eps (2e-13 in float64), 10 eps (float32)
+    return tolerances(dtype).near
 
 
 def _violation(A, b, x):
@@ -77,19 +78,11 @@ def _violation(A, b, x):
 
 def _solve_basis(A_S, b_S, return_inverse=False):
     """x = A_S^{-1} b_S with a double where on singular bases; returns (x, ok[, inverse])."""
-    from ._bound import _hadamard_ratio, _inv
-
-    n = A_S.shape[-1]
-    ok = _hadamard_ratio(A_S) > singular_tol(A_S.dtype)
-    eye = jnp.eye(n, dtype=A_S.dtype)
-    M = jnp.where(ok[..., None, None], A_S, eye)
-    inv = _inv(M) if n <= 3 else jnp.linalg.inv(M)
-    x = jnp.where(ok[..., None], jnp.einsum("...ij,...j->...i", inv, b_S), 0.0)
-    return (x, ok, inv) if return_inverse else (x, ok)
+    return safe_solve_lead(A_S, b_S, return_inverse=return_inverse)
 
 
 def _dual_tol(dtype) -> float:
-    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+    return tolerances(dtype).dual
 
 
 def _lp_vertex(c, A, b, atol):
@@ -152,7 +145,7 @@ def _lp_ipm(c, A, b, atol, max_iter=60):
 
     # certificate of the interior point itself: dual feasible (z >= 0, A^T z = c) and a small
     # duality gap c.x - b.z (scaled problem)
-    gap_tol = 1e-7 if A.dtype == jnp.float64 else 1e-3
+    gap_tol = tolerances(A.dtype).ipm_gap
     cnorm = jnp.linalg.norm(c) + 1.0
     xs = x_ipm / sb
     dual_ok = (
@@ -197,7 +190,7 @@ def _qpax(c, A, b, max_iter):
     with jax.numpy_rank_promotion("allow"):  # qpax broadcasts implicitly inside
         out = qpax.solve_qp(
             Q, sg(c), jnp.zeros((0, n), A.dtype), jnp.zeros((0,), A.dtype), -sg(A), -sg(b),
-            solver_tol=1e-9 if A.dtype == jnp.float64 else 1e-5, max_iter=max_iter,
+            solver_tol=tolerances(A.dtype).ipm_solver, max_iter=max_iter,
             linear_solver=qpax.LinearSolver.QR,
         )
     return sg(out[0]), sg(out[2])

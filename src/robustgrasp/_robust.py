@@ -25,21 +25,30 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._bound import _check_ratio, _maps, _ratio_is_inf, rank_ok, support_indices
+from ._bound import _check_ratio, _ratio_is_inf
 from ._contacts import Contacts
+from ._friction import cone_rows
 from ._grasp import grasp_matrix
 from ._lp import solve_lp
 from ._numerics import (
     MU_MAX,
+    Tolerances,
     contact_length,
     equilibrium_tol,
     is_traced,
     load_rtol,
     lower_precision,
-    lp_rtol,
     nondimensional,
-    safe_normalize,
     singular_tol,
+    tolerances,
+)
+from ._problem import (
+    _bound_maps,
+    _load_scale,
+    _needs_normal_rows,
+    _row_offsets,
+    _unit_rows,
+    lp_data,
 )
 from ._status import PreloadStatus
 from ._wrenches import WrenchSet
@@ -101,6 +110,20 @@ class PreloadResult:
             arithmetic) and s = 1 + rho is a round-off estimate, up to ~1e-3 for well-conditioned
             grasps (see :func:`min_preload`). An estimate, not a proof:
             ``certify(...).safety_factor`` is the exact float64 factor.
+        tolerances: the :class:`robustgrasp.Tolerances` record the solve used (static pytree
+            metadata; None only for results assembled by code that does not set it).
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> r = rg.min_preload(c, W, objective="sum")
+        >>> round(float(r.value), 2), bool(r.feasible), r.forces.shape
+        (8.85, True, (6,))
+        >>> r.tolerances.lp  # the LP's force tolerance, a fraction of the load scale
+        1e-09
     """
 
     forces: jax.Array
@@ -110,6 +133,7 @@ class PreloadResult:
     violation: jax.Array
     tol_newton: jax.Array
     safety_factor: jax.Array
+    tolerances: Tolerances | None = None
 
     @property
     def reason(self) -> str:
@@ -121,116 +145,13 @@ jax.tree_util.register_dataclass(
     PreloadResult,
     data_fields=["forces", "value", "feasible", "status", "violation", "tol_newton",
                  "safety_factor"],
-    meta_fields=[],
+    meta_fields=["tolerances"],
 )
 
 
 # ----------------------------------------------------------------------------- cone rows
-def _cone_rows(contacts: Contacts, cone: str, facets: int, include_normal: bool):
-    """Linear rows F with F f_i >= 0 for each contact's cone (or its inscribed pyramid).
-
-    Returns (C (L, D), row_contact (L,) numpy int).
-    """
-    D = contacts.n_coords
-    k = contacts.k
-    ni = contacts.normal_index
-    ti = contacts.tangent_index
-    si = contacts.torsion_index
-    mu = contacts.mu
-    rows, owner = [], []
-
-    def row(i, entries):
-        r = jnp.zeros(D, contacts.points.dtype)
-        for idx, val in entries:
-            r = r.at[idx].set(val)
-        rows.append(r)
-        owner.append(i)
-
-    for i in range(k):
-        if contacts.model == "frictionless":
-            row(i, [(ni[i], 1.0)])
-            continue
-        if contacts.dim == 2:
-            row(i, [(ti[i, 0], -1.0), (ni[i], mu[i])])
-            row(i, [(ti[i, 0], 1.0), (ni[i], mu[i])])
-        elif cone == "pyramid":
-            c = math.cos(math.pi / facets)
-            for ell in range(facets):
-                phi = 2 * math.pi * ell / facets
-                row(i, [(ti[i, 0], -math.cos(phi)), (ti[i, 1], -math.sin(phi)), (ni[i], mu[i] * c)])
-        if contacts.model == "soft":
-            g = contacts.torsion[i]
-            row(i, [(si[i, 0], -1.0), (ni[i], g)])
-            row(i, [(si[i, 0], 1.0), (ni[i], g)])
-        if include_normal or (contacts.dim == 3 and cone == "exact"):
-            row(i, [(ni[i], 1.0)])
-    return jnp.stack(rows), np.array(owner)
-
-
-def _unit_rows(C):
-    """Rows scaled to unit norm, without overflow for mu up to 1e300 (zero rows stay zero).
-
-    The LP then measures every row's slack as a distance in N, so one force tolerance serves
-    every row whatever mu is.
-    """
-    return safe_normalize(C, axis=-1)
-
-
-def _needs_normal_rows(contacts: Contacts) -> bool:
-    # mu > 0 makes f^n >= 0 implied by the two Coulomb rows (their sum is 2 mu f^n); keep the
-    # explicit row only when mu may be zero. A traced mu keeps it: safe, but the vertex LP then
-    # enumerates C(3k, k) instead of C(2k, k) bases (84 instead of 20 for k = 3), so Contacts
-    # keeps a mu given as a number concrete (numpy) even inside jit / vmap.
-    if contacts.model == "frictionless":
-        return False
-    if is_traced(contacts.mu):
-        return True
-    return bool(np.any(np.asarray(contacts.mu) <= 0))
-
-
-def _singular_tol(contacts: Contacts, dtype) -> float:
-    """The singular-support tolerance for these contacts: of the input's precision (F6).
-
-    Contacts given as float32 arrays are only known to float32 precision even in x64 mode: a
-    support that is exactly singular for the intended geometry computes at a Hadamard ratio of
-    ~1e-8 there, which the float64 tolerance would keep as a huge genuine vertex.
-    """
-    return singular_tol(lower_precision(getattr(contacts, "precision", "float64"), dtype))
-
-
-def _bound_maps(contacts, stiffness_ratio):
-    """(G-bar, A, valid, support Hadamard ratios, tol) for one grasp."""
-    Gbar = grasp_matrix(contacts)
-    tol = _singular_tol(contacts, Gbar.dtype)
-    A, valid, _, tol, sup_had = _maps(Gbar, stiffness_ratio, tol,
-                                      contact_length(contacts.points))
-    return Gbar, A, valid, sup_had, tol
-
-
-def _load_scale(A, valid, W: WrenchSet):
-    """max |Delta f| over the valid bound points of W [N] (the scale of force tolerances).
-
-    = max over maps n and coordinates d of h_W(+-A_n[d]); exact for polytopes and ellipsoids.
-    """
-    A = jax.lax.stop_gradient(A)
-    h = W.support(jnp.concatenate([A, -A], axis=1))  # (N, 2D)
-    return jnp.max(jnp.where(valid[:, None], h, 0.0))
-
-
-def _force_tol(load_scale, dtype):
-    """The LP's force tolerance [N]: lp_rtol * load scale (tiny when W = {0})."""
-    return lp_rtol(dtype) * jnp.maximum(load_scale, jnp.finfo(dtype).tiny)
-
-
-def _row_offsets(A, valid, C, W: WrenchSet, include_unloaded: bool):
-    """c_l = max over valid maps n of h_W(-A_n^T C_l): the robust right-hand sides (F3, F4)."""
-    dirs = -jnp.einsum("ndr,ld->nlr", A, C)  # (N, L, r)
-    h = W.support(dirs)  # (N, L)
-    h = jnp.where(valid[:, None], h, -jnp.inf)
-    c = jnp.max(h, axis=0)
-    if include_unloaded:
-        c = jnp.maximum(c, 0.0)
-    return c
+# the library's one cone-row builder (rows C_l with C_l f >= 0; contact-major, normal row last)
+_cone_rows = cone_rows
 
 
 def robust_constraints(
@@ -238,17 +159,44 @@ def robust_constraints(
     wrenches: WrenchSet,
     stiffness_ratio=math.inf,
     include_unloaded=True,
-    cone="pyramid",
+    cone="exact",
     facets=8,
 ):
-    """The linear robust constraints C f0 >= c of F4 (exact for planar cones).
+    """The linear robust constraints C f0 >= c: f0 is robust for W iff G-bar f0 = 0 and these hold.
 
-    Returns ``(C (L, D), c (L,), row_contact (L,))``. For spatial contacts the Coulomb cone is
-    replaced by the inscribed pyramid with ``facets`` faces (conservative).
+    Each cone row C_l (:mod:`robustgrasp._friction`) becomes C_l f0 >= c_l with
+    c_l = max_n h_W(-A_n^T C_l), A_n the bound maps (exact for planar cones and pyramids).
+
+    Args:
+        cone: ``"exact"`` (the default; planar cones are exact, and for spatial frictional
+            contacts the Coulomb cone is not linear, so this raises ValueError: pass
+            ``"pyramid"``) or ``"pyramid"`` (spatial cones as the inscribed ``facets``-pyramid,
+            conservative).
+
+    Returns:
+        ``(C (L, D), c (L,), row_contact (L,))`` [C unitless, c in N].
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> C, b, owner = rg.robust_constraints(c, W)
+        >>> C.shape, owner.tolist()
+        ((6, 6), [0, 0, 1, 1, 2, 2])
+        >>> f0 = rg.min_preload(c, W, objective="sum").forces
+        >>> bool(np.all(C @ f0 - b >= -1e-9))
+        True
     """
     _check_contacts(contacts)
     _check_wrenches(contacts, wrenches)
     facets = _check_facets(facets)
+    if cone not in ("exact", "pyramid"):
+        raise ValueError(f"cone: expected 'exact' or 'pyramid', got {cone!r}")
+    if cone == "exact" and contacts.dim == 3 and contacts.model != "frictionless":
+        raise ValueError("cone: the exact spatial Coulomb cone is not linear; robust_constraints "
+                         "needs cone='pyramid' (the inscribed facets-pyramid) for spatial contacts")
     _, A, valid, _, _ = _bound_maps(contacts, _check_ratio(stiffness_ratio))
     C, owner = _cone_rows(contacts, "pyramid", facets, _needs_normal_rows(contacts))
     return C, _row_offsets(A, valid, C, wrenches, _check_bool(include_unloaded,
@@ -300,6 +248,16 @@ def force_bounds(contacts: Contacts, wrenches: WrenchSet, stiffness_ratio=math.i
 
     Returns:
         (m (k,), M (k,)) in N. M is 0 for frictionless contacts.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> m, M = rg.force_bounds(c, W)
+        >>> np.round(np.asarray(m), 3).tolist(), np.round(np.asarray(M), 3).tolist()
+        ([-1.808, -1.808, -1.808], [1.044, 1.044, 1.044])
     """
     _check_contacts(contacts)
     _check_wrenches(contacts, wrenches)
@@ -355,6 +313,18 @@ def lemma51_preload(
 
     Returns:
         () the scale lambda [dimensionless; lambda * direction is in N].
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> r = rg.min_preload(c, W, objective="sum")
+        >>> d = np.asarray(r.forces) / float(r.value)   # an equilibrium direction
+        >>> lam = float(rg.lemma51_preload(c, W, d))     # formula (18): sufficient, not minimal
+        >>> lam > 1.0
+        True
     """
     _check_wrenches(contacts, wrenches)
     d = _check_direction(contacts, direction)
@@ -385,7 +355,7 @@ def _check_direction(contacts: Contacts, direction):
         G = np.asarray(grasp_matrix(contacts), np.float64)
         dd = np.asarray(d, np.float64)
         res = np.linalg.norm(G @ dd) / max(np.linalg.norm(dd), 1e-300)
-        if not np.isfinite(res) or res > 1e-6:
+        if not np.isfinite(res) or res > tolerances(np.float64).direction:
             raise ValueError(
                 "direction: must be an equilibrium preload (G-bar d = 0); "
                 f"||G d|| / ||d|| = {res:.3g}"
@@ -396,34 +366,11 @@ def _check_direction(contacts: Contacts, direction):
 
 
 # ----------------------------------------------------------------------------- min preload
-def _null_basis(Gbar, support_had):
-    """E (D, m) with f = E nu: nu are the coordinates off the best-conditioned support S*.
-
-    E[S*] = -G_S*^{-1} G_N, E[N] = I. Differentiable (no SVD) and exact. ``support_had`` (C(D, r),)
-    are the supports' Hadamard ratios (:func:`robustgrasp._bound.support_hadamard`); for finite
-    kappa too (the bound's own ratios then index stiffness corners, not supports).
-    """
-    r, D = Gbar.shape
-    S_all = support_indices(D, r)
-    best = jnp.argmax(support_had)
-    S = jnp.asarray(S_all)[best]  # (r,)
-    mask = jnp.zeros(D, bool).at[S].set(True)
-    N = jnp.argsort(mask, stable=True)[: D - r]  # complement, in increasing order
-    GS = Gbar[:, S]
-    GN = Gbar[:, N]
-    from ._bound import _inv
-
-    X = -(_inv(GS) @ GN) if r == 3 else -jnp.linalg.solve(GS, GN)  # (r, m)
-    E = jnp.zeros((D, D - r), Gbar.dtype).at[N].set(jnp.eye(D - r, dtype=Gbar.dtype))
-    E = E.at[S].set(X)
-    return E
-
-
 def min_preload(
     contacts: Contacts,
     wrenches: WrenchSet,
     stiffness_ratio=math.inf,
-    objective="sum",
+    objective="max",
     include_unloaded=True,
     cone="exact",
     facets=8,
@@ -526,16 +473,13 @@ def _min_preload_jit(
 ):
     # a finite kappa is data (one compilation for every finite value), inf is static
     kappa = kappa_data if finite else math.inf
-    Gbar, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
-    full = rank_ok(sup_had, tol)
+    # the LP data from the one builder (robustgrasp._problem), as every solver of it
+    Gbar, A, valid, sup_had, full, C, _, c, E, atol = lp_data(
+        contacts, wrenches, kappa, cone="exact" if spatial_exact else "pyramid", facets=facets,
+        include_unloaded=include_unloaded, normal_rows=normal_rows)
     dtype = Gbar.dtype
-    C, owner = _cone_rows(contacts, "exact" if spatial_exact else "pyramid", facets, normal_rows)
-    C = _unit_rows(C)
-    c = _row_offsets(A, valid, C, wrenches, include_unloaded)
-    c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank deficient: no valid map (masked by `full`)
-    atol = _force_tol(_load_scale(A, valid, wrenches), dtype)
+    tols = tolerances(dtype, getattr(contacts, "precision", None))
     ni = contacts.normal_index
-    E = _null_basis(Gbar, sup_had)
     if spatial_exact:
         # Cutting planes, static shapes: start from the circumscribed square |t1|, |t2| <= mu f^n
         # (valid cuts of the Coulomb cone); each round adds, per contact, the supporting plane of
@@ -559,7 +503,7 @@ def _min_preload_jit(
             rnd, _, _, sol, _, viol = st
             # stop half a tolerance inside: the returned forces then meet the exact cones to
             # atol even after the round-off of an independent re-check
-            return (rnd < cut_rounds) & sol.feasible & (viol > 0.5 * atol)
+            return (rnd < cut_rounds) & sol.feasible & (viol > tols.cut_stop * atol)
 
         def one_round(st):
             rnd, C, c, _, f, _ = st
@@ -575,8 +519,8 @@ def _min_preload_jit(
     else:
         sol, f = _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol)
         viol = jnp.max(c - C @ f)
-    # f = E nu re-evaluated against the rows: round-off of the product, hence 2 atol
-    viol_ok = viol <= 2.0 * atol
+    # f = E nu re-evaluated against the rows: round-off of the product, hence recheck * atol
+    viol_ok = viol <= tols.recheck * atol
     feasible = sol.feasible & full & viol_ok
     status = jnp.where(
         ~full,
@@ -602,6 +546,7 @@ def _min_preload_jit(
         violation=viol,
         tol_newton=atol,
         safety_factor=factor,
+        tolerances=tols,
     )
 
 
@@ -684,13 +629,9 @@ def _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol):
 @functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
 def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_rows):
     """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over (C d)_l > 0."""
-    _, A, valid, sup_had, tol = _bound_maps(contacts, kappa)
-    full = rank_ok(sup_had, tol)
-    C, _ = _cone_rows(contacts, "pyramid", facets, normal_rows)
-    C = _unit_rows(C)
-    c = _row_offsets(A, valid, C, W, include_unloaded)
-    c = jnp.where(jnp.isfinite(c), c, 0.0)
-    atol = _force_tol(_load_scale(A, valid, W), d.dtype)
+    _, A, valid, sup_had, full, C, _, c, _, atol = lp_data(
+        contacts, W, kappa, cone="pyramid", facets=facets, include_unloaded=include_unloaded,
+        normal_rows=normal_rows)
     Cd = C @ d
     pos = Cd > singular_tol(d.dtype) * jnp.linalg.norm(d)
     bad = (~pos) & (c > atol)
@@ -698,7 +639,8 @@ def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_row
     lam = jnp.maximum(lam, 0.0)
     f = lam * d
     viol = jnp.max(c - C @ f)
-    large = full & ~jnp.any(bad) & (viol > 2.0 * atol)
+    tols = tolerances(d.dtype, getattr(contacts, "precision", None))
+    large = full & ~jnp.any(bad) & (viol > tols.recheck * atol)
     feasible = full & ~jnp.any(bad) & ~large
     status = jnp.where(
         ~full, PreloadStatus.RANK_DEFICIENT,
@@ -714,6 +656,7 @@ def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_row
         violation=jnp.where(feasible, viol, jnp.inf),
         tol_newton=atol,
         safety_factor=factor,
+        tolerances=tols,
     )
 
 
@@ -868,6 +811,18 @@ def robust_margin(
     The preload must be an equilibrium: when ||G-hat f0|| / ||f0|| (G-hat: G-bar with torque rows
     divided by the largest moment arm) exceeds :func:`robustgrasp._numerics.equilibrium_tol` of
     the preload's precision (1.5e-8 float64, 3.5e-4 float32), the margin is -inf.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> f0 = rg.min_preload(c, W, objective="sum").forces
+        >>> round(float(rg.robust_margin(c, 2 * f0, W)), 4)   # twice the minimum: robust
+        0.2474
+        >>> abs(float(rg.robust_margin(c, f0, W))) < 1e-12    # the minimum: on the boundary
+        True
     """
     args = _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone,
                         facets)
@@ -906,6 +861,18 @@ def smooth_robust_margin(
 
     Always <= the exact margin (a soft minimum), and within T log(#slacks) of it; for gradients.
     -inf for a preload that is not an equilibrium (as :func:`robust_margin`).
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> f0 = 2 * rg.min_preload(c, W, objective="sum").forces
+        >>> soft = float(rg.smooth_robust_margin(c, f0, W, temperature=0.01))
+        >>> exact = float(rg.robust_margin(c, f0, W))
+        >>> round(soft, 4), soft <= exact
+        (0.2359, True)
     """
     args = _margin_args(contacts, preload, wrenches, stiffness_ratio, include_unloaded, cone,
                         facets)
@@ -934,6 +901,16 @@ def is_robust(contacts, preload, wrenches, stiffness_ratio=math.inf, tol=None, *
     does not grow with the preload). ``tol`` defaults to
     :func:`robustgrasp._numerics.load_rtol` (1e-8 float64, 1e-3 float32), the tolerance of
     :func:`robustgrasp.certify`. Keywords as :func:`robust_margin`.
+
+    Examples:
+        >>> import numpy as np, robustgrasp as rg
+        >>> a = np.deg2rad([90, 210, 330])
+        >>> p = np.stack([np.cos(a), np.sin(a)], axis=1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])
+        >>> f0 = rg.min_preload(c, W, objective="sum").forces
+        >>> bool(rg.is_robust(c, f0, W)), bool(rg.is_robust(c, 0.9 * f0, W))
+        (True, False)
     """
     unknown = set(kw) - {"include_unloaded", "cone", "facets"}
     if unknown:
