@@ -40,6 +40,7 @@ import math
 import warnings
 
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 import scipy.spatial
 
@@ -230,9 +231,14 @@ def bound_maps(G: np.ndarray, kappa: float, ell: float) -> BoundMaps:
 
 
 def stiffness_solution(G, w, sigma):
-    """-Sigma G^T (G Sigma G^T)^{-1} w."""
-    SGt = np.asarray(sigma, float)[:, None] * G.T
-    return -SGt @ np.linalg.solve(G @ SGt, np.asarray(w, float))
+    """-Sigma G^T (G Sigma G^T)^{-1} w, as Sigma^{1/2} z with z the least-norm solution of
+    G Sigma^{1/2} z = -w through a QR factorisation of (G Sigma^{1/2})^T (accurate to
+    cond(G Sigma^{1/2}) eps, where the normal equations square it: stiffness ratios of a
+    witness reach 1e20 near singular configurations)."""
+    s = np.sqrt(np.asarray(sigma, float))
+    Q, R = scipy.linalg.qr((G * s[None, :]).T, mode="economic")
+    z = Q @ scipy.linalg.solve_triangular(R, -np.asarray(w, float), trans="T")
+    return s * z
 
 
 # ============================================================================== wrench sets
@@ -577,6 +583,14 @@ def worst_slack(prob: Problem, f0, which="good") -> Check:
     if prob.include_unloaded:
         s0 = _slack_points(g, f0[None], prob.cone, prob.facets)[0]
         best = (float(s0.min()), (int(np.argmin(s0)), -1, ()))
+    if prob.rank == "deficient":
+        # G-bar f = -w has no solution for a w outside range(G-bar): nothing resists it
+        U = scipy.linalg.null_space(prob.G.T * torque_scale(prob.G.shape[0], prob.ell)[None])
+        ext = (np.abs(prob.W.vertices @ (U * torque_scale(prob.G.shape[0], prob.ell)[:, None]))
+               .max() if prob.W.is_polytope else np.inf)
+        if U.shape[1] and ext > 1e-12 * max(1.0, float(np.abs(prob.W.vertices).max())
+                                            if prob.W.is_polytope else 1.0):
+            return Check(-math.inf, res, (-1, -3, "w outside range(G-bar)"))
     if A.shape[0] == 0:
         return Check(best[0], res, best[1])
     keys = [k for k, ok in zip(prob.maps.keys, prob.maps.good) if ok or which == "all"]
@@ -613,10 +627,29 @@ def tolerance_newtons(prob: Problem, f0=None, rel=1e-9) -> float:
     """The slack tolerance of the comparisons [N]: ``rel`` x the load scale plus the float64
     rounding of the preload itself (64 eps |f0|: a preload of 1e9 N cannot be known to better
     than ~1e-7 N). Never a fraction of the preload beyond its own rounding."""
-    t = rel * prob.load_scale("good")
+    t = rel * prob.load_scale("good") + map_error(prob)
     if f0 is not None:
         t += 64 * EPS * float(np.max(np.abs(f0)))
     return t
+
+
+def map_error(prob: Problem, which="good") -> float:
+    """float64 forward error [N] of the reference's own bound points: a map computed with
+    condition number c is accurate to ~c eps |A_n|_2 |w| (kappa = inf: c of the support; finite
+    kappa: the SVD's, the square root of the stored normal-equation condition number). Near a
+    singular configuration (c ~ 1e7 and more) this exceeds the relative tolerance, and neither
+    the reference nor the library can then tell a slack of that size from zero."""
+    m = prob.maps
+    sel = m.good if which == "good" else np.ones(len(m.keys), bool)
+    A = m.A[sel]
+    if A.shape[0] == 0:
+        return 0.0
+    cond = m.cond[sel] if math.isinf(prob.kappa) else np.sqrt(m.cond[sel])
+    if prob.W.is_polytope:
+        wmax = float(np.max(np.linalg.norm(prob.W.vertices, axis=1)))
+    else:
+        wmax = float(np.linalg.norm(prob.W.center) + np.linalg.norm(prob.W.L, 2))
+    return float(16 * EPS * np.max(cond * np.linalg.norm(A, ord=2, axis=(1, 2))) * wmax)
 
 
 def witness_slack(prob: Problem, f0, w, sigma) -> float:

@@ -523,6 +523,12 @@ def _verdict(case, prob, f0, robust, who, what, out, must_accept, cert=None):
     head = (f"{who}({what}): robust={robust}; reference worst slack {good.slack:.4g} N "
             f"(with ambiguous supports {allc.slack:.4g}) at {good.where}, equilibrium residual "
             f"{res:.2g}, band [-{band_lo:.2g}, {band_hi:.2g}] N")
+    if prob.rank == "deficient":
+        # rank-deficient G-bar: no bound, no stiffness solution, no witness to ask for; robust
+        # only if W lies in range(G-bar) and the preload is in its cones
+        if robust and good.slack < -band_lo:
+            out.add(f"{who} accepts a rank-deficient grasp that cannot resist W", head)
+        return robust
     if robust:
         if res > 1e-4:
             out.add(f"{who} accepts a non-equilibrium preload", head)
@@ -530,6 +536,14 @@ def _verdict(case, prob, f0, robust, who, what, out, must_accept, cert=None):
             out.add(f"{who} accepts a preload that slips", head)
         return robust
     # rejected
+    if cert is not None and getattr(cert, "unresolved", False):
+        # a documented refusal: the bound points' own float64 round-off (condition number of a
+        # near-singular support x eps x |A| |w|) straddles the tolerance; accepted only when the
+        # reference's round-off is that large too (it cannot resolve the verdict either)
+        if ref.map_error(prob) > 1e-9 * prob.load_scale("good"):
+            return robust
+        out.add(f"{who} refuses as unresolvable a preload that is not", head)
+        return robust
     if cert is not None and cert.too_large:
         # a documented refusal: forces so large against the load that float64 round-off
         # (a few eps x max |f|) exceeds the force tolerance (1e-8 x the load scale), i.e.
@@ -1354,6 +1368,38 @@ def test_targeted_huge_preload_with_frictionless_contact_is_not_certified():
     check_certificate(case, f, math.inf, out, "1e12 [0,1,0,1,0,1]", prob=R.prob)
     check_margin(case, R.prob, f, math.inf, out, "1e12 [0,1,0,1,0,1]")
     report(out, case)
+
+
+def test_targeted_certify_near_singular_triangle():
+    """Example 3's triangle with one contact moved by 1e-7: a support has condition number
+    ~1e8, the bound points reach 4e7 N for a 1 N load, and their float64 round-off (~1 N) is
+    larger than the certificate's tolerance. Found by the 10^4-draw run: certify and is_robust
+    accepted a closure preload that the reference says slips by 0.29 N. certify must now refuse
+    it as unresolved (or decide it where the round-off allows), never accept it."""
+    p = np.array([[-2.4139694932029165e-08, 0.9999999029573541],
+                  [-0.8660254037844386, -0.5000000000000001],
+                  [0.8660254037844384, -0.5000000000000004]])
+    n = np.array([[-6.123233995736766e-17, -1.0], [0.8660254037844386, 0.5000000000000001],
+                  [-0.8660254037844384, 0.5000000000000004]])
+    W = ("box", np.array([-0.36849324021431695, -0.42917129785414876, -0.21441292771154757]),
+         np.array([0.2533452394171465, 0.8479779538554129, 0.12769245315908767]))
+    case = _planar(p, n, 2.0, W=W, objective="max", label="triangle nudged by 1e-7")
+    report(run_certify(case), case)
+    cert = rg.certify(case.contacts(), rg.min_preload(case.contacts(), case.wrenches()).forces,
+                      case.wrenches())
+    assert not cert.robust and cert.unresolved and cert.witness_w is None
+    assert "cannot resolve" in cert.message
+
+
+def test_targeted_certify_rank_deficient_frictionless_octahedron():
+    """Six frictionless contacts on the axes with normals through the origin: no torque can be
+    resisted, G-bar has rank 3 < 6. certify used to raise numpy's LinAlgError (its projection
+    onto ker G-bar solved a singular system); it now says 'rank deficient', not robust."""
+    P = np.vstack([np.eye(3), -np.eye(3)])
+    case = _spatial(P, -P, 0.5, model="frictionless", label="octahedron, frictionless")
+    report(run_certify(case), case)
+    cert = rg.certify(case.contacts(), np.ones(6), case.wrenches())
+    assert not cert.robust and "rank deficient" in cert.message
 
 
 def test_targeted_non_equilibrium_preload_is_not_robust():

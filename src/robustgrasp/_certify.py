@@ -72,6 +72,11 @@ class Certificate:
         projection: ||preload - given preload|| [N] (0 when nothing was projected).
         too_large: the forces are so large against the load that float64 round-off
             (4 eps max |f|) exceeds ``tol_newton``: nothing can be certified (not robust).
+        unresolved: the float64 round-off of the bound points themselves (condition number of
+            each support's solve x eps x |A_n| |w|) straddles the tolerance: the grasp is so close
+            to a singular configuration that float64 cannot tell robust from not (not robust,
+            no witness). A point outside its cone by more than its round-off is a plain
+            rejection with a witness instead.
         tolerances: the :class:`robustgrasp.Tolerances` record used (float64; its
             ``certificate`` is ``rtol``, its ``singular`` that of the contacts' precision, its
             ``equilibrium`` the ``equilibrium_tol`` above).
@@ -116,6 +121,7 @@ class Certificate:
     preload: np.ndarray | None = None
     projection: float = 0.0
     too_large: bool = False
+    unresolved: bool = False
     safety_factor: float = 1.0
     tolerances: object = None
 
@@ -169,8 +175,13 @@ def numpy_grasp_matrix(contacts: Contacts) -> np.ndarray:
     return np.array(cols).T
 
 
-def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_scale=None):
+def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_scale=None,
+                     with_cond=False):
     """(A (N, D, r), keys (list of supports / corners), dropped (list)) in float64 numpy.
+
+    With ``with_cond=True`` a fourth item, the 2-norm condition number (N,) of the linear solve
+    behind each map (of the support matrix G-hat_S at kappa = inf, of Sigma^{1/2} G-hat^T at a
+    finite-kappa corner): a map applied to w is accurate to about cond * eps * |A w|.
 
     Supports are judged singular on the nondimensional G-hat (torque rows divided by
     ``length_scale``; default the largest moment arm, :func:`robustgrasp._numerics.torque_length`;
@@ -182,7 +193,7 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
     Ghat, L = nondimensional(G, np, length_scale)
     nf = 2 if r == 3 else 3
     T = np.r_[np.ones(nf), np.full(r - nf, 1.0 / L)]
-    maps, keys, dropped = [], [], []
+    maps, keys, dropped, conds = [], [], [], []
     full = False
     raw_ok = length_scale is not None or bool(raw_rank_ok(G, np))
     for S in itertools.combinations(range(D), r):
@@ -197,6 +208,7 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
             A[list(S)] = -np.linalg.inv(M) * T[None, :]  # G_S^-1 = G-hat_S^-1 T
             maps.append(A)
             keys.append(S)
+            conds.append(np.linalg.cond(M))
     if not math.isinf(stiffness_ratio):
         dropped = []
         if full:
@@ -209,7 +221,10 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
                 Q, R = np.linalg.qr(sroot[:, None] * Ghat.T)
                 maps.append(-(sroot[:, None] * Q) @ np.linalg.solve(R.T, np.diag(T)))
                 keys.append(tuple(bits))
+                conds.append(np.linalg.cond(R))
     A = np.array(maps) if maps else np.zeros((0, D, r))
+    if with_cond:
+        return A, keys, dropped, np.asarray(conds, np.float64).reshape(-1)
     return A, keys, dropped
 
 
@@ -243,8 +258,10 @@ def _slack(contacts: Contacts, f: np.ndarray) -> np.ndarray:
 
 
 def _stiffness_solution(G, w, sigma):
-    SGt = sigma[:, None] * G.T
-    return -SGt @ np.linalg.solve(G @ SGt, w)
+    """-Sigma G^T (G Sigma G^T)^{-1} w as -Sigma^{1/2} pinv(G Sigma^{1/2}) w (an SVD: accurate to
+    cond(G Sigma^{1/2}) eps, not its square, for stiffness ratios up to ~1e20)."""
+    s = np.sqrt(np.asarray(sigma, np.float64))
+    return -s * np.linalg.lstsq(G * s[None, :], w, rcond=None)[0]
 
 
 def _input_dtype(x):
@@ -329,10 +346,11 @@ def certify(
     eq = float(np.linalg.norm(Ghat @ f_in) / max(np.linalg.norm(f_in), 1e-300))
     eq_tol = equilibrium_tol(lower_precision(_input_dtype(preload), contacts.precision))
     # project onto ker G (round-off of the preload's own precision)
-    f0 = f_in - Ghat.T @ np.linalg.solve(Ghat @ Ghat.T, Ghat @ f_in)
+    # (least squares: a rank-deficient G-bar has no nonsingular support and is refused below)
+    f0 = f_in - Ghat.T @ np.linalg.lstsq(Ghat @ Ghat.T, Ghat @ f_in, rcond=None)[0]
     projection = float(np.linalg.norm(f0 - f_in))
     stol = tols.singular
-    A, keys, dropped = numpy_bound_maps(G, kappa, stol, Lc)
+    A, keys, dropped, cond = numpy_bound_maps(G, kappa, stol, Lc, with_cond=True)
     ni = contacts.normal_index
     scale = max(float(np.max(np.abs(f0[ni]))), 1e-300)
 
@@ -382,39 +400,64 @@ def certify(
     pi, ci = divmod(flat, S.shape[1])
     slack_n = float(S[pi, ci])
     margin = float(np.min(raw) / scale)
-    resolution = tols.resolution * np.finfo(np.float64).eps * float(np.max(np.abs(F)))
+    eps = np.finfo(np.float64).eps
+    resolution = tols.resolution * eps * float(np.max(np.abs(F)))
     too_large = bool(resolution > tol_n) and eq <= eq_tol
     balanced = eq <= eq_tol
-    robust = bool(slack_n >= -tol_n) and balanced and not too_large and A.shape[0] > 0
+    # float64 forward error of every bound point [N]: a solve with condition number c is
+    # accurate to ~c eps |A_n| |w|; near-singular supports (c ~ 1e7-1e12) make it exceed the
+    # tolerance, and the verdict is then given only where it survives that error
+    amap = (cond * np.linalg.norm(A, ord=2, axis=(1, 2))) if A.shape[0] else np.zeros(0)
+    err = np.array([tols.resolution * eps * amap[n_] * float(np.linalg.norm(w_)) if n_ >= 0
+                    else 0.0 for (_, n_), w_ in zip(cand_idx, cand_w)])[:, None]
+    sure_slip = bool(np.min(S + err) < -tol_n)  # outside the cone even after the round-off
+    unresolved = (bool(np.min(S - err) < -tol_n) and not sure_slip and balanced
+                  and not too_large and A.shape[0] > 0)
+    if sure_slip:  # report (and witness) a point that is outside for certain
+        flat = int(np.argmin(S + err))
+        pi, ci = divmod(flat, S.shape[1])
+        slack_n = float(S[pi, ci])
+    robust = (bool(slack_n >= -tol_n) and balanced and not too_large and not unresolved
+              and A.shape[0] > 0)
     j, n_ = cand_idx[pi]
     key = tuple(keys[n_]) if n_ >= 0 else ()
     w_star = cand_w[pi]
     d0 = float(np.min(S0))
     if robust:
         factor = 1.0
-    elif not balanced or too_large or d0 <= 0 or A.shape[0] == 0:
+    elif not balanced or too_large or unresolved or d0 <= 0 or A.shape[0] == 0:
         factor = math.inf
     else:
         factor = 1.0 + max(0.0, -slack_n) / d0 * (1 + 1e-9)
 
     witness_w = witness_sigma = witness_force = witness_slack = None
-    if not robust and balanced and not too_large and A.shape[0] > 0:
+    if not robust and balanced and not too_large and not unresolved and A.shape[0] > 0:
         witness_w = np.asarray(w_star, np.float64)
         if n_ < 0:  # the preload alone is outside a cone: any stiffness is a witness
             witness_sigma = np.ones(D)
         elif math.isinf(kappa):
-            for eps in (1e-3, 1e-5, 1e-7, 1e-9, 1e-11):
-                sig = np.full(D, eps)
-                sig[list(key)] = 1.0
-                ff = f0 + _stiffness_solution(G, witness_w, sig)
-                if _cone_distance(contacts, ff)[ci] < 0:
-                    witness_sigma = sig
+            # sigma = 1 on the support, eps elsewhere tends to the basic solution as eps -> 0,
+            # slowly when the support is ill-conditioned: try the violating points in order
+            wc = ci
+            for fl in np.argsort((S + err).ravel(), kind="stable")[:64]:
+                p_, c_ = divmod(int(fl), S.shape[1])
+                if S[p_, c_] + err[p_, 0] >= -tol_n or cand_idx[p_][1] < 0:
+                    break
+                for e_ in (1e-3, 1e-5, 1e-7, 1e-9, 1e-11, 1e-14, 1e-17, 1e-20):
+                    sig = np.full(D, e_)
+                    sig[list(keys[cand_idx[p_][1]])] = 1.0
+                    ff = f0 + _stiffness_solution(G, np.asarray(cand_w[p_], np.float64), sig)
+                    if _cone_distance(contacts, ff)[c_] < 0:
+                        witness_w, witness_sigma, wc = np.asarray(cand_w[p_], np.float64), sig, c_
+                        break
+                if witness_sigma is not None:
                     break
         else:
             witness_sigma = np.where(np.array(key, bool), kappa, 1.0)
         if witness_sigma is not None:
             witness_force = f0 + _stiffness_solution(G, witness_w, witness_sigma)
-            witness_slack = float(_slack(contacts, witness_force)[ci])
+            witness_slack = float(_slack(contacts, witness_force)[wc if math.isinf(kappa)
+                                                                   and n_ >= 0 else ci])
 
     conditional = bool(dropped) and math.isinf(kappa)
     tol_txt = f"float64, tol {tol_n:.3g} N = {rtol:g} x load scale {load:.3g} N"
@@ -428,6 +471,13 @@ def certify(
                f"a load scale of {load:.3g} N; their float64 round-off ({resolution:.2g} N) "
                f"exceeds the tolerance ({tol_n:.2g} N). A preload astronomically larger than the "
                "load means the grasp is at the edge of force closure")
+    elif unresolved:
+        nw = int(np.argmax(amap))
+        msg = (f"NOT certified: float64 cannot resolve the verdict: the worst cone distance "
+               f"{slack_n:.4g} N is within its round-off ({float(np.max(err)):.2g} N) of the "
+               f"tolerance ({tol_n:.2g} N); support {tuple(keys[nw])} has condition number "
+               f"{cond[nw]:.2g}: the grasp is within ~1/{cond[nw]:.1g} of a singular "
+               "configuration (move a contact, or use a finite stiffness_ratio)")
     elif robust:
         msg = (
             f"robust: worst cone distance {slack_n:.4g} N, margin {margin:.4g} (worst: contact "
@@ -478,6 +528,7 @@ def certify(
         preload=f0,
         projection=projection,
         too_large=too_large,
+        unresolved=unresolved,
         safety_factor=float(factor),
         tolerances=dataclasses.replace(tols, certificate=float(rtol), equilibrium=eq_tol),
     )

@@ -762,6 +762,9 @@ def _slacks(contacts, f0, W, stiffness_ratio, include_unloaded, cone, facets):
     scale = jnp.max(jnp.abs(f0[contacts.normal_index])) + jnp.finfo(f0.dtype).tiny
     load = _load_scale(A, valid, W)
     eq = _equilibrium_residual(Gbar, f0, contact_length(contacts.points))
+    # no nonsingular support / corner: G-bar is rank deficient and cannot resist wrenches outside
+    # its range; such a grasp is never robust (treated like a preload that does not balance)
+    eq = jnp.where(jnp.any(valid), eq, jnp.inf)
     exact_soc = contacts.dim == 3 and cone == "exact" and contacts.model != "frictionless"
     if not exact_soc or not W.is_polytope:
         # exact cones with an ellipsoid W: the inscribed 64-facet pyramid (conservative)
@@ -820,7 +823,9 @@ def robust_margin(
 
     The preload must be an equilibrium: when ||G-hat f0|| / ||f0|| (G-hat: G-bar with torque rows
     divided by the largest moment arm) exceeds :func:`robustgrasp._numerics.equilibrium_tol` of
-    the preload's precision (1.5e-8 float64, 3.5e-4 float32), the margin is -inf.
+    the preload's precision (1.5e-8 float64, 3.5e-4 float32), the margin is -inf. It is -inf
+    too when G-bar is rank deficient (no nonsingular support): such a grasp cannot resist the
+    wrenches outside the range of G-bar and is never robust (:func:`is_robust` is False).
 
     Examples:
         >>> import numpy as np, robustgrasp as rg
