@@ -36,7 +36,6 @@ from ._grasp import grasp_matrix
 from ._linalg import inv_lead
 from ._numerics import (
     contact_length,
-    is_traced,
     lower_precision,
     lp_rtol,
     safe_normalize,
@@ -178,14 +177,12 @@ def _unit_rows(C):
 
 def _needs_normal_rows(contacts: Contacts) -> bool:
     # mu > 0 makes f^n >= 0 implied by the two Coulomb rows (their sum is 2 mu f^n); keep the
-    # explicit row only when mu may be zero. A traced mu keeps it: safe, but the vertex LP then
-    # enumerates C(3k, k) instead of C(2k, k) bases (84 instead of 20 for k = 3), so Contacts
-    # keeps a mu given as a number concrete (numpy) even inside jit / vmap.
+    # explicit row only when mu may be zero: Contacts.mu_may_be_zero, a static flag decided once
+    # at construction (a traced mu: True unless the constructor was promised otherwise; the
+    # vertex LP then enumerates C(3k, k) instead of C(2k, k) bases, 84 instead of 20 for k = 3)
     if contacts.model == "frictionless":
         return False
-    if is_traced(contacts.mu):
-        return True
-    return bool(np.any(np.asarray(contacts.mu) <= 0))
+    return bool(contacts.mu_may_be_zero)
 
 
 def _singular_tol(contacts: Contacts, dtype) -> float:

@@ -66,26 +66,7 @@ __all__ = [
 ]
 
 
-_REASONS = {
-    PreloadStatus.OPTIMAL: "optimal: exact minimum, certified by primal and dual feasibility",
-    PreloadStatus.INFEASIBLE: (
-        "infeasible: no equilibrium preload keeps f0 + P_w inside the friction cones for all w in "
-        "W (the grasp is not force closure for these loads, e.g. mu = 0 with tangential load)"
-    ),
-    PreloadStatus.NOT_CONVERGED: (
-        "not converged: the solver did not certify optimality (or, for exact spatial cones, the "
-        "cutting planes did not reach the tolerance within cut_rounds)"
-    ),
-    PreloadStatus.RANK_DEFICIENT: (
-        "rank deficient: G-bar does not have full rank, the contacts cannot resist every wrench"
-    ),
-    PreloadStatus.TOO_LARGE: (
-        "too large: no preload meets the cones to the force tolerance (tol_newton); points that "
-        "meet them only relative to their own size exist, so any robust preload would be "
-        "astronomically large against the load (the grasp is at the edge of force closure, "
-        "e.g. a contact with mu = 0 under a tangential load), and it cannot be certified"
-    ),
-}
+_REASONS = {s: s.message for s in PreloadStatus}  # older name of PreloadStatus.message
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,9 +117,10 @@ class PreloadResult:
     tolerances: Tolerances | None = None
 
     @property
-    def reason(self) -> str:
-        """A readable message for the status (one grasp)."""
-        return _REASONS[PreloadStatus(int(self.status))]
+    def reason(self):
+        """A readable message for the status: a str for one grasp, an array of str of the
+        batch's shape for a batch (:meth:`PreloadStatus.messages`)."""
+        return PreloadStatus.messages(self.status)
 
 
 jax.tree_util.register_dataclass(
