@@ -1,5 +1,6 @@
 """The bound engine: linearity in w, containment of stiffness solutions, gradients, dtypes, jit."""
 
+import itertools
 import math
 
 import jax
@@ -218,3 +219,63 @@ def test_bad_bound_input():
     with pytest.raises(ValueError, match="sigma"):
         rg.stiffness_solution(G, jnp.ones(3), jnp.ones(5))
     assert math.isinf(rg.polyhedral_bound(G, jnp.ones(3)).stiffness_ratio)
+
+
+def _numpy_basic_solutions(G, w):
+    """Independent reference: every support's -G_S^{-1} w by numpy's LU solve, and the
+    nondimensional Hadamard ratio of each support (torque row over the largest moment arm)."""
+    G = np.asarray(G, np.float64)
+    r, D = G.shape
+    f = np.linalg.norm(G[:2], axis=0)
+    arm = np.where(f > 0, np.abs(G[2]) / np.where(f > 0, f, 1.0), 0.0)
+    L = arm.max() if arm.max() > 0 else 1.0
+    Gh = G * np.array([1.0, 1.0, 1.0 / L])[:, None]
+    sols, had = [], []
+    for S in itertools.combinations(range(D), r):
+        M = Gh[:, S]
+        had.append(abs(np.linalg.det(M)) / np.prod(np.linalg.norm(M, axis=0)))
+        x = np.zeros((len(w), D))
+        if had[-1] > 1e-13:
+            x[:, S] = -np.linalg.solve(G[:, S], w.T).T
+        sols.append(x)
+    return np.stack(sols, 1), np.array(had)
+
+
+def test_planar_bound_on_the_user_path_matches_numpy_solves(rng):
+    """jit(vmap(Contacts -> G-bar -> bound)): every valid point is numpy's basic solution (to
+    round-off times the support's conditioning), the valid set is numpy's, and invalid slots
+    repeat the first valid support's points; Example 3 (concurrent lines) drops its singular
+    supports, and a 1e-6 shift of it brings them back as huge vertices."""
+    W = np.array([[a, b, 0.1 * c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    ang = np.deg2rad([90.0, 210.0, 330.0])
+    pe = np.stack([np.cos(ang), np.sin(ang)], 1)
+    p = rng.normal(size=(40, 3, 2))
+    n = -p + 0.5 * rng.normal(size=p.shape)
+    p[0], n[0] = pe, -pe
+    p[1], n[1] = pe, -pe
+    p[1, 0, 0] += 1e-6
+    f = jax.jit(jax.vmap(lambda p, n: rg.polyhedral_bound(
+        rg.grasp_matrix(rg.Contacts.planar(p, n, mu=0.5)), jnp.asarray(W))))
+    B = f(jnp.asarray(p), jnp.asarray(n))
+    for g in range(len(p)):
+        # G-bar by hand from the frame rule t = (n_y, -n_x): columns (t, p x t), (n, p x n)
+        nn = n[g] / np.linalg.norm(n[g], axis=1, keepdims=True)
+        t = np.stack([nn[:, 1], -nn[:, 0]], 1)
+        cols = [[d[0], d[1], p[g, i, 0] * d[1] - p[g, i, 1] * d[0]]
+                for i in range(3) for d in (t[i], nn[i])]
+        G = np.array(cols).T
+        c = rg.Contacts.planar(p[g], n[g], mu=0.5)
+        np.testing.assert_allclose(np.asarray(rg.grasp_matrix(c)), G, rtol=0, atol=1e-14)
+        ref, had = _numpy_basic_solutions(G, W)
+        valid = np.asarray(B.valid[g, 0])
+        assert np.array_equal(valid, had > rg.singular_tol(np.float64)), g
+        pts = np.asarray(B.points[g])  # (8, N, D)
+        scale = np.abs(ref).max()
+        for s in np.flatnonzero(valid):
+            np.testing.assert_allclose(pts[:, s], ref[:, s], rtol=0, atol=1e-14 * scale / had[s])
+        first = np.flatnonzero(valid)[0]
+        for s in np.flatnonzero(~valid):
+            np.testing.assert_array_equal(pts[:, s], pts[:, first])
+    assert int((~np.asarray(B.valid[0, 0])).sum()) == 4  # Example 3: concurrent supports
+    assert bool(np.all(np.asarray(B.valid[1, 0])))
+    assert float(np.abs(B.points[1]).max()) > 1e5

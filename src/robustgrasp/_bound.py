@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import is_traced, nondimensional, singular_tol
+from ._numerics import is_traced, nondimensional, singular_tol, torque_length
 
 __all__ = [
     "Bound",
@@ -190,6 +190,8 @@ def support_hadamard(Gbar, length_scale=None):
     the unit while its force rows do not).
     """
     r, D = Gbar.shape
+    if r == 3:
+        return _supports_r3(Gbar, length_scale)[2]
     Ghat, L = nondimensional(Gbar, length=length_scale)
     S = support_indices(D, r)
     GS = jax.lax.stop_gradient(jnp.transpose(Ghat[:, S], (1, 0, 2)))
@@ -208,6 +210,69 @@ def support_hadamard(Gbar, length_scale=None):
         had = jnp.where(jnp.any(raw > singular_tol(Gbar.dtype)), had, 0.0)
     return had
 
+
+def _supports_r3(Gbar, length_scale=None):
+    """Every support of a planar G-bar (r = 3) in closed form, elementwise over the supports.
+
+    Returns ``(g, cof, hadamard)``: g[j][i] (N,) entry i of support column j (with gradient);
+    cof[j][i] (N,) entry i of the cross product of the other two columns (cyclic order, so that
+    row j of G_S^{-1} is cof[j] / det G_S and det G_S = g[0] . cof[0]); hadamard (N,) as
+    :func:`support_hadamard`. The same arithmetic as the batched-matrix form (adjugate rows,
+    the determinant on G-hat), written on (N,) vectors: under ``jax.vmap`` XLA fuses it into a
+    few passes over (batch, N) arrays instead of many passes over (batch, N, 3, 3) ones.
+    """
+    D = Gbar.shape[1]
+    S = support_indices(D, 3)
+    g = [[Gbar[i, S[:, j]] for i in range(3)] for j in range(3)]
+
+    def cross(a, b):
+        return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+    cof = [cross(g[1], g[2]), cross(g[2], g[0]), cross(g[0], g[1])]
+    # the Hadamard ratio (a decision: no gradient) of G-hat = diag(1, 1, 1/L) G-bar
+    L = torque_length(Gbar) if length_scale is None else length_scale
+    L = jax.lax.stop_gradient(jnp.asarray(L, Gbar.dtype))
+    inv_l = jnp.ones((), Gbar.dtype) / L
+    gs = [[jax.lax.stop_gradient(x) for x in col] for col in g]
+    gh = [[c[0], c[1], c[2] * inv_l] for c in gs]
+    ch = cross(gh[1], gh[2])
+    det = jnp.abs(gh[0][0] * ch[0] + gh[0][1] * ch[1] + gh[0][2] * ch[2])
+    tiny = jnp.finfo(Gbar.dtype).tiny
+
+    def norm_prod(cols):
+        n = [jnp.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) for c in cols]
+        return jnp.maximum(n[0] * n[1] * n[2], tiny)
+
+    had = det / norm_prod(gh)
+    if length_scale is None:
+        # see support_hadamard: the plain G-bar's ratios guard against round-off arms
+        raw = det * L / norm_prod(gs)
+        had = jnp.where(jnp.any(raw > singular_tol(Gbar.dtype)), had, 0.0)
+    return g, cof, had
+
+
+def _ninv_r3(g, cof, valid):
+    """ninv[j][q] (N,): entry (j, q) of -G_S^{-1} = -cof[j][q] / det G_S on valid supports, 0
+    elsewhere (double where: singular supports divide by 1, so no NaN reaches a gradient)."""
+    det = g[0][0] * cof[0][0] + g[0][1] * cof[0][1] + g[0][2] * cof[0][2]
+    det = jnp.where(valid, det, 1.0)
+    return [[jnp.where(valid, -(cof[j][q] / det), 0.0) for q in range(3)] for j in range(3)]
+
+
+def _place_r3(x, D, pos=None):
+    """(..., N, D) from x[j] (..., N): x[j][..., n] at coordinate pos[j][n] (default S[n, j],
+    the support's j-th coordinate), zeros elsewhere.
+
+    One chain of selects on ``pos[j] == d``: XLA fuses it into the single pass that writes the
+    output (a gather or a concatenation over d here is several times slower on CPU).
+    """
+    if pos is None:
+        pos = [support_indices(D, 3)[:, j] for j in range(3)]
+    lead = (1,) * (x[0].ndim - 1)
+    d = jnp.arange(D)[None, :]
+    m = [(jnp.asarray(p)[:, None] == d).reshape(lead + (-1, D)) for p in pos]
+    e = [xj[..., :, None] for xj in x]
+    return jnp.where(m[0], e[0], jnp.where(m[1], e[1], jnp.where(m[2], e[2], 0.0)))
 
 def rank_ok(support_had, tol):
     """G-bar has full rank r iff some support is nonsingular (scale-free: on G-hat)."""
@@ -276,6 +341,13 @@ def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
     r, D = Gbar.shape
     tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
     eye = jnp.eye(r, dtype=Gbar.dtype)
+    if _ratio_is_inf(kappa) and r == 3:
+        g, cof, sup_had = _supports_r3(Gbar, length_scale)
+        valid = sup_had > tol
+        ninv = _ninv_r3(g, cof, valid)
+        # A[n, d, q] = ninv[j][q][n] where S[n, j] = d
+        A = jnp.stack([_place_r3([ninv[j][q] for j in range(3)], D) for q in range(3)], axis=-1)
+        return A, valid, sup_had, tol, sup_had
     sup_had = support_hadamard(Gbar, length_scale)
     if _ratio_is_inf(kappa):
         S = support_indices(D, r)  # (N, r)
@@ -389,7 +461,30 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=N
     kappa = _check_ratio(stiffness_ratio)
     r, D = Gbar.shape
     batch = w.shape[:-1]
-    if math.isinf(kappa) and math.comb(D, r) * D > 256:
+    if math.isinf(kappa) and r == 3:
+        # Planar: every support in closed form (adjugate rows over (N,) vectors); the points
+        # x_j = -(row j of G_S^{-1}) . w are placed at their coordinates by static selects, in
+        # the one fused pass that writes the (..., N, D) output.
+        tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
+        g, cof, had = _supports_r3(Gbar, length_scale)
+        valid = had > tol
+        _refuse_rank_deficient(had, tol)
+        ninv = _ninv_r3(g, cof, valid)
+        # invalid slots repeat the first valid support (see below), substituted in the small
+        # (N,) arrays rather than in the large output
+        first = jnp.argmax(valid)
+        ninv = [[jnp.where(valid, x, x[first]) for x in row] for row in ninv]
+        S = support_indices(D, 3)
+        pos = [jnp.where(valid, S[:, j], jnp.asarray(S[:, j])[first]) for j in range(3)]
+        lead = (1,) * len(batch)
+        wq = [w[..., q].reshape(batch + (1,)) for q in range(r)]
+        x = [sum(ninv[j][q].reshape(lead + ninv[j][q].shape) * wq[q] for q in range(r))
+             for j in range(r)]
+        # x and pos are written once: left to itself XLA recomputes them for every output
+        # coordinate (1.1-1.5x slower, measured under vmap on CPU)
+        x, pos = jax.lax.optimization_barrier((x, pos))
+        pts = _place_r3(x, D, pos)
+    elif math.isinf(kappa) and math.comb(D, r) * D > 256:
         # Large supports sets (planar k >= 5, spatial): solve for the r support coordinates only
         # and place them with a gather; materialising the (N, D, r) maps cost 1.4-2x here.
         tol = singular_tol(Gbar.dtype) if tol is None else _check_tol(tol)
