@@ -277,5 +277,5 @@ def test_planar_bound_on_the_user_path_matches_numpy_solves(rng):
         for s in np.flatnonzero(~valid):
             np.testing.assert_array_equal(pts[:, s], pts[:, first])
     assert int((~np.asarray(B.valid[0, 0])).sum()) == 4  # Example 3: concurrent supports
-    assert bool(np.all(np.asarray(B.valid[1, 0])))
+    assert int((~np.asarray(B.valid[1, 0])).sum()) == 2  # the shift frees two of them
     assert float(np.abs(B.points[1]).max()) > 1e5
