@@ -92,6 +92,20 @@ class Bound:
         stiffness_ratio: kappa (static).
         tol: the singularity tolerance used (static).
         wrench_dim: r (static).
+
+    Examples:
+        The paper's Example 3 (three contacts at 120 degrees, normals through the centre,
+        mu = 0.5) has D = 6 force coordinates and C(6, 3) = 20 supports, 4 of them singular
+        (their lines of action meet in one point):
+
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> G = rg.grasp_matrix(rg.Contacts.planar(p, -p, mu=0.5))
+        >>> B = rg.polyhedral_bound(G, jnp.array([1.0, 0.0, 0.0]))
+        >>> B.points.shape, int(B.valid.sum()), int(B.dropped.sum())
+        ((20, 6), 16, 4)
+        >>> B.supports[:2].tolist(), bool(B.rank_deficient)
+        ([[0, 1, 2], [0, 1, 3]], False)
     """
 
     points: jax.Array
@@ -319,6 +333,25 @@ def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
         Invalid maps are zero. For kappa = inf, ``hadamard`` is that of each support; for finite
         kappa, of each corner's nondimensional G Sigma G^T (for information: every corner is
         valid exactly when G-bar has full rank, decided on the supports).
+
+    Examples:
+        The paper's Example 3 (three contacts at 120 degrees, normals through the centre,
+        mu = 0.5) has D = 6 force coordinates and C(6, 3) = 20 supports, 4 of them singular
+        (their lines of action meet in one point):
+
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> G = rg.grasp_matrix(rg.Contacts.planar(p, -p, mu=0.5))
+        >>> A, valid, had, tol = rg.vertex_maps(G)
+        >>> A.shape, int(valid.sum())
+        ((20, 6, 3), 16)
+
+        Point n of the bound of a wrench w is ``A[n] @ w``, the basic solution of support n:
+
+        >>> w = jnp.array([1.0, 0.0, 0.2])
+        >>> n = int(np.flatnonzero(valid)[0])
+        >>> bool(jnp.allclose(G @ (A[n] @ w), -w))
+        True
     """
     A, valid, had, tol, _ = _maps(Gbar, stiffness_ratio, tol, length_scale)
     return A, valid, had, tol
@@ -455,6 +488,28 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=N
             nonsingular support: the contacts cannot resist every wrench, and P_w is not the
             bound of Theorem 1). Under ``jax.jit`` these cannot be checked: a rank-deficient
             G-bar then gives ``valid`` all False and ``rank_deficient`` True.
+
+    Examples:
+        The paper's Example 3 (three contacts at 120 degrees, normals through the centre,
+        mu = 0.5) has D = 6 force coordinates and C(6, 3) = 20 supports, 4 of them singular
+        (their lines of action meet in one point):
+
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> G = rg.grasp_matrix(rg.Contacts.planar(p, -p, mu=0.5))
+        >>> B = rg.polyhedral_bound(G, jnp.array([1.0, 0.0, 0.0]))
+        >>> B.points.shape, int(B.valid.sum())
+        ((20, 6), 16)
+
+        Every valid point balances the wrench (G-bar b = -w), and any batch of wrenches or of
+        grasps works (``jax.vmap`` over G-bar); a finite stiffness ratio gives the 2^6 - 1 = 63
+        corner solutions instead:
+
+        >>> W = jnp.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.1]])
+        >>> rg.polyhedral_bound(G, W).points.shape
+        (2, 20, 6)
+        >>> rg.polyhedral_bound(G, W, stiffness_ratio=10.0).points.shape
+        (2, 63, 6)
     """
     Gbar = _check_gbar(Gbar)
     w = _check_w(w, Gbar)
@@ -547,6 +602,22 @@ def stiffness_solution(Gbar, w, sigma) -> jax.Array:
     The force change of the quasi-rigid model for contact stiffnesses ``sigma`` (D,), one per
     coordinate (sigma^t, sigma^n per contact, in G-bar's column order), all > 0. ``w`` (..., r)
     and ``sigma`` (..., D) broadcast against each other. Returns (..., D).
+
+    Examples:
+        The paper's Example 3 (three contacts at 120 degrees, normals through the centre):
+
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> G = rg.grasp_matrix(rg.Contacts.planar(p, -p, mu=0.5))
+        >>> w = jnp.array([1.0, 0.0, 0.0])
+        >>> f = rg.stiffness_solution(G, w, jnp.ones(6))
+        >>> bool(jnp.allclose(G @ f, -w))
+        True
+
+        Equal stiffnesses give the minimum-norm solution -G-bar^+ w (Lemma 3.3):
+
+        >>> bool(jnp.allclose(f, rg.particular_solution(G, w)))
+        True
     """
     Gbar = _check_gbar(Gbar)
     w = _check_w(w, Gbar)

@@ -30,6 +30,12 @@ def wrench_basis(dim: int, model: str) -> np.ndarray:
 
     Planar (3, c): columns e_t, e_n (point) or e_n (frictionless). Spatial (6, c): forces along
     t1, t2, n and (soft finger) a torque about n.
+
+    Examples:
+        >>> rg.wrench_basis(2, "point").tolist()
+        [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]
+        >>> rg.wrench_basis(3, "soft").shape
+        (6, 4)
     """
     if dim == 2:
         cols = {"point": [0, 1], "frictionless": [1]}[model]
@@ -44,6 +50,21 @@ def grasp_matrix(contacts: Contacts) -> jax.Array:
     T_i = (R_i, p_i) is contact i's frame in the object frame (columns (t, n) or (t1, t2, n)).
     A force coordinate along direction d at p has column (d, p x d); a soft-finger torsion
     coordinate has column (0, n).
+
+    Examples:
+        The paper's Example 3: three contacts at 120 degrees on the unit circle, normals
+        through the centre. Contact 0 at (0, 1) pushes along -y; its tangent is t = (-1, 0):
+
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> G = rg.grasp_matrix(c)
+        >>> G.shape
+        (3, 6)
+        >>> (np.round(np.asarray(G[:, :2]), 12) + 0.0).tolist()
+        [[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]]
+
+        A batch of grasps: ``jax.vmap(rg.grasp_matrix)`` over a batched Contacts.
     """
     if not isinstance(contacts, Contacts):
         raise ValueError(
@@ -83,6 +104,15 @@ def null_space(Gbar, rank=None) -> jax.Array:
 
     Any basis parametrises U; the paper's Example 3 uses a non-orthonormal one. ``rank`` defaults
     to the number of rows of G-bar (full rank).
+
+    Examples:
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> G = rg.grasp_matrix(c)
+        >>> E = rg.null_space(G)
+        >>> E.shape, bool(jnp.allclose(G @ E, 0.0)), bool(jnp.allclose(E.T @ E, jnp.eye(3)))
+        ((6, 3), True, True)
     """
     Gbar = _as_gbar(Gbar)
     r = Gbar.shape[0] if rank is None else rank
@@ -94,6 +124,16 @@ def particular_solution(Gbar, w) -> jax.Array:
     """-G-bar^+ w = -G^T (G G^T)^{-1} w, the minimum-norm force change (Lemma 3.3: always in P_w).
 
     ``w`` may carry leading batch axes (..., r); the result is (..., D).
+
+    Examples:
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> G = rg.grasp_matrix(c)
+        >>> w = jnp.array([1.0, 0.0, 0.2])
+        >>> f = rg.particular_solution(G, w)
+        >>> bool(jnp.allclose(G @ f, -w)), bool(jnp.allclose(f @ rg.null_space(G), 0.0))
+        (True, True)
     """
     Gbar = _as_gbar(Gbar)
     w = _as_array(w, "w", Gbar.dtype)
@@ -109,6 +149,16 @@ def plucker_lines(contacts: Contacts):
 
     The twist constraint of contact i is (m_i, n_i)^T (omega, v) >= 0 in Dellaert's (omega, v)
     order, i.e. n_i . v + m_i . omega >= 0 in robustgrasp's (v, omega) order.
+
+    Examples:
+        Normals through the origin have zero moment m = p x n:
+
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> m, n = rg.plucker_lines(c)
+        >>> bool(jnp.allclose(m, 0.0)), n.shape
+        (True, (3, 2))
     """
     p, n = contacts.points, contacts.normals
     m = lie.cross2(p, n) if contacts.dim == 2 else jnp.cross(p, n)
@@ -116,7 +166,21 @@ def plucker_lines(contacts: Contacts):
 
 
 def equilibrium_residual(Gbar, forces) -> jax.Array:
-    """||G-bar f|| / ||f||: zero for an equilibrium (internal) preload, f in ker G-bar."""
+    """||G-bar f|| / ||f||: zero for an equilibrium (internal) preload, f in ker G-bar.
+
+    Examples:
+        Equal squeezes along the three normals of Example 3 balance; a push on one does not:
+
+        >>> ang = np.deg2rad([90.0, 210.0, 330.0])
+        >>> p = np.stack([np.cos(ang), np.sin(ang)], 1)
+        >>> c = rg.Contacts.planar(p, -p, mu=0.5)
+        >>> G = rg.grasp_matrix(c)
+        >>> f0 = jnp.array([0.0, 1.0, 0.0, 1.0, 0.0, 1.0])  # (f^t, f^n) per contact
+        >>> float(rg.equilibrium_residual(G, f0)) < 1e-12
+        True
+        >>> round(float(rg.equilibrium_residual(G, jnp.array([0.0, 1.0, 0, 0, 0, 0]))), 6)
+        1.0
+    """
     Gbar = _as_gbar(Gbar)
     f = _as_array(forces, "forces", Gbar.dtype)
     if f.shape[-1:] != (Gbar.shape[1],):
