@@ -48,15 +48,12 @@ STRICT = (
 
 #: public objects defined outside STRICT that have no ``Examples:`` section yet (module -> names)
 MISSING_EXAMPLES = {
-    "robustgrasp._bound": ["Bound", "polyhedral_bound", "stiffness_solution", "vertex_maps"],
     "robustgrasp._cache": ["enable_persistent_cache"],
     "robustgrasp._certify": ["Certificate", "certify"],
     "robustgrasp._closure": ["ClosureResult", "contact_screws", "contact_wrench_cone",
                              "epsilon_metric", "force_closure", "form_closure",
                              "task_wrench_quality"],
     "robustgrasp._contacts": ["Contacts"],
-    "robustgrasp._grasp": ["equilibrium_residual", "grasp_matrix", "null_space",
-                           "particular_solution", "plucker_lines", "wrench_basis"],
     "robustgrasp._numerics": ["feas_tol", "singular_tol"],
     "robustgrasp._pieces": ["Piece", "Pieces", "bound_pieces", "occupied_quadrants"],
     "robustgrasp._robust": ["PreloadResult", "PreloadStatus", "force_bounds", "is_robust",
