@@ -378,8 +378,16 @@ def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
         g, cof, sup_had = _supports_r3(Gbar, length_scale)
         valid = sup_had > tol
         ninv = _ninv_r3(g, cof, valid)
-        # A[n, d, q] = ninv[j][q][n] where S[n, j] = d
-        A = jnp.stack([_place_r3([ninv[j][q] for j in range(3)], D) for q in range(3)], axis=-1)
+        if D <= 8:
+            # A[n, d, q] = ninv[j][q][n] where S[n, j] = d: one fused select chain
+            A = jnp.stack([_place_r3([ninv[j][q] for j in range(3)], D) for q in range(3)],
+                          axis=-1)
+        else:
+            # many supports (planar k >= 5): the static gather below is faster
+            ninv = jnp.stack([jnp.stack(row, axis=-1) for row in ninv], axis=-2)  # (N, r, r)
+            S = support_indices(D, r)
+            padded = jnp.concatenate([ninv, jnp.zeros((len(S), 1, r), ninv.dtype)], axis=1)
+            A = padded[np.arange(len(S))[:, None], _position_map(D, r)]  # (N, D, r)
         return A, valid, sup_had, tol, sup_had
     sup_had = support_hadamard(Gbar, length_scale)
     if _ratio_is_inf(kappa):
@@ -530,15 +538,22 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=N
         first = jnp.argmax(valid)
         ninv = [[jnp.where(valid, x, x[first]) for x in row] for row in ninv]
         S = support_indices(D, 3)
-        pos = [jnp.where(valid, S[:, j], jnp.asarray(S[:, j])[first]) for j in range(3)]
         lead = (1,) * len(batch)
         wq = [w[..., q].reshape(batch + (1,)) for q in range(r)]
         x = [sum(ninv[j][q].reshape(lead + ninv[j][q].shape) * wq[q] for q in range(r))
              for j in range(r)]
-        # x and pos are written once: left to itself XLA recomputes them for every output
-        # coordinate (1.1-1.5x slower, measured under vmap on CPU)
-        x, pos = jax.lax.optimization_barrier((x, pos))
-        pts = _place_r3(x, D, pos)
+        if D <= 8:
+            pos = [jnp.where(valid, S[:, j], jnp.asarray(S[:, j])[first]) for j in range(3)]
+            # x and pos are written once: left to itself XLA recomputes them for every output
+            # coordinate (1.1-1.5x slower, measured under vmap on CPU)
+            x, pos = jax.lax.optimization_barrier((x, pos))
+            pts = _place_r3(x, D, pos)
+        else:
+            # many supports (planar k >= 5): a static gather places the r coordinates
+            pos = jnp.asarray(_position_map(D, r))
+            pos = jnp.where(valid[:, None], pos, pos[first])
+            xp = jnp.stack(x + [jnp.zeros_like(x[0])], axis=-1)  # (..., N, r + 1)
+            pts = xp[..., np.arange(len(S))[:, None], pos]
     elif math.isinf(kappa) and math.comb(D, r) * D > 256:
         # Large supports sets (planar k >= 5, spatial): solve for the r support coordinates only
         # and place them with a gather; materialising the (N, D, r) maps cost 1.4-2x here.
