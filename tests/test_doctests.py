@@ -48,9 +48,6 @@ STRICT = (
 
 #: public objects defined outside STRICT that have no ``Examples:`` section yet (module -> names)
 MISSING_EXAMPLES = {
-    "robustgrasp._bound": ["Bound", "polyhedral_bound", "stiffness_solution", "vertex_maps"],
-    "robustgrasp._grasp": ["equilibrium_residual", "grasp_matrix", "null_space",
-                           "particular_solution", "plucker_lines", "wrench_basis"],
 }
 
 #: modules whose examples compile a search, a batched LP or a MuJoCo model (run as slow tests)
