@@ -292,7 +292,7 @@ def planar_rows(draws: int = 32, backend: str = "mujoco", kappa: float = 10.0) -
     # Theorem 1 + Lemma 5.1, 3-finger grasp
     c3 = _three_finger()
     W3 = rg.WrenchSet.box([-0.5, -0.5, -0.01], [0.5, 0.5, 0.01])
-    f3 = np.asarray(rg.min_preload(c3, W3, stiffness_ratio=kappa).forces)
+    f3 = np.asarray(rg.min_preload(c3, W3, stiffness_ratio=kappa, objective="sum").forces)
     rep = sim.verify((c3, 1.25 * f3, ell), W3, n_stiffness=draws, stiffness_ratio=kappa,
                      n_interior=8, backend=backend, seed=1)
     r = row("Thm 1 + Lemma 5.1: 3 fingers, 1.25x min preload", rep, "all held, all in bound")
@@ -301,7 +301,7 @@ def planar_rows(draws: int = 32, backend: str = "mujoco", kappa: float = 10.0) -
     # Lemma 5.1, Example 6
     c1 = _example1()
     W6 = rg.WrenchSet.box([0, 0, 0.01], [0, 0, 0.03])
-    f6 = np.asarray(rg.min_preload(c1, W6, stiffness_ratio=kappa).forces)
+    f6 = np.asarray(rg.min_preload(c1, W6, stiffness_ratio=kappa, objective="sum").forces)
     rep = sim.verify((c1, 1.25 * f6, ell), W6, n_stiffness=draws, stiffness_ratio=kappa,
                      n_interior=4, backend=backend, seed=2)
     r = row("Lemma 5.1: Example 6, 1.25x min preload", rep, "all held, all in bound")
