@@ -128,7 +128,7 @@ def test_preload_sweep_matches_the_per_grasp_engine_and_mechanics(rng, tmp_path)
     assert len(df) == 60 * 3 * 2 * 2
     # W is in the dataset as data, the problem in the attrs
     np.testing.assert_array_equal(ds.wrench_vertices[1, :3].values, np.asarray(W2.vertices))
-    assert json.loads(ds.attrs["fixed"])["objective"] == "sum"
+    assert json.loads(ds.attrs["fixed"])["objective"] == "max"  # the default, as min_preload
 
 
 # ----------------------------------------------------------------------------- synthesize task
