@@ -14,7 +14,8 @@ Also the flops per candidate counted from the algorithm and the fraction of the 
 Exact cones: the value is a feasible preload within the relative gap 1e-6 of the exact minimum
 (cut_tol); the reference loop is cvxpy + Clarabel on every bound point.
 Run: ``python benchmarks/bench_spatial.py [--quick] [--exact]`` (``--exact``: only the exact-cone
-rows, box k = 4 at kappa = inf and kappa = 10).
+rows, box k = 4 at kappa = inf and kappa = 10); ``--synthesis [--no-designs]``: the synthesis
+rows (search scoring on the batch kernel vs the engine's path, warm design time).
 """
 
 from __future__ import annotations
@@ -250,5 +251,60 @@ def main(argv=None):
     return rows
 
 
-if __name__ == "__main__":
+if __name__ == "__main__" and "--synthesis" not in sys.argv:
     print("\n".join(main()))
+
+
+# ----------------------------------------------------------------------------- synthesis scoring
+def synthesis_rows(quick=False, designs=True):
+    """Synthesis on the batch kernel vs the engine's path, same run: candidates/s of the search
+    score (1024 candidates new; fewer old), the new path's compile, and a warm certified design
+    with default settings (``synthesize(problem)``, second call) on the new path."""
+    import dataclasses
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import robustgrasp as rg
+    from robustgrasp import _synthesis as S
+    from robustgrasp import shapes
+    from robustgrasp._numerics import soa_jit
+
+    W = rg.WrenchSet.box(LO, HI)
+    cases = [("sphere k=3", shapes.Sphere(0.04), 3, math.inf, 256),
+             ("sphere k=3", shapes.Sphere(0.04), 3, 10.0, 256),
+             ("box k=4", shapes.Box([0.04, 0.03, 0.02]), 4, math.inf, 64),
+             ("box k=4", shapes.Box([0.04, 0.03, 0.02]), 4, 10.0, 32)]
+    rows = ["| case | kappa | new cand./s | old cand./s | new / old | new compile s "
+            "| warm design s (new, defaults) | value N | status |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for name, shape, k, kappa, n_old in cases:
+        problem = rg.GraspProblem(shape, k, W, mu=MU, stiffness_ratio=kappa)
+        obj, data = S._search_objective(problem, None)
+        old = dataclasses.replace(obj, wkind=None)
+        n_new = 256 if quick else 1024
+        z = obj.sample(jax.random.PRNGKey(0), n_new, data)
+        f_new = soa_jit(lambda z, d, o=obj: o.score(z, d))
+        f_old = soa_jit(lambda z, d, o=old: o.score(z, d))
+        t0 = time.perf_counter()
+        jax.block_until_ready(f_new(z, data))
+        first = time.perf_counter() - t0
+        _, t_new = _best(lambda: f_new(z, data), 1)
+        zo = z[:n_old // (4 if quick else 1)]
+        _, t_old = _best(lambda: f_old(zo, data), 1)
+        r_new, r_old = n_new / t_new, zo.shape[0] / t_old
+        t_design, value, status = float("nan"), float("nan"), "-"
+        if designs:
+            rg.synthesize(problem)
+            t0 = time.perf_counter()
+            d = rg.synthesize(problem)
+            t_design, value, status = time.perf_counter() - t0, d.value, d.status
+        rows.append(f"| {name} | {kappa:g} | {r_new:.3g} | {r_old:.3g} | {r_new / r_old:.0f}x | "
+                    f"{max(first - t_new, 0):.0f} | {t_design:.1f} | {value:.4g} | {status} |")
+        print(rows[-1], flush=True)
+    return rows
+
+
+if __name__ == "__main__" and "--synthesis" in sys.argv:
+    print("\n".join(synthesis_rows(quick="--quick" in sys.argv,
+                                   designs="--no-designs" not in sys.argv)))

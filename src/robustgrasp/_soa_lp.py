@@ -299,10 +299,12 @@ def _solve_lp(c, A, b, max_pivots=None, warm=None):
     ABr = jnp.sum(ohr[:, :, None, :] * A[None], axis=1)  # (m, m, B), differentiable in A
     bBr = jnp.sum(ohr * b[None], axis=1)
     ok = status == OPTIMAL
-    x0 = sg(xs * sb[None])
+    # zeros where not optimal (double-where): a NaN there would poison the cotangents of the
+    # whole batch (0 * NaN) through the linear terms below
+    x0 = sg(jnp.where(ok[None], xs * sb[None], 0.0))
     rsB = jnp.sum(ohr * rs[None], axis=1)  # row norms of the basis rows
-    Minv = sg(Binv / jnp.where(in_real, rsB, 1.0)[None])  # (A_B unscaled)^{-1}
-    corr = jnp.where(in_real, bBr - mv(ABr, x0), 0.0)
+    Minv = sg(jnp.where(ok[None, None], Binv / jnp.where(in_real, rsB, 1.0)[None], 0.0))
+    corr = jnp.where(in_real & ok[None], bBr - mv(ABr, x0), 0.0)
     x = x0 + mv(Minv, corr)
     x = jnp.where(ok[None], x, jnp.nan)
     value = jnp.where(ok, jnp.sum(c * x, axis=0),

@@ -623,10 +623,10 @@ def _solve_block(P, F, mu, W, cfg):
     cobj, A, b = _lp_rows(E, cfg, owner, a1, a2, an, c)
     sol = solve_lp_soa(cobj, A, b)
     m = E.shape[1]
-    nu = sol.x[:m]
-    f = jnp.sum(E * nu[None], axis=1)  # (D, B)
     status = jnp.where(~rank_ok, RANK_DEFICIENT, sol.status).astype(jnp.int32)
     feasible = status == OPTIMAL
+    nu = jnp.where(feasible[None], sol.x[:m], 0.0)  # double-where: NaN-free cotangents of E
+    f = jnp.sum(E * nu[None], axis=1)  # (D, B)
     fn = f[2::3]
     value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
     value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
@@ -1110,7 +1110,11 @@ def _batch(points, frames, mu, W, cfg):
             return _solve_block_exact(P, F, m_, W, cfg)
         return _solve_block(P, F, m_, W, cfg)
 
-    out = jax.lax.map(run, (blocked(points), blocked(frames), blocked(mu)))
+    # a barrier: inside a caller's jit (synthesis builds the contacts from surface parameters in
+    # the same executable) XLA otherwise fuses the producers of the points and frames into every
+    # use inside the kernel's loops; measured 6x slower to compile and 9x slower to run
+    ins = jax.lax.optimization_barrier((blocked(points), blocked(frames), blocked(mu)))
+    out = jax.lax.map(run, ins)
     return tuple(o.reshape((nb * cfg.block,) + o.shape[2:])[:B] for o in out)
 
 
@@ -1283,14 +1287,33 @@ def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, 
     if cone == "exact" and not wrenches.is_polytope:
         raise ValueError("wrenches: the exact-cone convergence test enumerates the vertices of W; "
                          "an ellipsoid has none (use cone='pyramid', or a polytope)")
+    wkind, Wd = wrench_data(wrenches, dtype)
+    cfg = kernel_config(k, kappa, objective, cone, facets, include_unloaded, normal_rows, wkind,
+                        B, dtype, block, chunk, cut_tol, max_rounds, cuts)
+    return pts, frm, mu_a, Wd, cfg
+
+
+def wrench_data(wrenches: WrenchSet, dtype):
+    """(wkind, data) of W for the kernels: ``"box"`` (center, radius) when W's vertices are
+    exactly an axis-aligned box (closed-form support function), else ``"polytope"`` (vertices)
+    or ``"ellipsoid"`` (center, L). Needs a concrete W (a traced one counts as a polytope)."""
     box = _box_of(wrenches) if wrenches.is_polytope else None
     if box is not None:
-        wkind, Wd = "box", (jnp.asarray(box[0], dtype), jnp.asarray(box[1], dtype))
-    elif wrenches.is_polytope:
-        wkind, Wd = "polytope", jnp.asarray(wrenches.vertices, dtype)
-    else:
-        wkind, Wd = "ellipsoid", (jnp.asarray(wrenches.center, dtype),
-                                  jnp.asarray(wrenches.shape, dtype))
+        return "box", (jnp.asarray(box[0], dtype), jnp.asarray(box[1], dtype))
+    if wrenches.is_polytope:
+        return "polytope", jnp.asarray(wrenches.vertices, dtype)
+    return "ellipsoid", (jnp.asarray(wrenches.center, dtype), jnp.asarray(wrenches.shape, dtype))
+
+
+def kernel_config(k, kappa, objective, cone, facets, include_unloaded, normal_rows, wkind, B,
+                  dtype, block=None, chunk=None, cut_tol=None, max_rounds=None, cuts=3) -> _Cfg:
+    """The static kernel options (hashable) for B grasps of k contacts, with the defaults of
+    :func:`spatial_preload_batch` (arguments already validated)."""
+    D = 3 * k
+    if facets is None:
+        facets = 16 if cone == "exact" else 8
+    if max_rounds is None:
+        max_rounds = 12
     if block is None:
         # keep a block's (maps x grasps) arrays in cache: ~16k support-grasps (kappa = inf),
         # 64 grasps x 2^chunk corners (finite)
@@ -1301,11 +1324,10 @@ def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, 
     if chunk is None:
         chunk = 7 if D >= 12 else 6
     if cut_tol is None:
-        cut_tol = 1e-6 if dtype == jnp.float64 else 1e-3
-    cfg = _Cfg(k, kappa, objective, cone, int(facets), bool(include_unloaded), normal_rows,
-               wkind, int(min(block, max(B, 1)) if B < block else block), int(chunk),
-               float(cut_tol), int(max_rounds), int(cuts))
-    return pts, frm, mu_a, Wd, cfg
+        cut_tol = 1e-6 if np.dtype(dtype) == np.float64 else 1e-3
+    return _Cfg(k, float(kappa), objective, cone, int(facets), bool(include_unloaded),
+                bool(normal_rows), wkind, int(min(block, max(B, 1)) if B < block else block),
+                int(chunk), float(cut_tol), int(max_rounds), int(cuts))
 
 
 def _offsets_batch(points, frames, mu, W, cfg):

@@ -195,8 +195,11 @@ def _solver_method(solver) -> str:
     """The batched engine's method name of ``solver=`` (None: automatic)."""
     if solver is None:
         return "auto"
+    if solver == "spatial":
+        return "auto-spatial"
     if solver not in ("auto", "vertex", "ipm"):
-        raise ValueError(f"solver: expected None, 'auto', 'vertex' or 'ipm', got {solver!r}")
+        raise ValueError(f"solver: expected None, 'auto', 'spatial', 'vertex' or 'ipm', got "
+                         f"{solver!r}")
     return solver
 
 
@@ -404,10 +407,32 @@ class _Data:
     mu: Any
     wrenches: Any
     angles: Any  # (k,) fixed frame angles (zeros unless problem.frames gives them)
+    kernel_w: Any = None  # W in the spatial kernel's form (box: center, radius), or None
 
 
-jax.tree_util.register_dataclass(_Data, data_fields=["shape", "mu", "wrenches", "angles"],
-                                 meta_fields=[])
+jax.tree_util.register_dataclass(
+    _Data, data_fields=["shape", "mu", "wrenches", "angles", "kernel_w"], meta_fields=[])
+
+
+def _spatial_scores(contacts: Contacts, kernel_w, cfg: _Config, wkind: str):
+    """(value (B,), feasible (B,)) of a candidate batch by the batch-last spatial kernel.
+
+    One dual-simplex LP per grasp (:mod:`robustgrasp._soa_spatial`, closed-form supports for a
+    box W), the same LP as the engine's vertex enumeration. Its value is read at the optimal
+    basis, x* = A_B^{-1} b_B with the basis held fixed, so ``jax.grad`` of the value is the
+    envelope-theorem derivative (optimal multipliers times the derivative of the LP data) and
+    never differentiates the simplex iterations. Static shapes: one compile per (k, batch size,
+    kind and size of W, kappa, options).
+    """
+    from ._soa_spatial import _batch, kernel_config
+
+    B, k = contacts.points.shape[:2]
+    dtype = contacts.points.dtype
+    mu = jnp.broadcast_to(jnp.asarray(contacts.mu, dtype), (B, k))
+    kcfg = kernel_config(k, cfg.stiffness_ratio, cfg.objective, cfg.cone, cfg.facets,
+                         cfg.include_unloaded, cfg.normal_rows, wkind, B, dtype)
+    value, feasible = _batch(contacts.points, contacts.frames, mu, kernel_w, kcfg)[:2]
+    return jnp.where(feasible, value, jnp.inf), feasible
 
 
 @dataclasses.dataclass(frozen=True)
@@ -418,10 +443,21 @@ class _Objective:
 
     cfg: _Config
     space: _Space
+    wkind: str | None = None  # set: score with the spatial kernel (W of this kind in data)
 
     @property
     def latent_shape(self):
         return self.space.latent_shape
+
+    def gradient_objective(self) -> _Objective:
+        """The objective the gradient phase differentiates. At kappa = inf the spatial kernel
+        (its value's gradient is the envelope-theorem derivative at the optimal basis: compiled
+        in ~30 s for k = 4). At finite kappa the engine's path: differentiating the kernel's
+        scan over all 2^D - 1 corner maps took 200 s to compile for k = 4 (measured), where
+        sampling on the kernel compiles in ~40 s."""
+        if self.wkind is None or math.isinf(self.cfg.stiffness_ratio):
+            return self
+        return dataclasses.replace(self, wkind=None)
 
     def params(self, z, data: _Data):
         return _latent_to_params(z, self.space, data.shape, data.angles)
@@ -431,6 +467,9 @@ class _Objective:
         model = self.cfg.model
 
         def evaluate(p, a, shape=data.shape):
+            if self.wkind is not None:
+                c = _make_contacts(shape, p, a, data.mu, model)
+                return _spatial_scores(c, data.kernel_w, self.cfg, self.wkind)
             return _evaluate(lambda q: _make_contacts(shape, q[0], q[1], data.mu, model),
                              (p, a), data.wrenches, self.cfg)
 
@@ -678,8 +717,28 @@ def _search_objective(problem: GraspProblem, solver):
     dt = default_float()
     angles = jnp.zeros(p.n_contacts, dt) if p.frames is None or p.optimize_frames else \
         jnp.asarray(p.frames, dt)
-    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles)
-    return _Objective(cfg, _build_space(p)), data
+    wkind = kernel_w = None
+    if _spatial_kernel_applies(p, solver):
+        from ._soa_spatial import wrench_data
+
+        wkind, kernel_w = wrench_data(p.wrenches, dt)
+    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles, kernel_w)
+    return _Objective(cfg, _build_space(p), wkind), data
+
+
+def _spatial_kernel_applies(p: GraspProblem, solver) -> bool:
+    """The search scores with the spatial batch kernel: spatial point contacts (k >= 3),
+    float64, and ``solver`` None, ``"auto"`` or ``"spatial"`` (``"vertex"`` / ``"ipm"`` keep the
+    engine's vmapped paths). float32 keeps the engine's paths, whose values carry a float32
+    safety factor."""
+    if solver not in (None, "auto", "spatial"):
+        return False
+    ok = (p.dim == 3 and p.model == "point" and p.n_contacts >= 3
+          and np.dtype(default_float()) == np.float64)
+    if solver == "spatial" and not ok:
+        raise ValueError("solver: 'spatial' needs spatial point contacts (k >= 3) and float64 "
+                         "(jax_enable_x64)")
+    return ok
 
 
 class _reporter:

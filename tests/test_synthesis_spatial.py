@@ -1,0 +1,103 @@
+"""Spatial synthesis scoring on the batch-last kernel, against independent references here.
+
+References: the preload LP of each placement is rebuilt by plain numpy (every stiffness corner or
+6-column support of G-bar times every vertex of W, the inscribed 8-facet pyramid) and solved by
+scipy HiGHS; gradients are compared with central differences of those HiGHS values.
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import robustgrasp as rg
+from robustgrasp import _synthesis as S
+from test_soa_spatial import W6, highs_preload
+
+
+@pytest.fixture(autouse=True)
+def _x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def _objective(shape, k, kappa, solver=None):
+    problem = rg.GraspProblem(shape, k, W6, mu=0.5, stiffness_ratio=kappa)
+    return S._search_objective(problem, solver)
+
+
+def _reference(obj, data, z):
+    """HiGHS preload (max objective) of the placement each latent row maps to."""
+    _, _, c = S._final_jit(jnp.asarray(z), data, obj)
+    p, F = np.asarray(c.points, float), np.asarray(c.frames, float)
+    return highs_preload(p, F, np.full(len(p), 0.5), W6, obj.cfg.stiffness_ratio, "max")[0]
+
+
+@pytest.mark.parametrize("shape,k,kappa", [(rg.shapes.Sphere(0.04), 3, 10.0),
+                                           (rg.shapes.Sphere(0.04), 3, math.inf),
+                                           pytest.param(rg.shapes.Box([0.04, 0.03, 0.02]), 4,
+                                                        10.0, marks=pytest.mark.slow)])
+def test_scores_match_highs(shape, k, kappa):
+    obj, data = _objective(shape, k, kappa)
+    assert obj.wkind == "box"  # the fast kernel with the closed-form box support
+    z = obj.sample(jax.random.PRNGKey(1), 24, data)
+    v, ok = (np.asarray(x) for x in jax.jit(obj.score)(z, data))
+    n_ok = 0
+    for b in range(len(v)):
+        ref = _reference(obj, data, z[b])
+        if math.isinf(ref):
+            assert not ok[b] and math.isinf(v[b]), (b, v[b])
+        elif ok[b]:
+            n_ok += 1
+            assert abs(v[b] - ref) <= 1e-7 * max(1.0, ref), (b, v[b], ref)
+        else:  # the kernel may decline a grasp (not converged, singular): never a wrong number
+            assert math.isinf(v[b])
+    assert n_ok >= 3
+
+
+def test_gradient_matches_highs_differences():
+    """jax.grad of the kernel's score (envelope theorem: the value read at the optimal basis)
+    against central differences of the HiGHS value, sphere k = 3, kappa = inf."""
+    obj, data = _objective(rg.shapes.Sphere(0.04), 3, math.inf)
+    assert obj.gradient_objective() is obj  # kappa = inf: the gradient phase uses the kernel
+    z = np.asarray(obj.sample(jax.random.PRNGKey(2), 64, data))
+    v, ok = (np.asarray(x) for x in jax.jit(obj.score)(jnp.asarray(z), data))
+    order = np.argsort(np.where(ok, v, np.inf))
+    z0 = z[order[len(order) // 8]][None]  # a good, feasible placement (not the extreme one)
+
+    def total(zz):
+        vals, okk = obj.score(zz, data)
+        return jnp.sum(jnp.where(okk, vals, 0.0))
+
+    g = np.asarray(jax.jit(jax.grad(total))(jnp.asarray(z0)))[0]
+    assert np.all(np.isfinite(g)) and np.any(g != 0)
+    h = 1e-7
+    scale = abs(_reference(obj, data, z0[0]))
+    for idx in np.ndindex(g.shape):
+        e = np.zeros_like(z0)
+        e[(0,) + idx] = h
+        fd = (_reference(obj, data, (z0 + e)[0]) - _reference(obj, data, (z0 - e)[0])) / (2 * h)
+        assert abs(g[idx] - fd) <= 1e-3 * (abs(fd) + scale), (idx, g[idx], fd)
+
+
+def test_finite_kappa_gradient_phase_keeps_the_engine_path():
+    obj, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0)
+    assert obj.wkind == "box" and obj.gradient_objective().wkind is None
+    old, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="vertex")
+    assert old.wkind is None
+
+
+def test_synthesize_certifies_with_the_kernel():
+    """A small design end to end: scored by the kernel, certified in float64 (HiGHS re-solve
+    and the certificate), and its value agrees with the reference LP at its placement."""
+    W = W6
+    d = rg.synthesize(rg.shapes.Sphere(0.04), 3, W, mu=0.5, stiffness_ratio=10.0,
+                      search=rg.Hybrid(rg.CEM(n_samples=128, n_iters=2),
+                                       rg.Adam(steps=3, n_starts=4, chunk=3)))
+    assert d.certified
+    c = d.contacts
+    ref = highs_preload(np.asarray(c.points, float), np.asarray(c.frames, float),
+                        np.full(3, 0.5), W, 10.0, "max")[0]
+    assert abs(d.value - ref) <= 1e-6 * ref
