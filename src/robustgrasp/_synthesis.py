@@ -9,13 +9,14 @@ variables and the objective is the exact minimal robust preload:
                                point b at every wrench of W (Lemma 5.1),
 
 where each bound corner is linear in w, so its worst case over a polytope W is at a vertex (over
-an ellipsoid, the closed-form support function). It is a tiny LP per
-placement, scored for thousands of candidates at once by the batch-last kernel of
-:mod:`robustgrasp._batched` (the same LP as :func:`robustgrasp.min_preload`; with the equilibrium
-G-bar f0 = 0 eliminated through a null-space basis, planar k = 3 solves 71 systems of 3 x 3 per
-candidate for the max objective). The optimum is read at its basis, x* = A_B^{-1} b_B, so
-gradients with respect to the geometry are implicit differentiation of the KKT conditions at the
-optimal vertex (piecewise smooth; kinks where the optimal basis changes).
+an ellipsoid, the closed-form support function). It is a tiny LP per placement, scored for
+thousands of candidates at once by a batch-last kernel: spatial point contacts (float64) by the
+dual simplex of :mod:`robustgrasp._soa_spatial` (closed-form box / ellipsoid supports), the rest
+by :mod:`robustgrasp._batched` (the same LP as :func:`robustgrasp.min_preload`; with the
+equilibrium G-bar f0 = 0 eliminated through a null-space basis, planar k = 3 solves 71 systems of
+3 x 3 per candidate for the max objective). The optimum is read at its basis,
+x* = A_B^{-1} b_B, so gradients with respect to the geometry are implicit differentiation of the
+KKT conditions at the optimal vertex (piecewise smooth; kinks where the optimal basis changes).
 
 Structure: a :class:`robustgrasp.GraspProblem` (validated record) is turned into a *search
 objective* over latent points (:class:`_Objective`: placement regions, fixed contacts, frame
@@ -587,9 +588,13 @@ def synthesize(
             names ``"hybrid"``, ``"cem"`` (alias ``"sampling"``), ``"adam"`` (alias
             ``"gradient"``) for that strategy with its defaults.
         seed: PRNG seed (results are deterministic for a seed).
-        solver: the batched LP solver that scores candidates: None (automatic: vertex
-            enumeration up to 4000 bases, else an interior point), ``"vertex"`` or ``"ipm"``.
-            The final float64 re-solve is always HiGHS.
+        solver: the batched LP solver that scores candidates: None (automatic: for spatial
+            point contacts in float64 the batch-last dual-simplex kernel, whose gradient at
+            kappa = inf is the envelope-theorem derivative at the optimal basis, the gradient
+            phase at finite kappa using the engine's path; otherwise vertex enumeration up to
+            4000 bases, else an interior point), ``"spatial"`` (the kernel; an error where it
+            does not apply), ``"vertex"`` or ``"ipm"`` (the engine's vmapped paths). The final
+            float64 re-solve is always HiGHS.
         progress: show a tqdm progress bar (CEM iterations, then Adam steps).
         callback: ``callback(phase, done, total, best)`` after every CEM iteration
             (``phase="cem"``) and every chunk of Adam steps (``"adam"``); ``best`` is the best
