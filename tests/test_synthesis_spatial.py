@@ -101,3 +101,25 @@ def test_synthesize_certifies_with_the_kernel():
     ref = highs_preload(np.asarray(c.points, float), np.asarray(c.frames, float),
                         np.full(3, 0.5), W, 10.0, "max")[0]
     assert abs(d.value - ref) <= 1e-6 * ref
+
+
+@pytest.mark.parametrize("kappa,objective", [(math.inf, "max"), (10.0, "sum")])
+def test_final_resolve_matches_the_reference_lp(kappa, objective):
+    """The float64 re-solve synthesis certifies (``_solvers.highs_preload``) against the LP
+    rebuilt here from enumerated bound maps, for spatial placements."""
+    from robustgrasp._solvers import highs_preload as engine_highs
+
+    obj, data = _objective(rg.shapes.Sphere(0.04), 3, kappa)
+    z = obj.sample(jax.random.PRNGKey(3), 6, data)
+    n_ok = 0
+    for b in range(z.shape[0]):
+        _, _, c = S._final_jit(z[b], data, obj)
+        f0, val = engine_highs(c, W6, stiffness_ratio=kappa, objective=objective)
+        ref = highs_preload(np.asarray(c.points, float), np.asarray(c.frames, float),
+                            np.full(3, 0.5), W6, kappa, objective)[0]
+        if math.isinf(ref):
+            assert f0 is None
+        else:
+            n_ok += 1
+            assert abs(val - ref) <= 1e-7 * max(1.0, ref), (b, val, ref)
+    assert n_ok >= 1

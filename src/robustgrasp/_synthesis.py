@@ -51,7 +51,7 @@ from ._batched import _Config, _make_config, evaluate_blocks
 from ._contacts import Contacts
 from ._design import Constraints, GraspDesign, GraspProblem
 from ._numerics import default_float, is_traced
-from ._robust import PreloadResult, _cone_rows
+from ._robust import PreloadResult
 from ._search import CEM, Adam, Hybrid
 from ._wrenches import WrenchSet
 
@@ -785,9 +785,12 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
     when the check accepts it.
     """
     from ._certify import certify
+    from ._solvers import highs_preload
 
     W, p = problem.wrenches, problem
-    f0, value = _highs_preload(contacts, W, cfg)
+    f0, value = highs_preload(contacts, W, stiffness_ratio=cfg.stiffness_ratio,
+                              objective=cfg.objective, facets=cfg.facets,
+                              include_unloaded=cfg.include_unloaded)
     if f0 is None:
         return None
     cert = certify(contacts, f0, W, stiffness_ratio=p.stiffness_ratio,
@@ -829,64 +832,3 @@ def _cache_size() -> dict:
     """Compiled-executable counts of the jitted search kernels (tests: no retracing)."""
     return {"cem": _search._cem_step._cache_size(), "adam": _search._adam_chunk._cache_size(),
             "score": _search._score_jit._cache_size()}
-
-
-@functools.partial(jax.jit, static_argnames=("facets", "normal_rows"))
-def _pyramid_rows(contacts, facets, normal_rows):
-    """The cone rows (planar cones, spatial pyramid) in one compile (eagerly: ~100 tiny ones)."""
-    return _cone_rows(contacts, "pyramid", facets, normal_rows)[0]
-
-
-def _highs_preload(contacts: Contacts, W: WrenchSet, cfg: _Config):
-    """Float64 re-solve of the preload LP with scipy HiGHS (independent of the JAX engine).
-
-    Rows: the planar cones / the spatial inscribed ``facets``-pyramid, offsets from the numpy
-    float64 bound maps of :mod:`robustgrasp._certify`. Returns (f0 (D,), value) or (None, inf).
-    """
-    from scipy.optimize import linprog
-
-    from ._certify import numpy_bound_maps, numpy_grasp_matrix
-
-    G = numpy_grasp_matrix(contacts)
-    r, D = G.shape
-    A, _, _ = numpy_bound_maps(G, cfg.stiffness_ratio)
-    if A.shape[0] == 0:
-        return None, math.inf
-    C = np.asarray(_pyramid_rows(contacts, cfg.facets, cfg.normal_rows), np.float64)
-    if W.is_polytope:
-        V = np.asarray(W.vertices, np.float64)
-        pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, D)
-        c = np.max(-(pts @ C.T), axis=0)
-    else:
-        dirs = -np.einsum("ndr,ld->nlr", A, C)
-        cen, Lm = np.asarray(W.center, np.float64), np.asarray(W.shape, np.float64)
-        h = dirs @ cen + np.linalg.norm(dirs @ Lm, axis=-1)
-        c = np.max(h, axis=0)
-    if cfg.include_unloaded:
-        c = np.maximum(c, 0.0)
-    ni = contacts.normal_index
-    k = contacts.k
-    # variables (f (D), t); min t (max) or sum f^n; s.t. C f >= c, G f = 0, f^n <= t
-    if cfg.objective == "max":
-        obj = np.zeros(D + 1)
-        obj[D] = 1.0
-        A_ub = np.zeros((C.shape[0] + k, D + 1))
-        A_ub[: C.shape[0], :D] = -C
-        A_ub[C.shape[0] + np.arange(k), ni] = 1.0
-        A_ub[C.shape[0]:, D] = -1.0
-        b_ub = np.concatenate([-c, np.zeros(k)])
-        A_eq = np.concatenate([G, np.zeros((r, 1))], axis=1)
-    else:
-        obj = np.zeros(D)
-        obj[ni] = 1.0
-        A_ub, b_ub, A_eq = -C, -c, G
-    res = linprog(obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.zeros(r),
-                  bounds=[(None, None)] * len(obj), method="highs",
-                  options=dict(primal_feasibility_tolerance=1e-10,
-                               dual_feasibility_tolerance=1e-10))
-    if res.status != 0:
-        return None, math.inf
-    f = res.x[:D]
-    return f, float(res.fun)
-
-
