@@ -61,7 +61,6 @@ def test_gradient_matches_highs_differences():
     """jax.grad of the kernel's score (envelope theorem: the value read at the optimal basis)
     against central differences of the HiGHS value, sphere k = 3, kappa = inf."""
     obj, data = _objective(rg.shapes.Sphere(0.04), 3, math.inf)
-    assert obj.gradient_objective() is obj  # kappa = inf: the gradient phase uses the kernel
     z = np.asarray(obj.sample(jax.random.PRNGKey(2), 64, data))
     v, ok = (np.asarray(x) for x in jax.jit(obj.score)(jnp.asarray(z), data))
     order = np.argsort(np.where(ok, v, np.inf))
@@ -82,11 +81,13 @@ def test_gradient_matches_highs_differences():
         assert abs(g[idx] - fd) <= 1e-3 * (abs(fd) + scale), (idx, g[idx], fd)
 
 
-def test_finite_kappa_gradient_phase_keeps_the_engine_path():
+def test_solver_names_choose_the_path():
     obj, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0)
-    assert obj.wkind == "box" and obj.gradient_objective().wkind is None
+    assert obj.wkind == "box"
     old, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="vertex")
     assert old.wkind is None
+    with jax.enable_x64(False), pytest.raises(ValueError, match="solver"):
+        _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="spatial")
 
 
 def test_synthesize_certifies_with_the_kernel():

@@ -227,10 +227,6 @@ class Adam:
             if not math.isfinite(screen.value):
                 return screen
             starts, start_values = screen.elites, screen.elite_values
-        # an objective may differentiate another (smooth, cheaper to compile) path than it samples
-        gradient_objective = getattr(objective, "gradient_objective", None)
-        if gradient_objective is not None:
-            objective = gradient_objective()
         z0 = np.asarray(starts[: self.n_starts])
         v0 = np.asarray(start_values[: self.n_starts])
         fin = np.isfinite(v0)  # an infeasible start restarts from the best one

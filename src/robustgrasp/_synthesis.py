@@ -450,16 +450,6 @@ class _Objective:
     def latent_shape(self):
         return self.space.latent_shape
 
-    def gradient_objective(self) -> _Objective:
-        """The objective the gradient phase differentiates. At kappa = inf the spatial kernel
-        (its value's gradient is the envelope-theorem derivative at the optimal basis: compiled
-        in ~30 s for k = 4). At finite kappa the engine's path: differentiating the kernel's
-        scan over all 2^D - 1 corner maps took 200 s to compile for k = 4 (measured), where
-        sampling on the kernel compiles in ~40 s."""
-        if self.wkind is None or math.isinf(self.cfg.stiffness_ratio):
-            return self
-        return dataclasses.replace(self, wkind=None)
-
     def params(self, z, data: _Data):
         return _latent_to_params(z, self.space, data.shape, data.angles)
 
@@ -589,9 +579,9 @@ def synthesize(
             ``"gradient"``) for that strategy with its defaults.
         seed: PRNG seed (results are deterministic for a seed).
         solver: the batched LP solver that scores candidates: None (automatic: for spatial
-            point contacts in float64 the batch-last dual-simplex kernel, whose gradient at
-            kappa = inf is the envelope-theorem derivative at the optimal basis, the gradient
-            phase at finite kappa using the engine's path; otherwise vertex enumeration up to
+            point contacts in float64 the batch-last dual-simplex kernel for both phases, whose
+            gradient is the implicit derivative at the optimal basis (the simplex iterations
+            are not differentiated); otherwise vertex enumeration up to
             4000 bases, else an interior point), ``"spatial"`` (the kernel; an error where it
             does not apply), ``"vertex"`` or ``"ipm"`` (the engine's vmapped paths). The final
             float64 re-solve is always HiGHS.
