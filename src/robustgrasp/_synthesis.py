@@ -9,13 +9,14 @@ variables and the objective is the exact minimal robust preload:
                                point b at every wrench of W (Lemma 5.1),
 
 where each bound corner is linear in w, so its worst case over a polytope W is at a vertex (over
-an ellipsoid, the closed-form support function). It is a tiny LP per
-placement, scored for thousands of candidates at once by the batch-last kernel of
-:mod:`robustgrasp._batched` (the same LP as :func:`robustgrasp.min_preload`; with the equilibrium
-G-bar f0 = 0 eliminated through a null-space basis, planar k = 3 solves 71 systems of 3 x 3 per
-candidate for the max objective). The optimum is read at its basis, x* = A_B^{-1} b_B, so
-gradients with respect to the geometry are implicit differentiation of the KKT conditions at the
-optimal vertex (piecewise smooth; kinks where the optimal basis changes).
+an ellipsoid, the closed-form support function). It is a tiny LP per placement, scored for
+thousands of candidates at once by a batch-last kernel: spatial point contacts (float64) by the
+dual simplex of :mod:`robustgrasp._soa_spatial` (closed-form box / ellipsoid supports), the rest
+by :mod:`robustgrasp._batched` (the same LP as :func:`robustgrasp.min_preload`; with the
+equilibrium G-bar f0 = 0 eliminated through a null-space basis, planar k = 3 solves 71 systems of
+3 x 3 per candidate for the max objective). The optimum is read at its basis,
+x* = A_B^{-1} b_B, so gradients with respect to the geometry are implicit differentiation of the
+KKT conditions at the optimal vertex (piecewise smooth; kinks where the optimal basis changes).
 
 Structure: a :class:`robustgrasp.GraspProblem` (validated record) is turned into a *search
 objective* over latent points (:class:`_Objective`: placement regions, fixed contacts, frame
@@ -50,7 +51,7 @@ from ._batched import _Config, _make_config, evaluate_blocks
 from ._contacts import Contacts
 from ._design import Constraints, GraspDesign, GraspProblem
 from ._numerics import default_float, is_traced
-from ._robust import PreloadResult, _cone_rows
+from ._robust import PreloadResult
 from ._search import CEM, Adam, Hybrid
 from ._wrenches import WrenchSet
 
@@ -195,8 +196,11 @@ def _solver_method(solver) -> str:
     """The batched engine's method name of ``solver=`` (None: automatic)."""
     if solver is None:
         return "auto"
+    if solver == "spatial":
+        return "auto-spatial"
     if solver not in ("auto", "vertex", "ipm"):
-        raise ValueError(f"solver: expected None, 'auto', 'vertex' or 'ipm', got {solver!r}")
+        raise ValueError(f"solver: expected None, 'auto', 'spatial', 'vertex' or 'ipm', got "
+                         f"{solver!r}")
     return solver
 
 
@@ -404,10 +408,32 @@ class _Data:
     mu: Any
     wrenches: Any
     angles: Any  # (k,) fixed frame angles (zeros unless problem.frames gives them)
+    kernel_w: Any = None  # W in the spatial kernel's form (box: center, radius), or None
 
 
-jax.tree_util.register_dataclass(_Data, data_fields=["shape", "mu", "wrenches", "angles"],
-                                 meta_fields=[])
+jax.tree_util.register_dataclass(
+    _Data, data_fields=["shape", "mu", "wrenches", "angles", "kernel_w"], meta_fields=[])
+
+
+def _spatial_scores(contacts: Contacts, kernel_w, cfg: _Config, wkind: str):
+    """(value (B,), feasible (B,)) of a candidate batch by the batch-last spatial kernel.
+
+    One dual-simplex LP per grasp (:mod:`robustgrasp._soa_spatial`, closed-form supports for a
+    box W), the same LP as the engine's vertex enumeration. Its value is read at the optimal
+    basis, x* = A_B^{-1} b_B with the basis held fixed, so ``jax.grad`` of the value is the
+    envelope-theorem derivative (optimal multipliers times the derivative of the LP data) and
+    never differentiates the simplex iterations. Static shapes: one compile per (k, batch size,
+    kind and size of W, kappa, options).
+    """
+    from ._soa_spatial import _batch, kernel_config
+
+    B, k = contacts.points.shape[:2]
+    dtype = contacts.points.dtype
+    mu = jnp.broadcast_to(jnp.asarray(contacts.mu, dtype), (B, k))
+    kcfg = kernel_config(k, cfg.stiffness_ratio, cfg.objective, cfg.cone, cfg.facets,
+                         cfg.include_unloaded, cfg.normal_rows, wkind, B, dtype)
+    value, feasible = _batch(contacts.points, contacts.frames, mu, kernel_w, kcfg)[:2]
+    return jnp.where(feasible, value, jnp.inf), feasible
 
 
 @dataclasses.dataclass(frozen=True)
@@ -418,6 +444,7 @@ class _Objective:
 
     cfg: _Config
     space: _Space
+    wkind: str | None = None  # set: score with the spatial kernel (W of this kind in data)
 
     @property
     def latent_shape(self):
@@ -431,6 +458,9 @@ class _Objective:
         model = self.cfg.model
 
         def evaluate(p, a, shape=data.shape):
+            if self.wkind is not None:
+                c = _make_contacts(shape, p, a, data.mu, model)
+                return _spatial_scores(c, data.kernel_w, self.cfg, self.wkind)
             return _evaluate(lambda q: _make_contacts(shape, q[0], q[1], data.mu, model),
                              (p, a), data.wrenches, self.cfg)
 
@@ -548,9 +578,13 @@ def synthesize(
             names ``"hybrid"``, ``"cem"`` (alias ``"sampling"``), ``"adam"`` (alias
             ``"gradient"``) for that strategy with its defaults.
         seed: PRNG seed (results are deterministic for a seed).
-        solver: the batched LP solver that scores candidates: None (automatic: vertex
-            enumeration up to 4000 bases, else an interior point), ``"vertex"`` or ``"ipm"``.
-            The final float64 re-solve is always HiGHS.
+        solver: the batched LP solver that scores candidates: None (automatic: for spatial
+            point contacts in float64 the batch-last dual-simplex kernel for both phases, whose
+            gradient is the implicit derivative at the optimal basis (the simplex iterations
+            are not differentiated); otherwise vertex enumeration up to
+            4000 bases, else an interior point), ``"spatial"`` (the kernel; an error where it
+            does not apply), ``"vertex"`` or ``"ipm"`` (the engine's vmapped paths). The final
+            float64 re-solve is always HiGHS.
         progress: show a tqdm progress bar (CEM iterations, then Adam steps).
         callback: ``callback(phase, done, total, best)`` after every CEM iteration
             (``phase="cem"``) and every chunk of Adam steps (``"adam"``); ``best`` is the best
@@ -678,8 +712,28 @@ def _search_objective(problem: GraspProblem, solver):
     dt = default_float()
     angles = jnp.zeros(p.n_contacts, dt) if p.frames is None or p.optimize_frames else \
         jnp.asarray(p.frames, dt)
-    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles)
-    return _Objective(cfg, _build_space(p)), data
+    wkind = kernel_w = None
+    if _spatial_kernel_applies(p, solver):
+        from ._soa_spatial import wrench_data
+
+        wkind, kernel_w = wrench_data(p.wrenches, dt)
+    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles, kernel_w)
+    return _Objective(cfg, _build_space(p), wkind), data
+
+
+def _spatial_kernel_applies(p: GraspProblem, solver) -> bool:
+    """The search scores with the spatial batch kernel: spatial point contacts (k >= 3),
+    float64, and ``solver`` None, ``"auto"`` or ``"spatial"`` (``"vertex"`` / ``"ipm"`` keep the
+    engine's vmapped paths). float32 keeps the engine's paths, whose values carry a float32
+    safety factor."""
+    if solver not in (None, "auto", "spatial"):
+        return False
+    ok = (p.dim == 3 and p.model == "point" and p.n_contacts >= 3
+          and np.dtype(default_float()) == np.float64)
+    if solver == "spatial" and not ok:
+        raise ValueError("solver: 'spatial' needs spatial point contacts (k >= 3) and float64 "
+                         "(jax_enable_x64)")
+    return ok
 
 
 class _reporter:
@@ -721,9 +775,12 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
     when the check accepts it.
     """
     from ._certify import certify
+    from ._solvers import highs_preload
 
     W, p = problem.wrenches, problem
-    f0, value = _highs_preload(contacts, W, cfg)
+    f0, value = highs_preload(contacts, W, stiffness_ratio=cfg.stiffness_ratio,
+                              objective=cfg.objective, facets=cfg.facets,
+                              include_unloaded=cfg.include_unloaded)
     if f0 is None:
         return None
     cert = certify(contacts, f0, W, stiffness_ratio=p.stiffness_ratio,
@@ -765,64 +822,3 @@ def _cache_size() -> dict:
     """Compiled-executable counts of the jitted search kernels (tests: no retracing)."""
     return {"cem": _search._cem_step._cache_size(), "adam": _search._adam_chunk._cache_size(),
             "score": _search._score_jit._cache_size()}
-
-
-@functools.partial(jax.jit, static_argnames=("facets", "normal_rows"))
-def _pyramid_rows(contacts, facets, normal_rows):
-    """The cone rows (planar cones, spatial pyramid) in one compile (eagerly: ~100 tiny ones)."""
-    return _cone_rows(contacts, "pyramid", facets, normal_rows)[0]
-
-
-def _highs_preload(contacts: Contacts, W: WrenchSet, cfg: _Config):
-    """Float64 re-solve of the preload LP with scipy HiGHS (independent of the JAX engine).
-
-    Rows: the planar cones / the spatial inscribed ``facets``-pyramid, offsets from the numpy
-    float64 bound maps of :mod:`robustgrasp._certify`. Returns (f0 (D,), value) or (None, inf).
-    """
-    from scipy.optimize import linprog
-
-    from ._certify import numpy_bound_maps, numpy_grasp_matrix
-
-    G = numpy_grasp_matrix(contacts)
-    r, D = G.shape
-    A, _, _ = numpy_bound_maps(G, cfg.stiffness_ratio)
-    if A.shape[0] == 0:
-        return None, math.inf
-    C = np.asarray(_pyramid_rows(contacts, cfg.facets, cfg.normal_rows), np.float64)
-    if W.is_polytope:
-        V = np.asarray(W.vertices, np.float64)
-        pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, D)
-        c = np.max(-(pts @ C.T), axis=0)
-    else:
-        dirs = -np.einsum("ndr,ld->nlr", A, C)
-        cen, Lm = np.asarray(W.center, np.float64), np.asarray(W.shape, np.float64)
-        h = dirs @ cen + np.linalg.norm(dirs @ Lm, axis=-1)
-        c = np.max(h, axis=0)
-    if cfg.include_unloaded:
-        c = np.maximum(c, 0.0)
-    ni = contacts.normal_index
-    k = contacts.k
-    # variables (f (D), t); min t (max) or sum f^n; s.t. C f >= c, G f = 0, f^n <= t
-    if cfg.objective == "max":
-        obj = np.zeros(D + 1)
-        obj[D] = 1.0
-        A_ub = np.zeros((C.shape[0] + k, D + 1))
-        A_ub[: C.shape[0], :D] = -C
-        A_ub[C.shape[0] + np.arange(k), ni] = 1.0
-        A_ub[C.shape[0]:, D] = -1.0
-        b_ub = np.concatenate([-c, np.zeros(k)])
-        A_eq = np.concatenate([G, np.zeros((r, 1))], axis=1)
-    else:
-        obj = np.zeros(D)
-        obj[ni] = 1.0
-        A_ub, b_ub, A_eq = -C, -c, G
-    res = linprog(obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.zeros(r),
-                  bounds=[(None, None)] * len(obj), method="highs",
-                  options=dict(primal_feasibility_tolerance=1e-10,
-                               dual_feasibility_tolerance=1e-10))
-    if res.status != 0:
-        return None, math.inf
-    f = res.x[:D]
-    return f, float(res.fun)
-
-
