@@ -15,7 +15,7 @@ Two exact methods, chosen by measurement (benchmarks/bench_preload.py, README):
 Both differentiate through the optimal basis: x* = A_S^{-1} b_S, which is implicit differentiation
 of the KKT conditions at a non-degenerate vertex (jaxopt's ``custom_root`` would give the same).
 Rejected: jaxopt BoxOSQP (unmaintained; needed up to 4000 iterations and diverged silently on
-infeasible instances in our measurements) and scipy HiGHS (exact and the reference in tests, but neither
+infeasible instances when measured) and scipy HiGHS (exact and the reference in tests, but neither
 jittable nor batched: ~1 ms per LP).
 """
 
