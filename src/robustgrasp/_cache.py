@@ -42,8 +42,10 @@ def enable_persistent_cache(cache_dir: str | None = None) -> str | None:
         >>> d = tempfile.mkdtemp()
         >>> rg.enable_persistent_cache(d) == d, jax.config.jax_compilation_cache_dir == d
         (True, True)
+        >>> from jax.experimental.compilation_cache import compilation_cache
         >>> for n, v in old.items():                     # undo, for this example
         ...     jax.config.update(n, v)
+        >>> compilation_cache.reset_cache()              # (JAX keeps an opened cache otherwise)
     """
     import jax
 
