@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import robustgrasp as rg
 from robustgrasp import _linalg as la
 
 
@@ -75,3 +76,19 @@ def test_esum_is_einsum():
     np.testing.assert_allclose(np.asarray(la.esum("ijb,jqb->iqb", jnp.asarray(x),
                                                   jnp.asarray(y))),
                                np.einsum("ijb,jqb->iqb", x, y), rtol=1e-12)
+
+
+def test_empty_matrices():
+    """An LP without variables (spatial k = 2: D = r = 6, ker G-bar = {0}) has 0 x 0 bases; the
+    kit used to fall through to its 4 x 4 formula (IndexError, found by the differential run)."""
+    from robustgrasp import _linalg as la
+
+    E = jnp.zeros((5, 0, 0))
+    np.testing.assert_array_equal(np.asarray(la.det_lead(E)), np.ones(5))  # numpy: det of 0x0 = 1
+    assert la.inv_lead(E).shape == (5, 0, 0)
+    np.testing.assert_array_equal(np.asarray(la.hadamard_ratio(E)), np.ones(5))
+    P = np.array([[1.0, 0, 0], [-1, 0, 0]])
+    r = rg.min_preload(rg.Contacts.spatial(P, -P, mu=0.8), rg.WrenchSet.ellipsoid(
+        np.zeros(6), np.diag([0.1, 0.1, 0.1, 1e-3, 1e-3, 1e-3])), cone="pyramid", facets=4,
+        stiffness_ratio=10.0)
+    assert int(r.status) == rg.PreloadStatus.RANK_DEFICIENT  # no torsion about the finger axis

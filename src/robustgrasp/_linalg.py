@@ -44,6 +44,8 @@ def adjugate_lists(M):
     Lists, not stacked arrays, so that XLA fuses each entry's arithmetic with its consumer.
     """
     n = M.shape[0]
+    if n == 0:  # the empty matrix (an LP without variables): det 1, nothing to invert
+        return [], jnp.ones(M.shape[2:], M.dtype)
     a = [[M[i, j] for j in range(n)] for i in range(n)]
     if n == 1:
         return [[jnp.ones_like(a[0][0])]], a[0][0]
@@ -206,6 +208,8 @@ def _to_last(M):
 def det_lead(M):
     """det of (..., n, n): closed form for n <= 4 (triple product for n = 3), LU beyond."""
     n = M.shape[-1]
+    if n == 0:
+        return jnp.ones(M.shape[:-2], M.dtype)
     if n == 3:
         return det3(M)
     if n <= 4:
@@ -221,6 +225,8 @@ def inv_lead(M):
     see :func:`safe_solve_lead`.
     """
     n = M.shape[-1]
+    if n == 0:
+        return M
     if n == 3:
         a, b, c = M[..., :, 0], M[..., :, 1], M[..., :, 2]
         rows = jnp.stack([jnp.cross(b, c), jnp.cross(c, a), jnp.cross(a, b)], axis=-2)
