@@ -259,7 +259,7 @@ if __name__ == "__main__" and "--synthesis" not in sys.argv:
 def synthesis_rows(quick=False, designs=True):
     """Synthesis on the batch kernel vs the engine's path, same run: candidates/s of the search
     score (1024 candidates new; fewer old), the new path's compile, and a warm certified design
-    with default settings (``synthesize(problem)``, second call) on the new path."""
+    with default settings (``synthesize(problem, solver="spatial")``, second call)."""
     import dataclasses
 
     import jax
@@ -280,7 +280,7 @@ def synthesis_rows(quick=False, designs=True):
             "|---|---|---|---|---|---|---|---|---|"]
     for name, shape, k, kappa, n_old in cases:
         problem = rg.GraspProblem(shape, k, W, mu=MU, stiffness_ratio=kappa)
-        obj, data = S._search_objective(problem, None)
+        obj, data = S._search_objective(problem, "spatial")
         old = dataclasses.replace(obj, wkind=None)
         n_new = 256 if quick else 1024
         z = obj.sample(jax.random.PRNGKey(0), n_new, data)
@@ -295,9 +295,9 @@ def synthesis_rows(quick=False, designs=True):
         r_new, r_old = n_new / t_new, zo.shape[0] / t_old
         t_design, value, status = float("nan"), float("nan"), "-"
         if designs:
-            rg.synthesize(problem)
+            rg.synthesize(problem, solver="spatial")
             t0 = time.perf_counter()
-            d = rg.synthesize(problem)
+            d = rg.synthesize(problem, solver="spatial")
             t_design, value, status = time.perf_counter() - t0, d.value, d.status
         rows.append(f"| {name} | {kappa:g} | {r_new:.3g} | {r_old:.3g} | {r_new / r_old:.0f}x | "
                     f"{max(first - t_new, 0):.0f} | {t_design:.1f} | {value:.4g} | {status} |")

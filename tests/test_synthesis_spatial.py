@@ -23,7 +23,7 @@ def _x64():
         yield
 
 
-def _objective(shape, k, kappa, solver=None):
+def _objective(shape, k, kappa, solver="spatial"):
     problem = rg.GraspProblem(shape, k, W6, mu=0.5, stiffness_ratio=kappa)
     return S._search_objective(problem, solver)
 
@@ -86,6 +86,8 @@ def test_solver_names_choose_the_path():
     assert obj.wkind == "box"
     old, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="vertex")
     assert old.wkind is None
+    default, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver=None)
+    assert default.wkind is None  # opt-in
     with jax.enable_x64(False), pytest.raises(ValueError, match="solver"):
         _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="spatial")
 
@@ -95,7 +97,7 @@ def test_synthesize_certifies_with_the_kernel():
     and the certificate), and its value agrees with the reference LP at its placement."""
     W = W6
     d = rg.synthesize(rg.shapes.Sphere(0.04), 3, W, mu=0.5, stiffness_ratio=10.0,
-                      search=rg.Hybrid(rg.CEM(n_samples=128, n_iters=2),
+                      solver="spatial", search=rg.Hybrid(rg.CEM(n_samples=128, n_iters=2),
                                        rg.Adam(steps=3, n_starts=4, chunk=3)))
     assert d.certified
     c = d.contacts

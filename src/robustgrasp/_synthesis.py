@@ -578,13 +578,14 @@ def synthesize(
             names ``"hybrid"``, ``"cem"`` (alias ``"sampling"``), ``"adam"`` (alias
             ``"gradient"``) for that strategy with its defaults.
         seed: PRNG seed (results are deterministic for a seed).
-        solver: the batched LP solver that scores candidates: None (automatic: for spatial
-            point contacts in float64 the batch-last dual-simplex kernel for both phases, whose
-            gradient is the implicit derivative at the optimal basis (the simplex iterations
-            are not differentiated); otherwise vertex enumeration up to
-            4000 bases, else an interior point), ``"spatial"`` (the kernel; an error where it
-            does not apply), ``"vertex"`` or ``"ipm"`` (the engine's vmapped paths). The final
-            float64 re-solve is always HiGHS.
+        solver: the batched LP solver that scores candidates: None (automatic: vertex
+            enumeration up to 4000 bases, else an interior point), ``"spatial"`` (spatial point
+            contacts in float64 only: the batch-last dual-simplex kernel for both phases, whose
+            gradient is the implicit derivative at the optimal basis -- the simplex iterations
+            are not differentiated; it scores 17-211x more candidates per second than the
+            automatic paths, but compiles for 45-100 s, and its kappa < inf gradient for 200 s
+            with a large memory footprint, so it is not yet the default), ``"vertex"`` or
+            ``"ipm"``. The final float64 re-solve is always HiGHS.
         progress: show a tqdm progress bar (CEM iterations, then Adam steps).
         callback: ``callback(phase, done, total, best)`` after every CEM iteration
             (``phase="cem"``) and every chunk of Adam steps (``"adam"``); ``best`` is the best
@@ -722,11 +723,10 @@ def _search_objective(problem: GraspProblem, solver):
 
 
 def _spatial_kernel_applies(p: GraspProblem, solver) -> bool:
-    """The search scores with the spatial batch kernel: spatial point contacts (k >= 3),
-    float64, and ``solver`` None, ``"auto"`` or ``"spatial"`` (``"vertex"`` / ``"ipm"`` keep the
-    engine's vmapped paths). float32 keeps the engine's paths, whose values carry a float32
-    safety factor."""
-    if solver not in (None, "auto", "spatial"):
+    """The search scores with the spatial batch kernel: ``solver="spatial"`` with spatial point
+    contacts (k >= 3) in float64; every other solver keeps the engine's vmapped paths (and so
+    does float32, whose values carry a float32 safety factor)."""
+    if solver != "spatial":  # opt-in until its compile time and memory are tamed
         return False
     ok = (p.dim == 3 and p.model == "point" and p.n_contacts >= 3
           and np.dtype(default_float()) == np.float64)

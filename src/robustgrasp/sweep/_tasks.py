@@ -302,7 +302,7 @@ class Preload(Task):
 
     kind = "preload"
     default_chunk = 1 << 14
-    defaults = {"load_scale": 1.0, "stiffness_ratio": math.inf, "objective": "max"}  # as min_preload
+    defaults = {"load_scale": 1.0, "stiffness_ratio": math.inf, "objective": "max"}  # min_preload
 
     def __init__(self, contacts, **options):
         bad = [k for k in options if k not in _PRELOAD_OPTIONS]
