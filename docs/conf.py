@@ -61,6 +61,15 @@ nitpick_ignore_regex = [
      r"(jax|jaxlib|numpy|np|scipy|optax|mujoco|matplotlib|mpl_toolkits|collections|typing"
      r"|concurrent|multiprocessing|pathlib|enum|dataclasses)(\..*)?"),
     ("py:class", r"(int|float|bool|str|tuple|list|dict|object|None|Any|Callable|Sequence)"),
+    # jaxtyping shape annotations (robustgrasp._typing aliases) as autodoc renders them
+    ("py:class", r"(jaxtyping(\..*)?|ndarray|'.*'|Points|Normals|Frames|PerContact|Wrench"
+                 r"|Wrenches|WrenchMatrix|Directions|Values|VectorLike|WrenchLike"
+                 r"|WrenchMatrixLike|IntStatus|StrStatus)"),
+    # private engine modules and helpers that docstrings name
+    ("py:(class|mod|func|meth)", r"robustgrasp\._.*"),
+    ("py:func", r"(lp_rtol|load_rtol|equilibrium_tol|default_float)"),
+    ("py:meth", r"PreloadStatus\.messages"),
+    ("py:attr", r"(factor|mu_may_be_zero)"),
 ]
 nitpick_ignore = [
     # private helpers that the engine's and design's docstrings name (their owners rewrite them)
