@@ -45,6 +45,7 @@ import scipy.optimize
 import scipy.spatial
 
 COND_GOOD = 1e8
+COND_GOOD_32 = 1e6
 COND_SINGULAR = 1e13
 EPS = float(np.finfo(np.float64).eps)
 
@@ -190,7 +191,7 @@ class BoundMaps:
     singular: list  # supports dropped as singular (kappa = inf)
 
 
-def bound_maps(G: np.ndarray, kappa: float, ell: float) -> BoundMaps:
+def bound_maps(G: np.ndarray, kappa: float, ell: float, cond_good: float = COND_GOOD) -> BoundMaps:
     r, D = G.shape
     if math.isinf(kappa):
         S = np.array(list(itertools.combinations(range(D), r)), int)
@@ -207,7 +208,7 @@ def bound_maps(G: np.ndarray, kappa: float, ell: float) -> BoundMaps:
             for m, n in enumerate(idx):
                 A[m, S[n]] = -inv[m]
         c = cond[idx]
-        return BoundMaps(A, [tuple(S[n]) for n in idx], c, c <= COND_GOOD, c > COND_GOOD,
+        return BoundMaps(A, [tuple(S[n]) for n in idx], c, c <= cond_good, c > cond_good,
                          [tuple(S[n]) for n in np.flatnonzero(~keep)])
     if D > 16:
         raise ValueError(f"finite kappa with D = {D}: 2^D - 1 corners is too many here")
@@ -316,6 +317,9 @@ class Problem:
     cone: str = "exact"
     facets: int = 8
     include_unloaded: bool = True
+    # supports better conditioned than this must be kept (COND_GOOD for float64 inputs; float32
+    # inputs resolve a support's singularity only to ~1 / eps_32 ~ 1e7: use COND_GOOD_32)
+    cond_good: float = COND_GOOD
 
     def __post_init__(self):
         self.G = grasp_matrix(self.grasp)
@@ -326,7 +330,7 @@ class Problem:
             self.maps = BoundMaps(np.zeros((0, D, r)), [], np.zeros(0), np.zeros(0, bool),
                                   np.zeros(0, bool), [])
         else:
-            self.maps = bound_maps(self.G, self.kappa, self.ell)
+            self.maps = bound_maps(self.G, self.kappa, self.ell, self.cond_good)
 
     # ---------------------------------------------------------------- bound points
     def points(self, which="good"):

@@ -1030,13 +1030,13 @@ def run_units(case: Case):
             out.add("units change the answer", f"m: {base.text()}; x{s:g}: {a.text()}")
         if base.feasible and a.feasible:  # verdicts in the other unit on the converted preload
             try:
-                v1 = rg.certify(cs.contacts(), base.forces, cs.wrenches(),
-                                stiffness_ratio=case.kappa).robust
+                cert = rg.certify(cs.contacts(), base.forces, cs.wrenches(),
+                                  stiffness_ratio=case.kappa)
             except ValueError as e:
                 out.add("certify refused a preload", str(e))
                 continue
-            _verdict(cs, cs.problem(cone="exact"), base.forces, v1, "certify",
-                     f"the metre optimum in units x{s:g}", out, False)
+            _verdict(cs, cs.problem(cone="exact"), base.forces, cert.robust, "certify",
+                     f"the metre optimum in units x{s:g}", out, False, cert)
     return out
 
 
@@ -1086,7 +1086,8 @@ def run_float32(case: Case, x64_arrays: bool):
         jax.config.update("jax_enable_x64", prev)
     # the reference sees the inputs the library saw (float32-rounded), in float64
     prob = ref.Problem(ref.Grasp.from_contacts(contacts), ref.Wrenches.from_wrenchset(W),
-                       case.kappa, "exact" if case.dim == 2 else case.cone, case.facets)
+                       case.kappa, "exact" if case.dim == 2 else case.cone, case.facets,
+                       cond_good=ref.COND_GOOD_32)
     lo = ref.min_preload(prob, case.objective, "good")
     hi = ref.min_preload(prob, case.objective, "all") if np.any(prob.maps.ambiguous) else lo
     R = RefAnswer(prob, lo, hi, prob.load_scale("good"))

@@ -22,7 +22,7 @@ FAMILY = [rg.PreloadStatus, rg.SimOutcome, rg.ContactMode, rg.ClosureStatus, rg.
 def test_codes_are_the_historical_ones():
     # the values written in data sets and compared against by user code before the family existed
     assert {s.name: int(s) for s in rg.PreloadStatus} == dict(
-        OPTIMAL=0, INFEASIBLE=1, NOT_CONVERGED=2, RANK_DEFICIENT=3, TOO_LARGE=4)
+        OPTIMAL=0, INFEASIBLE=1, NOT_CONVERGED=2, RANK_DEFICIENT=3, TOO_LARGE=4, UNRESOLVED=5)
     assert (sim.HELD, sim.SLIPPED, sim.BROKE) == (0, 1, 2)
     assert (kin.PENETRATING, kin.ROLLING, kin.BREAKING, kin.SLIDING, kin.SLIDING_LEFT,
             kin.SLIDING_RIGHT) == (-1, 0, 1, 2, 3, 4)

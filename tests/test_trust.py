@@ -599,6 +599,60 @@ def test_float32_preload_with_its_safety_factor_certifies_in_float64(float32, rn
     assert n_ok >= 3
 
 
+@pytest.mark.parametrize("x64_arrays", [True, False])
+def test_float32_near_singular_support_is_unresolved_not_optimal(x64_arrays):
+    """float32 drops supports with Hadamard ratio up to 10 eps_32 = 1.2e-6 as singular; Example
+    3's triangle with a contact moved 5e-7 has two genuine supports at ~2e-7 and 4e-7 (float64
+    keeps them: 5.08e6 N, reference below). float32 used to answer a few newtons as OPTIMAL, which
+    its float64 certificate rejects; now it is UNRESOLVED (no number). Moved 1e-5 the supports
+    are resolvable at float32 and the answer certifies; exactly singular (not moved) it stays
+    OPTIMAL (its singular supports compute below eps_32)."""
+    def grasp(d, dtype):
+        p = TRI.copy()
+        p[0, 0] += d
+        return rg.Contacts.planar(p.astype(dtype), (-TRI).astype(dtype), mu=0.5)
+
+    def reference_value(d):  # HiGHS on every support of the float64 grasp (min sum f^n)
+        p = TRI.copy()
+        p[0, 0] += d
+        G = ref_gbar(p, -TRI)
+        pts = ref_points(G, np.array(W3.vertices, np.float64), rtol=1e-12)
+        return highs_planar(G, pts, np.full(3, 0.5))[1]
+
+    prev = jax.config.jax_enable_x64
+    try:
+        if not x64_arrays:
+            jax.config.update("jax_enable_x64", False)
+        W = rg.WrenchSet.box([-1, -1, -0.2], [1, 1, 0.2])  # W3 in this session's precision
+        near = rg.min_preload(grasp(5e-7, np.float32), W, objective="sum")
+        far = rg.min_preload(grasp(1e-5, np.float32), W, objective="sum")
+        exact = rg.min_preload(grasp(0.0, np.float32), W, objective="sum")
+        P = np.stack([TRI, TRI]).astype(np.float64)
+        P[:, 0, 0] += [5e-7, 1e-5]
+        batch = rg.min_preload(jax.vmap(lambda q: rg.Contacts.planar(
+            q, (-TRI).astype(np.float32), mu=0.5))(P.astype(np.float32)), W, objective="sum")
+    finally:
+        jax.config.update("jax_enable_x64", prev)
+    assert int(near.status) == rg.PreloadStatus.UNRESOLVED and not bool(near.feasible)
+    assert "float32" in near.reason and math.isinf(float(near.value))
+    assert [int(s) for s in batch.status] == [rg.PreloadStatus.UNRESOLVED, rg.PreloadStatus.OPTIMAL]
+    assert reference_value(5e-7) > 1e6  # what the float32 answer would have missed
+    assert int(far.status) == rg.PreloadStatus.OPTIMAL
+    assert float(far.value) == pytest.approx(reference_value(1e-5), rel=2e-2)
+    # safety_factor * forces holds in float64 once the float32 equilibrium round-off is removed
+    p = TRI.copy()
+    p[0, 0] += 1e-5
+    G = ref_gbar(p.astype(np.float32), (-TRI).astype(np.float32))
+    # float32-rounded geometry: the exactly singular supports compute at ~1e-8, within float32's
+    # resolution of singular (dropped, as the library does); the genuine ones at ~4e-6 are kept
+    pts = ref_points(G, np.array(W3.vertices, np.float64), rtol=1e-7)
+    f = float(far.safety_factor) * np.asarray(far.forces, np.float64)
+    f = f - np.linalg.lstsq(G, G @ f, rcond=None)[0]
+    assert ref_violation(f, pts, np.full(3, 0.5), 2) <= 1e-8 * np.abs(pts).max()
+    assert int(exact.status) == rg.PreloadStatus.OPTIMAL
+    assert float(exact.value) == pytest.approx(reference_value(0.0), rel=1e-4)
+
+
 # ============================================================================ batch edge cases
 def test_min_preload_batch_empty_jit_and_grad(fd_grad):
     batch = jax.vmap(lambda p: planar(p, -p, 0.8))(jnp.asarray(TRI[None] * 0.05))

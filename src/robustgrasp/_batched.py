@@ -47,7 +47,7 @@ from ._linalg import esum as _esum
 from ._linalg import safe_inverse_last as _safe_inverse
 from ._linalg import safe_solve_last as _safe_solve
 from ._numerics import contact_length, lp_rtol, singular_tol, soa_jit
-from ._problem import _singular_tol, _unit_rows
+from ._problem import _singular_tol, _unit_rows, precision_blind
 from ._robust import (
     PreloadResult,
     PreloadStatus,
@@ -300,10 +300,14 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
     value = jnp.max(fnb, axis=0) if cfg.objective == "max" else jnp.sum(fnb, axis=0)
     f = _esum("dqb,qb->bd", E, xb)  # (B, D)
     viol = jnp.max(c - _esum("ldb,db->lb", C, f.T), axis=0)  # (B,) [N], unit rows
+    # float32: a support near-singular beyond its resolution (robustgrasp._problem)
+    blind = precision_blind(had, stol, cfg.stiffness_ratio, axis=0)  # (B,)
+    feasible = feasible & ~blind
     status = jnp.where(~rank_ok, PreloadStatus.RANK_DEFICIENT,
                        jnp.where(feasible, PreloadStatus.OPTIMAL,
-                                 jnp.where(large, PreloadStatus.TOO_LARGE,
-                                           PreloadStatus.INFEASIBLE)))
+                                 jnp.where(blind, PreloadStatus.UNRESOLVED,
+                                           jnp.where(large, PreloadStatus.TOO_LARGE,
+                                                     PreloadStatus.INFEASIBLE))))
     if np.dtype(dtype) != np.float64:
         # the float32 safety factor (see robustgrasp._robust._float32_safety): the bound maps'
         # error scale max_n h_n / hadamard_n (kappa = inf) or load kappa / best^2 (finite)

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._bound import _check_ratio, _maps, support_indices
+from ._bound import _check_ratio, _maps, _ratio_is_inf, support_indices
 from ._contacts import Contacts
 from ._friction import cone_rows
 from ._grasp import grasp_matrix
@@ -204,6 +204,26 @@ def _bound_maps(contacts, stiffness_ratio):
     return Gbar, A, valid, sup_had, tol
 
 
+def precision_blind(sup_had, tol, stiffness_ratio, axis=None):
+    """() bool: a support this precision drops as singular that float64 would keep.
+
+    Supports whose Hadamard ratio is at or below ``tol`` are treated as exactly singular and
+    dropped (their huge vertices are not in P_w). float32 computes an exactly singular support at
+    a ratio of at most ~1e-8, below its eps (1.2e-7), but drops everything up to its threshold
+    of 10 eps: a genuine near-singular support with a ratio in [eps, 10 eps) is dropped although
+    float64 (threshold 1e3 eps_64 = 2.2e-13) keeps it, and the float32 optimum then misses bound
+    vertices of ~1e6 times the load and fails its float64 certificate. Such answers are
+    ``UNRESOLVED``, never OPTIMAL. Only where the threshold is float32's (float32 arithmetic or
+    float32 input) and at ``stiffness_ratio = inf`` (finite ratios do not drop supports).
+    ``axis``: the supports' axis of ``sup_had`` (None: all of it, one grasp).
+    """
+    out = jnp.any(jnp.zeros_like(sup_had, bool), axis=axis)
+    if not _ratio_is_inf(stiffness_ratio) or tol <= singular_tol(np.float64):
+        return out
+    lo = float(np.finfo(np.float32).eps)
+    return jnp.any((sup_had >= lo) & (sup_had <= tol), axis=axis)
+
+
 def _load_scale(A, valid, W: WrenchSet):
     """max |Delta f| over the valid bound points of W [N] (the scale of force tolerances).
 
@@ -265,6 +285,7 @@ class LPData(NamedTuple):
         c: (L,) robust offsets c_l = max_n h_W(-A_n^T C_l) [N] (0 where G-bar is rank deficient).
         E: (D, m) null basis of G-bar (f0 = E nu).
         atol: () the LP's force tolerance [N]: ``Tolerances.lp`` times the load scale.
+        blind: () a support near-singular beyond this precision (:func:`precision_blind`).
     """
 
     Gbar: jax.Array
@@ -277,6 +298,7 @@ class LPData(NamedTuple):
     c: jax.Array
     E: jax.Array
     atol: jax.Array
+    blind: jax.Array
 
 
 def lp_data(contacts: Contacts, wrenches: WrenchSet, stiffness_ratio, *, cone: str,
@@ -297,4 +319,5 @@ def lp_data(contacts: Contacts, wrenches: WrenchSet, stiffness_ratio, *, cone: s
     c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank deficient: no valid map (masked by `full`)
     atol = _force_tol(_load_scale(A, valid, wrenches), Gbar.dtype)
     E = _null_basis(Gbar, sup_had)
-    return LPData(Gbar, A, valid, sup_had, full, C, owner, c, E, atol)
+    blind = precision_blind(sup_had, tol, stiffness_ratio)
+    return LPData(Gbar, A, valid, sup_had, full, C, owner, c, E, atol, blind)

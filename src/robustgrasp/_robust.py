@@ -386,7 +386,8 @@ def min_preload(
         NaN ``forces`` and a status saying why, never a number: INFEASIBLE, RANK_DEFICIENT
         (decided on the nondimensional G-bar, so independent of the length unit), TOO_LARGE
         (robust preloads, if any, are astronomically large against the load: no preload meets
-        the cones to ``tol_newton``) or NOT_CONVERGED.
+        the cones to ``tol_newton``), NOT_CONVERGED, or UNRESOLVED (float32 only: a support is
+        near-singular beyond float32's resolution, see :class:`PreloadStatus`).
 
     Tolerances: every residual is checked in newtons against ``tol_newton`` = ``lp_rtol`` times
     the load scale (the largest bound force change over W), never relative to the preload
@@ -456,7 +457,7 @@ def _min_preload_jit(
     # a finite kappa is data (one compilation for every finite value), inf is static
     kappa = kappa_data if finite else math.inf
     # the LP data from the one builder (robustgrasp._problem), as every solver of it
-    Gbar, A, valid, sup_had, full, C, _, c, E, atol = lp_data(
+    Gbar, A, valid, sup_had, full, C, _, c, E, atol, blind = lp_data(
         contacts, wrenches, kappa, cone="exact" if spatial_exact else "pyramid", facets=facets,
         include_unloaded=include_unloaded, normal_rows=normal_rows)
     dtype = Gbar.dtype
@@ -503,11 +504,11 @@ def _min_preload_jit(
         viol = jnp.max(c - C @ f)
     # f = E nu re-evaluated against the rows: round-off of the product, hence recheck * atol
     viol_ok = viol <= tols.recheck * atol
-    feasible = sol.feasible & full & viol_ok
+    feasible = sol.feasible & full & viol_ok & ~blind
     status = jnp.where(
         ~full,
         PreloadStatus.RANK_DEFICIENT,
-        jnp.where(
+        jnp.where(blind, PreloadStatus.UNRESOLVED, jnp.where(
             feasible & sol.optimal,
             PreloadStatus.OPTIMAL,
             jnp.where(
@@ -515,7 +516,7 @@ def _min_preload_jit(
                 PreloadStatus.NOT_CONVERGED,
                 jnp.where(sol.large, PreloadStatus.TOO_LARGE, PreloadStatus.INFEASIBLE),
             ),
-        ),
+        )),
     ).astype(jnp.int32)
     factor = _float32_safety(contacts, f, viol, _map_error(A, valid, sup_had, kappa, wrenches),
                              dtype)
@@ -611,7 +612,7 @@ def _solve_preload_lp(C, c, E, ni, objective, method, dtype, atol):
 @functools.partial(jax.jit, static_argnums=(3, 4, 5, 6))
 def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_rows):
     """min lambda s.t. C (lambda d) >= c: lambda = max_l c_l / (C d)_l over (C d)_l > 0."""
-    _, A, valid, sup_had, full, C, _, c, _, atol = lp_data(
+    _, A, valid, sup_had, full, C, _, c, _, atol, blind = lp_data(
         contacts, W, kappa, cone="pyramid", facets=facets, include_unloaded=include_unloaded,
         normal_rows=normal_rows)
     Cd = C @ d
@@ -623,11 +624,12 @@ def _scale_along_jit(contacts, W, d, kappa, include_unloaded, facets, normal_row
     viol = jnp.max(c - C @ f)
     tols = tolerances(d.dtype, getattr(contacts, "precision", None))
     large = full & ~jnp.any(bad) & (viol > tols.recheck * atol)
-    feasible = full & ~jnp.any(bad) & ~large
+    feasible = full & ~jnp.any(bad) & ~large & ~blind
     status = jnp.where(
         ~full, PreloadStatus.RANK_DEFICIENT,
         jnp.where(feasible, PreloadStatus.OPTIMAL,
-                  jnp.where(large, PreloadStatus.TOO_LARGE, PreloadStatus.INFEASIBLE)),
+                  jnp.where(blind, PreloadStatus.UNRESOLVED,
+                  jnp.where(large, PreloadStatus.TOO_LARGE, PreloadStatus.INFEASIBLE))),
     ).astype(jnp.int32)
     factor = _float32_safety(contacts, f, viol, _map_error(A, valid, sup_had, kappa, W), d.dtype)
     return PreloadResult(

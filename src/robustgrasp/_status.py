@@ -194,6 +194,13 @@ class PreloadStatus(IntStatus):
         "astronomically large against the load (the grasp is at the edge of force closure, "
         "e.g. a contact with mu = 0 under a tangential load), and it cannot be certified"
     )
+    UNRESOLVED = 5, (
+        "unresolved: at this precision a support of G-bar is near-singular (Hadamard ratio "
+        "between the precision's eps and its singular-support threshold), so float32 cannot tell "
+        "it from an exactly singular one, whose huge bound vertices float64 would keep; the "
+        "float32 answer would not certify in float64: solve in float64 (jax_enable_x64, "
+        "float64 contacts) or use a finite stiffness_ratio"
+    )
 
 
 class SimOutcome(IntStatus):
