@@ -11,27 +11,17 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from _process import release_compiled_programs  # noqa: E402
+
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 
 @pytest.fixture(autouse=True)
 def _release_compiled_programs():
-    """Drop JAX's jit caches when this process holds many memory maps.
-
-    Every loaded XLA:CPU executable holds memory maps, and a process may hold at most
-    ``vm.max_map_count`` (65530 by default) of them; past that XLA segfaults while compiling. One
-    pytest process compiles thousands of programs, so the caches are cleared between tests once
-    the count passes 30000 (they drop back to ~10^3; later tests recompile what they use).
-    """
+    """Drop JAX's jit caches between tests past 30000 memory maps (see ``tests/_process.py``)."""
     yield
-    try:
-        with open("/proc/self/maps") as fh:
-            maps = sum(1 for _ in fh)
-    except OSError:  # not Linux
-        return
-    if maps > 30000:
-        jax.clear_caches()
+    release_compiled_programs(30000)
 
 
 @pytest.fixture

@@ -47,6 +47,7 @@ from hypothesis import strategies as st
 
 import reference as ref
 import robustgrasp as rg
+from _process import release_compiled_programs
 
 # ============================================================================== profiles
 _BIG = int(os.environ.get("RG_DIFF_EXAMPLES", "0") or 0)
@@ -620,20 +621,11 @@ _COUNT = {"checked": 0, "skipped": 0, "t0": time.time(), "share": 1.0}
 
 
 def _release_compiled_programs(every: int = 25, limit: int = 20000) -> None:
-    """Drop JAX's jit caches when the process holds many memory maps.
-
-    Draws of new shapes compile new XLA:CPU programs, and every loaded executable holds memory
-    maps (about 75 per ``min_preload`` shape); a process may hold at most ``vm.max_map_count``
-    (65530 by default) of them, beyond which XLA's compiler segfaults. A 10^4-draw run reaches
-    that after ~20 minutes; clearing the caches releases the maps (they drop back to ~10^3).
-    """
-    n = _COUNT["checked"] + _COUNT["skipped"]
-    if n % every or not os.path.exists("/proc/self/maps"):
-        return
-    with open("/proc/self/maps") as fh:
-        maps = sum(1 for _ in fh)
-    if maps > limit:
-        jax.clear_caches()
+    """Every ``every`` draws, drop JAX's jit caches past ``limit`` memory maps: draws of new
+    shapes compile new programs (~75 maps per ``min_preload`` shape), and a 10^4-draw run would
+    otherwise reach ``vm.max_map_count`` after ~20 minutes (see ``tests/_process.py``)."""
+    if (_COUNT["checked"] + _COUNT["skipped"]) % every == 0:
+        release_compiled_programs(limit)
 
 
 def _over_budget(data) -> bool:
