@@ -314,6 +314,56 @@ def certify(
         >>> bad.robust, bad.witness_w is not None, round(bad.safety_factor, 3)
         (False, True, 1.114)
     """
+    kappa, tols, rtol = _check_options(contacts, stiffness_ratio, include_unloaded, rtol)
+    G = numpy_grasp_matrix(contacts)
+    f_in = _check_preload(preload, G.shape[1])
+    if not isinstance(wrenches, WrenchSet) or wrenches.dim != G.shape[0]:
+        raise ValueError(f"wrenches: expected a WrenchSet of dimension {G.shape[0]}")
+    eqm = _equilibrium(contacts, G, f_in, preload)
+    A, keys, dropped, cond = numpy_bound_maps(G, kappa, tols.singular, eqm.length, with_cond=True)
+    pts = _bound_points(contacts, A, wrenches, include_unloaded)
+    chk = _check_points(contacts, eqm, A, cond, pts, tols, rtol)
+    wit = _witness(contacts, G, eqm.f0, kappa, keys, pts, chk) if chk.needs_witness else _Witness()
+    key = tuple(keys[chk.map_index]) if chk.map_index >= 0 else ()
+    conditional = bool(dropped) and math.isinf(kappa)
+    msg = _message(chk, eqm, wit, keys, cond, key, rtol, pts.load)
+    if conditional:
+        msg += (
+            f"; conditional: {len(dropped)} support(s) with Hadamard ratio <= {tols.singular:.1e} "
+            "treated as exactly singular (use a finite stiffness_ratio to remove this condition)"
+        )
+    return Certificate(
+        robust=chk.robust,
+        margin=chk.margin,
+        tol=float(rtol),
+        worst_contact=int(chk.contact),
+        worst_vertex=int(chk.vertex),
+        worst_support=key,
+        witness_w=wit.w,
+        witness_sigma=wit.sigma,
+        witness_force=wit.force,
+        witness_slack=wit.slack,
+        dropped_supports=[tuple(s) for s in dropped],
+        conditional=conditional,
+        singular_tol=tols.singular,
+        stiffness_ratio=kappa,
+        equilibrium_residual=eqm.residual,
+        message=msg,
+        slack_newton=chk.slack,
+        tol_newton=float(chk.tol_n),
+        load_scale=pts.load,
+        equilibrium_tol=eqm.tol,
+        preload=eqm.f0,
+        projection=eqm.projection,
+        too_large=chk.too_large,
+        unresolved=chk.unresolved,
+        safety_factor=float(chk.factor),
+        tolerances=dataclasses.replace(tols, certificate=float(rtol), equilibrium=eqm.tol),
+    )
+
+
+def _check_options(contacts, stiffness_ratio, include_unloaded, rtol):
+    """(kappa, tolerances record, rtol) after validating certify's options."""
     from ._bound import _check_ratio
 
     if not isinstance(contacts, Contacts) or contacts.points.ndim != 2:
@@ -329,8 +379,11 @@ def certify(
         rtol = tols.certificate
     elif not (isinstance(rtol, (int, float, np.floating)) and math.isfinite(rtol) and rtol >= 0):
         raise ValueError(f"rtol: expected a finite number >= 0, got {rtol!r}")
-    G = numpy_grasp_matrix(contacts)
-    r, D = G.shape
+    return kappa, tols, rtol
+
+
+def _check_preload(preload, D: int) -> np.ndarray:
+    """The preload as a finite float64 (D,) array, or a ValueError naming it."""
     try:
         f_in = np.asarray(preload, np.float64).reshape(-1)
     except (TypeError, ValueError) as e:
@@ -339,31 +392,64 @@ def certify(
         raise ValueError(f"preload: expected shape ({D},), got {np.shape(preload)}")
     if not np.all(np.isfinite(f_in)):
         raise ValueError("preload: contains NaN or inf (an infeasible preload cannot be certified)")
-    if not isinstance(wrenches, WrenchSet) or wrenches.dim != r:
-        raise ValueError(f"wrenches: expected a WrenchSet of dimension {r}")
+    return f_in
+
+
+@dataclasses.dataclass(frozen=True)
+class _Equilibrium:
+    """The preload's equilibrium check: f0 its projection onto ker G-bar [N] (what is checked),
+    ``residual`` ||G-hat f|| / ||f|| of the input, ``tol`` the accepted residual (of the
+    preload's and the geometry's precision), ``projection`` ||f0 - f|| [N], ``length`` the
+    characteristic length [m] of the nondimensional G-hat."""
+
+    f0: np.ndarray
+    residual: float
+    tol: float
+    projection: float
+    length: float
+
+    @property
+    def balanced(self) -> bool:
+        return self.residual <= self.tol
+
+
+def _equilibrium(contacts, G, f_in, preload) -> _Equilibrium:
     Lc = float(contact_length(np.asarray(contacts.points, np.float64), np))
     Ghat, _ = nondimensional(G, np, Lc)
     eq = float(np.linalg.norm(Ghat @ f_in) / max(np.linalg.norm(f_in), 1e-300))
     eq_tol = equilibrium_tol(lower_precision(_input_dtype(preload), contacts.precision))
-    # project onto ker G (round-off of the preload's own precision)
-    # (least squares: a rank-deficient G-bar has no nonsingular support and is refused below)
+    # project onto ker G (round-off of the preload's own precision); least squares: a
+    # rank-deficient G-bar has no nonsingular support and is refused later
     f0 = f_in - Ghat.T @ np.linalg.lstsq(Ghat @ Ghat.T, Ghat @ f_in, rcond=None)[0]
-    projection = float(np.linalg.norm(f0 - f_in))
-    stol = tols.singular
-    A, keys, dropped, cond = numpy_bound_maps(G, kappa, stol, Lc, with_cond=True)
-    ni = contacts.normal_index
-    scale = max(float(np.max(np.abs(f0[ni]))), 1e-300)
+    return _Equilibrium(f0, eq, eq_tol, float(np.linalg.norm(f0 - f_in)), Lc)
 
-    # candidate points: (vertex index, map index) -> Delta f
-    cand_w, cand_idx, cand_f = [], [], []
+
+@dataclasses.dataclass(frozen=True)
+class _Points:
+    """The force changes to check: ``w`` the wrench (r,) and ``index`` (vertex j, map n) of each
+    (j = -2: an ellipsoid's maximiser; (-1, -1): the unloaded preload), ``df`` (P, D) [N],
+    ``load`` the load scale max |Delta f| over the bound points [N], ``polytope`` W's kind."""
+
+    w: list
+    index: list
+    df: np.ndarray
+    load: float
+    polytope: bool
+
+
+def _bound_points(contacts, A, wrenches: WrenchSet, include_unloaded: bool) -> _Points:
+    """Every bound point A_n w at every vertex of a polytope W; for an ellipsoid, per 64-facet
+    pyramid row (and normal row) the maximiser of -row . (A_n w) over W."""
+    r, D = A.shape[2], A.shape[1]
+    ws, idx, df = [], [], []
     if wrenches.is_polytope:
         V = np.asarray(wrenches.vertices, np.float64)
         P = np.einsum("ndr,jr->jnd", A, V)  # (m, N, D)
         for j in range(V.shape[0]):
             for n_ in range(A.shape[0]):
-                cand_w.append(V[j])
-                cand_idx.append((j, n_))
-                cand_f.append(P[j, n_])
+                ws.append(V[j])
+                idx.append((j, n_))
+                df.append(P[j, n_])
         load = float(np.max(np.abs(P))) if P.size else 0.0
     else:
         c = np.asarray(wrenches.center, np.float64)
@@ -374,164 +460,185 @@ def certify(
                 u = L.T @ ell
                 nu = np.linalg.norm(u)
                 w = c + (L @ (u / nu) if nu > 0 else 0.0)
-                cand_w.append(w)
-                cand_idx.append((-2, n_))
-                cand_f.append(A[n_] @ w)
+                ws.append(w)
+                idx.append((-2, n_))
+                df.append(A[n_] @ w)
         # max |A_n w| over the ellipsoid, per coordinate: |A_n[d] c| + ||L^T A_n[d]||
         load = float(np.max(np.abs(A @ c) + np.linalg.norm(A @ L, axis=-1))) if A.size else 0.0
     if include_unloaded:
-        cand_w.append(np.zeros(r))
-        cand_idx.append((-1, -1))
-        cand_f.append(np.zeros(D))
-    tol_n = rtol * (load if load > 0 else scale)
-    F = f0 + np.array(cand_f).reshape(-1, D)  # (P, D)
-    if wrenches.is_polytope or contacts.dim == 2 or contacts.model == "frictionless":
-        S = _cone_distance(contacts, F)
-        S0 = _cone_distance(contacts, f0[None])
-        raw = _slack(contacts, F)
-    else:
-        S = _pyramid_slack(contacts, F, 64)
-        S0 = _pyramid_slack(contacts, f0[None], 64)
-        raw = _pyramid_slack(contacts, F, 64, unit=False)
+        ws.append(np.zeros(r))
+        idx.append((-1, -1))
+        df.append(np.zeros(D))
+    return _Points(ws, idx, np.array(df).reshape(-1, D), load, bool(wrenches.is_polytope))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Check:
+    """The verdict on the points. ``S`` (P, k) cone distances [N] (``err`` (P, 1) their float64
+    round-off), ``S0`` (1, k) of f0 alone; ``point`` / ``contact`` the worst (or a surely slipping)
+    entry, ``slack`` its distance [N]; ``margin`` the worst raw slack / max f0^n; ``tol_n`` the
+    force tolerance [N]; flags; ``factor`` the safety factor (inf: none)."""
+
+    S: np.ndarray
+    err: np.ndarray
+    amap: np.ndarray
+    point: int
+    contact: int
+    vertex: int
+    map_index: int
+    w: np.ndarray
+    slack: float
+    margin: float
+    tol_n: float
+    max_force: float
+    resolution: float
+    balanced: bool
+    rank_ok: bool
+    too_large: bool
+    unresolved: bool
+    robust: bool
+    factor: float
+
+    @property
+    def needs_witness(self) -> bool:
+        return (not self.robust and self.balanced and not self.too_large and not self.unresolved
+                and self.rank_ok)
+
+
+def _cone_slacks(contacts, polytope: bool, F, f0):
+    """(S, S0, raw): unit-distance cone slacks of F (P, D) and f0, and raw slacks of F (exact
+    cones; a spatial ellipsoid W: the inscribed 64-facet pyramid)."""
+    if polytope or contacts.dim == 2 or contacts.model == "frictionless":
+        return _cone_distance(contacts, F), _cone_distance(contacts, f0[None]), _slack(contacts, F)
+    return (_pyramid_slack(contacts, F, 64), _pyramid_slack(contacts, f0[None], 64),
+            _pyramid_slack(contacts, F, 64, unit=False))
+
+
+def _check_points(contacts, eqm: _Equilibrium, A, cond, pts: _Points, tols, rtol) -> _Check:
+    f0, ni = eqm.f0, contacts.normal_index
+    scale = max(float(np.max(np.abs(f0[ni]))), 1e-300)
+    tol_n = rtol * (pts.load if pts.load > 0 else scale)
+    F = f0 + pts.df  # (P, D)
+    S, S0, raw = _cone_slacks(contacts, pts.polytope, F, f0)
+    idx, ws = pts.index, pts.w
     if S.shape[0] == 0:  # nothing to check (no bound point, W = {0} excluded)
         S = S0 = raw = np.zeros((1, contacts.k))
-        cand_idx, cand_w = [(-1, -1)], [np.zeros(r)]
-    flat = int(np.argmin(S))
-    pi, ci = divmod(flat, S.shape[1])
-    slack_n = float(S[pi, ci])
-    margin = float(np.min(raw) / scale)
+        idx, ws = [(-1, -1)], [np.zeros(A.shape[2])]
     eps = np.finfo(np.float64).eps
     resolution = tols.resolution * eps * float(np.max(np.abs(F)))
-    too_large = bool(resolution > tol_n) and eq <= eq_tol
-    balanced = eq <= eq_tol
+    balanced = eqm.balanced
+    too_large = bool(resolution > tol_n) and balanced
+    rank_ok = A.shape[0] > 0
     # float64 forward error of every bound point [N]: a solve with condition number c is
     # accurate to ~c eps |A_n| |w|; near-singular supports (c ~ 1e7-1e12) make it exceed the
     # tolerance, and the verdict is then given only where it survives that error
-    amap = (cond * np.linalg.norm(A, ord=2, axis=(1, 2))) if A.shape[0] else np.zeros(0)
+    amap = (cond * np.linalg.norm(A, ord=2, axis=(1, 2))) if rank_ok else np.zeros(0)
     err = np.array([tols.resolution * eps * amap[n_] * float(np.linalg.norm(w_)) if n_ >= 0
-                    else 0.0 for (_, n_), w_ in zip(cand_idx, cand_w)])[:, None]
+                    else 0.0 for (_, n_), w_ in zip(idx, ws)])[:, None]
     sure_slip = bool(np.min(S + err) < -tol_n)  # outside the cone even after the round-off
     unresolved = (bool(np.min(S - err) < -tol_n) and not sure_slip and balanced
-                  and not too_large and A.shape[0] > 0)
-    if sure_slip:  # report (and witness) a point that is outside for certain
-        flat = int(np.argmin(S + err))
-        pi, ci = divmod(flat, S.shape[1])
-        slack_n = float(S[pi, ci])
-    robust = (bool(slack_n >= -tol_n) and balanced and not too_large and not unresolved
-              and A.shape[0] > 0)
-    j, n_ = cand_idx[pi]
-    key = tuple(keys[n_]) if n_ >= 0 else ()
-    w_star = cand_w[pi]
+                  and not too_large and rank_ok)
+    # report (and witness) a point that is outside for certain, else the worst one
+    pi, ci = divmod(int(np.argmin(S + err if sure_slip else S)), S.shape[1])
+    slack_n = float(S[pi, ci])
+    robust = bool(slack_n >= -tol_n) and balanced and not too_large and not unresolved and rank_ok
     d0 = float(np.min(S0))
     if robust:
         factor = 1.0
-    elif not balanced or too_large or unresolved or d0 <= 0 or A.shape[0] == 0:
+    elif not balanced or too_large or unresolved or d0 <= 0 or not rank_ok:
         factor = math.inf
     else:
         factor = 1.0 + max(0.0, -slack_n) / d0 * (1 + 1e-9)
+    j, n_ = idx[pi]
+    return _Check(S, err, amap, pi, ci, j, n_, np.asarray(ws[pi], np.float64), slack_n,
+                  float(np.min(raw) / scale), tol_n, float(np.max(np.abs(F))), resolution,
+                  balanced, rank_ok, too_large, unresolved, robust, factor)
 
-    witness_w = witness_sigma = witness_force = witness_slack = None
-    if not robust and balanced and not too_large and not unresolved and A.shape[0] > 0:
-        witness_w = np.asarray(w_star, np.float64)
-        if n_ < 0:  # the preload alone is outside a cone: any stiffness is a witness
-            witness_sigma = np.ones(D)
-        elif math.isinf(kappa):
-            # sigma = 1 on the support, eps elsewhere tends to the basic solution as eps -> 0,
-            # slowly when the support is ill-conditioned: try the violating points in order
-            wc = ci
-            for fl in np.argsort((S + err).ravel(), kind="stable")[:64]:
-                p_, c_ = divmod(int(fl), S.shape[1])
-                if S[p_, c_] + err[p_, 0] >= -tol_n or cand_idx[p_][1] < 0:
-                    break
-                for e_ in (1e-3, 1e-5, 1e-7, 1e-9, 1e-11, 1e-14, 1e-17, 1e-20):
-                    sig = np.full(D, e_)
-                    sig[list(keys[cand_idx[p_][1]])] = 1.0
-                    ff = f0 + _stiffness_solution(G, np.asarray(cand_w[p_], np.float64), sig)
-                    if _cone_distance(contacts, ff)[c_] < 0:
-                        witness_w, witness_sigma, wc = np.asarray(cand_w[p_], np.float64), sig, c_
-                        break
-                if witness_sigma is not None:
-                    break
-        else:
-            witness_sigma = np.where(np.array(key, bool), kappa, 1.0)
-        if witness_sigma is not None:
-            witness_force = f0 + _stiffness_solution(G, witness_w, witness_sigma)
-            witness_slack = float(_slack(contacts, witness_force)[wc if math.isinf(kappa)
-                                                                   and n_ >= 0 else ci])
 
-    conditional = bool(dropped) and math.isinf(kappa)
+@dataclasses.dataclass(frozen=True)
+class _Witness:
+    """A wrench w (r,) and stiffnesses sigma (D,) whose stiffness solution leaves a cone:
+    ``force`` f0 + Delta f [N], ``slack`` its raw cone slack at the violated contact."""
+
+    w: np.ndarray | None = None
+    sigma: np.ndarray | None = None
+    force: np.ndarray | None = None
+    slack: float | None = None
+
+
+def _witness(contacts, G, f0, kappa, keys, pts: _Points, chk: _Check) -> _Witness:
+    """The physical counterexample of a rejected preload (or none found: w only)."""
+    D = G.shape[1]
+    w, sigma, wc = chk.w, None, chk.contact
+    if chk.map_index < 0:  # the preload alone is outside a cone: any stiffness is a witness
+        sigma = np.ones(D)
+    elif math.isinf(kappa):
+        # sigma = 1 on the support, eps elsewhere tends to the basic solution as eps -> 0,
+        # slowly when the support is ill-conditioned: try the violating points in order
+        S, err, k = chk.S, chk.err, chk.S.shape[1]
+        for fl in np.argsort((S + err).ravel(), kind="stable")[:64]:
+            p_, c_ = divmod(int(fl), k)
+            if S[p_, c_] + err[p_, 0] >= -chk.tol_n or pts.index[p_][1] < 0:
+                break
+            wp = np.asarray(pts.w[p_], np.float64)
+            for e_ in (1e-3, 1e-5, 1e-7, 1e-9, 1e-11, 1e-14, 1e-17, 1e-20):
+                sig = np.full(D, e_)
+                sig[list(keys[pts.index[p_][1]])] = 1.0
+                if _cone_distance(contacts, f0 + _stiffness_solution(G, wp, sig))[c_] < 0:
+                    w, sigma, wc = wp, sig, c_
+                    break
+            if sigma is not None:
+                break
+    else:
+        sigma = np.where(np.array(tuple(keys[chk.map_index]), bool), kappa, 1.0)
+    if sigma is None:
+        return _Witness(w=w)
+    force = f0 + _stiffness_solution(G, w, sigma)
+    c = wc if math.isinf(kappa) and chk.map_index >= 0 else chk.contact
+    return _Witness(w, sigma, force, float(_slack(contacts, force)[c]))
+
+
+def _message(chk: _Check, eqm: _Equilibrium, wit: _Witness, keys, cond, key, rtol, load) -> str:
+    """The certificate's sentence: the verdict, where it is decided, and why."""
+    tol_n, slack_n = chk.tol_n, chk.slack
     tol_txt = f"float64, tol {tol_n:.3g} N = {rtol:g} x load scale {load:.3g} N"
-    if not balanced:
-        msg = (f"NOT robust: the preload is not an equilibrium (||G f0||/||f0|| = {eq:.2e} > "
-               f"{eq_tol:.1e})")
-    elif A.shape[0] == 0:
+    if not chk.balanced:
+        msg = (f"NOT robust: the preload is not an equilibrium (||G f0||/||f0|| = "
+               f"{eqm.residual:.2e} > {eqm.tol:.1e})")
+    elif not chk.rank_ok:
         msg = "NOT robust: G-bar is rank deficient (every support is singular)"
-    elif too_large:
-        msg = (f"NOT robust: too large to certify: forces up to {np.max(np.abs(F)):.3g} N against "
-               f"a load scale of {load:.3g} N; their float64 round-off ({resolution:.2g} N) "
+    elif chk.too_large:
+        msg = (f"NOT robust: too large to certify: forces up to {chk.max_force:.3g} N against "
+               f"a load scale of {load:.3g} N; their float64 round-off ({chk.resolution:.2g} N) "
                f"exceeds the tolerance ({tol_n:.2g} N). A preload astronomically larger than the "
                "load means the grasp is at the edge of force closure")
-    elif unresolved:
-        nw = int(np.argmax(amap))
+    elif chk.unresolved:
+        nw = int(np.argmax(chk.amap))
         msg = (f"NOT certified: float64 cannot resolve the verdict: the worst cone distance "
-               f"{slack_n:.4g} N is within its round-off ({float(np.max(err)):.2g} N) of the "
+               f"{slack_n:.4g} N is within its round-off ({float(np.max(chk.err)):.2g} N) of the "
                f"tolerance ({tol_n:.2g} N); support {tuple(keys[nw])} has condition number "
                f"{cond[nw]:.2g}: the grasp is within ~1/{cond[nw]:.1g} of a singular "
                "configuration (move a contact, or use a finite stiffness_ratio)")
-    elif robust:
-        msg = (
-            f"robust: worst cone distance {slack_n:.4g} N, margin {margin:.4g} (worst: contact "
-            f"{ci}, wrench vertex {j}, support {key}); {tol_txt}"
-        )
+    elif chk.robust:
+        msg = (f"robust: worst cone distance {slack_n:.4g} N, margin {chk.margin:.4g} (worst: "
+               f"contact {chk.contact}, wrench vertex {chk.vertex}, support {key}); {tol_txt}")
     else:
         msg = (
-            f"NOT robust: a force is {-slack_n:.4g} N outside the cone of contact {ci} (margin "
-            f"{margin:.4g}) at wrench vertex {j}, support {key}; {tol_txt}; "
+            f"NOT robust: a force is {-slack_n:.4g} N outside the cone of contact {chk.contact} "
+            f"(margin {chk.margin:.4g}) at wrench vertex {chk.vertex}, support {key}; {tol_txt}; "
             + (
-                f"witness w = {np.round(witness_w, 6).tolist()} with stiffnesses "
-                f"{np.round(witness_sigma, 12).tolist()} leaves the cone "
-                f"(slack {witness_slack:.3g})"
-                if witness_sigma is not None
+                f"witness w = {np.round(wit.w, 6).tolist()} with stiffnesses "
+                f"{np.round(wit.sigma, 12).tolist()} leaves the cone "
+                f"(slack {wit.slack:.3g})"
+                if wit.sigma is not None
                 else "no finite-stiffness witness found"
             )
-            + ("" if math.isinf(factor) else f"; {factor:.9g} x the preload is robust")
+            + ("" if math.isinf(chk.factor) else f"; {chk.factor:.9g} x the preload is robust")
         )
-    if projection > 0 and balanced:
-        msg += (f"; the preload was projected onto ker G-bar (residual {eq:.2e}, moved by "
-                f"{projection:.2e} N) and the projection is what was checked")
-    if conditional:
-        msg += (
-            f"; conditional: {len(dropped)} support(s) with Hadamard ratio <= {stol:.1e} treated "
-            "as exactly singular (use a finite stiffness_ratio to remove this condition)"
-        )
-    return Certificate(
-        robust=robust,
-        margin=margin,
-        tol=float(rtol),
-        worst_contact=int(ci),
-        worst_vertex=int(j),
-        worst_support=key,
-        witness_w=witness_w,
-        witness_sigma=witness_sigma,
-        witness_force=witness_force,
-        witness_slack=witness_slack,
-        dropped_supports=[tuple(s) for s in dropped],
-        conditional=conditional,
-        singular_tol=stol,
-        stiffness_ratio=kappa,
-        equilibrium_residual=eq,
-        message=msg,
-        slack_newton=slack_n,
-        tol_newton=float(tol_n),
-        load_scale=load,
-        equilibrium_tol=eq_tol,
-        preload=f0,
-        projection=projection,
-        too_large=too_large,
-        unresolved=unresolved,
-        safety_factor=float(factor),
-        tolerances=dataclasses.replace(tols, certificate=float(rtol), equilibrium=eq_tol),
-    )
+    if eqm.projection > 0 and chk.balanced:
+        msg += (f"; the preload was projected onto ker G-bar (residual {eqm.residual:.2e}, moved "
+                f"by {eqm.projection:.2e} N) and the projection is what was checked")
+    return msg
 
 
 def _pyramid_slack(contacts, F, facets, unit=True):
