@@ -404,7 +404,8 @@ def min_preload(
     objective.
 
     Many grasps: :func:`robustgrasp.min_preload_batch` solves the same LP for a whole batch with
-    the batch axis last (planar k = 3: ~2.5e5 grasps/s, 2-3x ``jax.vmap`` of this function).
+    the batch axis last (planar k = 3, |W| = 8: 2.4e5 grasps/s, 2.3x ``jax.vmap`` of this
+    function; ``benchmarks/README.md``).
     Under ``jax.vmap`` over a batched :class:`Contacts`, mu is traced, so the LP keeps explicit
     f^n >= 0 rows in case some mu is 0: many more bases (planar k = 4, max objective: 8008, the
     interior point instead of vertex enumeration). Build the contacts inside the vmapped
