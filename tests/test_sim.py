@@ -123,6 +123,96 @@ def test_hull_distance_against_geometry():
     assert sim.hull_distance(square[[0, 3]], [1.0, 0.0]) == pytest.approx(0.5)
 
 
+def _mjcf_pin_scenes():
+    """(name, scene, sigma, sigma_max, settings): one model per MJCF part build_mjcf writes
+    (planar / free object joints, primitive and sampled-mesh and triangle-mesh objects, point,
+    frictionless and soft fingers, explicit native ccd, object damping, soft friction scale)."""
+    out = []
+    c, _ = example1_contacts()
+    out.append(("planar_ellipse", sim.Scene(c, np.array([0.5, 2.0, -0.5, 2.0]),
+                                            shapes.Ellipse(A, B)),
+                np.array([2e4, 5e4, 3e4, 8e4]), None, sim.SimSettings(object_geom="primitive")))
+    s = np.array([0.3, 2.3, 4.1])
+    pts = np.stack([A * np.cos(s), B * np.sin(s)], -1)
+    nrm = -np.stack([np.cos(s) / A, np.sin(s) / B], -1)
+    c = rg.Contacts.planar(pts, nrm / np.linalg.norm(nrm, axis=1, keepdims=True), mu=0.8)
+    out.append(("planar_mesh",
+                sim.Scene(c, np.array([0.1, 1.0, -0.2, 1.5, 0.05, 1.2]), shapes.Ellipse(A, B)),
+                np.array([1e5, 2e5, 3e5, 4e5, 5e5, 6e5]), 1e6,
+                sim.SimSettings(object_geom="mesh", object_damping=0.3)))
+    R = 0.04
+    ang = 2 * np.pi * np.arange(3) / 3
+    p2 = R * np.stack([np.cos(ang), np.sin(ang)], -1)
+    c = rg.Contacts.planar(p2, -p2 / R, mu=0.0, model="frictionless")
+    out.append(("planar_disc_frictionless", sim.Scene(c, np.ones(3), sim.Disc(R)),
+                np.array([1e4, 2e4, 3e4]), None, sim.SimSettings(object_geom="primitive")))
+    p3 = R * np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], -1)
+    c = rg.Contacts.spatial(p3, -p3 / R, mu=0.8)
+    f0 = np.zeros(9)
+    f0[c.normal_index] = 1.0
+    out.append(("spatial_sphere", sim.Scene(c, f0, shapes.Sphere(R)),
+                np.linspace(1e5, 9e5, 9), None, sim.SimSettings(object_geom="primitive")))
+    p3 = np.array([[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0], [0.0, 0.04, 0.0], [0.0, 0.0, -0.03]])
+    c = rg.Contacts.spatial(p3, -p3 / np.linalg.norm(p3, axis=1, keepdims=True), mu=0.6,
+                            model="soft", torsion=0.005)
+    f0 = np.zeros(16)
+    f0[c.normal_index] = [1.0, 1.5, 2.0, 0.5]
+    sig = np.full(16, 2e5)
+    sig[c.torsion_index[:, 0]] = 3.0
+    out.append(("spatial_soft_ellipsoid",
+                sim.Scene(c, f0, shapes.Ellipsoid(np.array([0.05, 0.04, 0.03]))), sig, 5e5,
+                sim.SimSettings(object_geom="primitive", native_ccd=True,
+                                soft_friction_scale=math.sqrt(2.0))))
+    h = np.array([0.04, 0.03, 0.02])
+    p3 = np.array([[0.04, 0.01, 0.0], [-0.04, -0.01, 0.005], [0.0, 0.03, 0.01],
+                   [0.01, -0.03, 0.0]])
+    n3 = -np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]])
+    c = rg.Contacts.spatial(p3, n3, mu=0.5)
+    f0 = np.zeros(12)
+    f0[c.normal_index] = [1.0, 1.0, 2.0, 2.0]
+    for geom in ("primitive", "mesh"):
+        out.append((f"spatial_box_{geom}", sim.Scene(c, f0, shapes.Box(h)),
+                    np.linspace(5e4, 6e5, 12), None,
+                    sim.SimSettings(object_geom=geom, finger_radius=0.002)))
+    V = np.array(list(np.ndindex(2, 2, 2)), float) * 2 * h - h  # the box's own triangles
+    F = np.array([[0, 2, 3], [0, 3, 1], [4, 5, 7], [4, 7, 6], [0, 1, 5], [0, 5, 4],
+                  [2, 6, 7], [2, 7, 3], [0, 4, 6], [0, 6, 2], [1, 3, 7], [1, 7, 5]])
+    out.append(("spatial_convex_mesh", sim.Scene(c, f0, shapes.Mesh(V, F)),
+                np.linspace(5e4, 6e5, 12), None, sim.SimSettings()))
+    return out
+
+
+#: sha256 (first 16 hex digits) of build_mjcf's text for _mjcf_pin_scenes, recorded from the
+#: code before build_mjcf was split into one function per MJCF part, under this suite's float64
+#: JAX (the contact frames' last bits enter the text). A regression pin: any change to the
+#: generated model text must be deliberate.
+MJCF_DIGESTS = {
+    "planar_ellipse": "b223fe912ea4c52b",
+    "planar_mesh": "cdacd1dbec23229c",
+    "planar_disc_frictionless": "95a70ca0e5eb38c2",
+    "spatial_sphere": "b809d194887ca474",
+    "spatial_soft_ellipsoid": "c0f15ce3cea90477",
+    "spatial_box_primitive": "91d9b3d53e8199c9",
+    "spatial_box_mesh": "fceab050202c4f05",
+    "spatial_convex_mesh": "1ecefe1381453759",
+}
+
+
+def test_mjcf_text_is_pinned():
+    """build_mjcf writes byte-identical MJCF for a fixed set of planar and spatial models, and
+    every pinned model compiles in MuJoCo (so the pin is of working models)."""
+    import hashlib
+
+    got = {}
+    for name, scene, sigma, sigma_max, settings in _mjcf_pin_scenes():
+        xml, layout = sim.build_mjcf(scene, sigma, sigma_max, settings)
+        got[name] = hashlib.sha256(xml.encode()).hexdigest()[:16]
+        model = mujoco.MjModel.from_xml_string(xml)
+        assert model.nbody == 2 + layout["k"] and model.nu == (3 if layout["dim"] == 2 else 6)
+        assert model.njnt == (3 if layout["dim"] == 2 else 1) + layout["D"]
+    assert got == MJCF_DIGESTS
+
+
 def test_spatial_sphere_model_compiles_and_settles():
     """Spatial scene: a sphere held by three fingers at 120 deg; preload is held at rest."""
     R = 0.04

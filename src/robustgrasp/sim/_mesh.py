@@ -230,6 +230,7 @@ class ObjectGeometry:
 
 
 def _fmt(x) -> str:
+    """An MJCF number list: the entries of x, 17 significant digits (exact doubles), spaced."""
     return " ".join(f"{float(v):.17g}" for v in np.ravel(x))
 
 

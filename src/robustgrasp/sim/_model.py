@@ -85,6 +85,8 @@ import math
 
 import numpy as np
 
+from ._mesh import _fmt
+
 __all__ = ["Scene", "SimSettings", "build_mjcf", "build_model", "Disc", "shape_from_dict"]
 
 
@@ -272,8 +274,8 @@ def shape_from_dict(spec: dict):
     return cls(**kwargs)
 
 
-def _fmt(x) -> str:
-    return " ".join(f"{float(v):.17g}" for v in np.ravel(x))
+#: attributes of the object's geoms: no implicit collisions (only the explicit finger pairs)
+_OBJECT_GEOM_ATTRS = 'contype="0" conaffinity="0" rgba="0.6 0.7 0.9 1"'
 
 
 def _object_geom_xml(shape, dim, settings, contacts=None) -> tuple[str, str, float]:
@@ -289,7 +291,7 @@ def _object_geom_xml(shape, dim, settings, contacts=None) -> tuple[str, str, flo
     if sdim != dim:
         raise ValueError(f"shape: a {sdim}-D shape for {dim}-D contacts")
     kind = _shape_kind(shape)
-    common = 'contype="0" conaffinity="0" rgba="0.6 0.7 0.9 1"'
+    common = _OBJECT_GEOM_ATTRS
     center = getattr(shape, "center", None)
     if center is not None and np.any(np.asarray(center) != 0):
         pos = np.zeros(3)
@@ -395,7 +397,7 @@ def _mesh_xml(shape, dim, settings, contacts, pos):
         )
     else:
         verts = pts
-    common = 'contype="0" conaffinity="0" rgba="0.6 0.7 0.9 1"'
+    common = _OBJECT_GEOM_ATTRS
     asset = f'<mesh name="object_mesh" vertex="{_fmt(verts)}"/>'
     geom = f'<geom name="object" type="mesh" mesh="object_mesh" {common}/>'
     return asset, geom, radius
@@ -483,13 +485,183 @@ def _object_damping(sigma, m_o, inertia, scale, settings):
     return 2.0 * z * math.sqrt(k_lin * m_o), 2.0 * z * math.sqrt(k_lin * scale**2 * inertia)
 
 
-def _model_constants(scene: Scene, sigma_max: float, settings: SimSettings):
-    c = scene.contacts
-    k = c.k
-    m_f = settings.finger_mass_factor * sigma_max * settings.timestep**2
-    m_f = max(m_f, 1e-3)
-    m_o = settings.object_mass if settings.object_mass is not None else k * m_f
+def _masses(contacts, obj, sigma_max: float, settings: SimSettings) -> tuple[float, float]:
+    """(finger mass m_f, object mass m_o) [kg].
+
+    m_f = ``finger_mass_factor`` x sigma_max x dt^2 (at least 1 g): every finger mode is resolved
+    by the time step. m_o = ``object_mass``, else density x volume for a mesh with
+    ``object_density``, else the fingers' total mass k m_f.
+    """
+    s = settings
+    m_f = max(s.finger_mass_factor * sigma_max * s.timestep**2, 1e-3)
+    m_o = s.object_mass if s.object_mass is not None else contacts.k * m_f
+    if obj.volume is not None and s.object_mass is None and s.object_density is not None:
+        m_o = float(s.object_density) * obj.volume
     return m_f, m_o
+
+
+def _check_scene(scene: Scene, sigma) -> tuple[np.ndarray, np.ndarray]:
+    """The preload f0 (D,) [N] and stiffnesses sigma (D,) [N/m] as float arrays, validated:
+    a simulated contact model, shapes (D,), sigma positive finite, every normal preload > 0."""
+    c = scene.contacts
+    if c.model not in ("point", "frictionless", "soft"):
+        raise ValueError(
+            f"contacts: model {c.model!r} is not simulated (point, soft and frictionless only)"
+        )
+    D = c.n_coords
+    f0 = np.asarray(scene.preload, float)
+    sigma = np.asarray(sigma, float)
+    if f0.shape != (D,):
+        raise ValueError(f"preload: expected shape ({D},), got {f0.shape}")
+    if sigma.shape != (D,) or not np.all(sigma > 0) or not np.all(np.isfinite(sigma)):
+        raise ValueError(f"sigma: expected ({D},) positive finite stiffnesses, got {sigma}")
+    if np.any(f0[np.asarray(c.normal_index)] <= 0):
+        raise ValueError("preload: every normal preload must be > 0 (a finger must touch)")
+    return f0, sigma
+
+
+def _object_inertial_xml(obj, m_o: float) -> tuple[str, float]:
+    """(the object's ``<inertial>`` element, its scalar inertia [kg m^2]).
+
+    A primitive or sampled mesh: centre of mass at the origin, inertia m_o radius^2 / 2 about
+    every axis. A ``shapes.Mesh``: its centre of mass and full inertia tensor scaled to m_o
+    (the scalar is the tensor's mean diagonal, used for the object's damping).
+    """
+    if obj.com is None:
+        inertia = m_o * obj.radius**2 / 2.0
+        return (f'<inertial pos="0 0 0" mass="{m_o:.17g}" '
+                f'diaginertia="{_fmt([inertia, inertia, inertia])}"/>'), inertia
+    I = m_o * obj.inertia_per_mass
+    full = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+    return (f'<inertial pos="{_fmt(obj.com)}" mass="{m_o:.17g}" '
+            f'fullinertia="{_fmt(full)}"/>'), float(np.trace(I)) / 3.0
+
+
+def _coordinate_axes(contacts) -> tuple[np.ndarray, np.ndarray]:
+    """(axes (D, 3), coord_contact (D,)): each contact coordinate's direction in the world
+    (= the object's initial frame), padded to 3-D, and the contact it belongs to.
+
+    A tangent / normal coordinate's axis is its column of ``contacts.frames`` (a slide joint);
+    a torsion coordinate's axis is the normal (its joint is a hinge about n).
+    """
+    c = contacts
+    dim, k, ncpc = c.dim, c.k, len(c.coords)
+    frames = np.asarray(c.frames, float)
+    axes = np.zeros((c.n_coords, 3))
+    for i in range(k):
+        for j, name in enumerate(c.coords):
+            col = {"t": 0, "t1": 0, "t2": 1, "n": dim - 1, "tau": dim - 1}[name]
+            axes[i * ncpc + j, :dim] = frames[i][:, col]
+    return axes, np.repeat(np.arange(k), ncpc)
+
+
+def _finger_centers(contacts, f0, m_f: float, m_o: float, settings: SimSettings) -> np.ndarray:
+    """(k, d) initial finger-sphere centres [m]: at the steady penetration of the preload.
+
+    MuJoCo's soft-constraint steady state penetrates r = (1 - d) / (d k_imp) a0, with
+    a0 = f0_n / m_eff (1 / m_eff = 1 / m_f + 1 / m_o) and k_imp = 1 / (d^2 tc^2 zeta^2)
+    from ``solimp`` d and ``solref`` (tc, zeta); the centre sits radius - r inside the normal.
+    """
+    s = settings
+    d_ratio = (1 - s.solimp[0]) / s.solimp[0]
+    k_imp = 1.0 / (s.solimp[0] ** 2 * s.solref[0] ** 2 * s.solref[1] ** 2)
+    pen = d_ratio * f0[np.asarray(contacts.normal_index)] * (1 / m_f + 1 / m_o) / k_imp
+    points = np.asarray(contacts.points, float)
+    normals = np.asarray(contacts.normals, float)
+    return points - (s.finger_radius - pen)[:, None] * normals
+
+
+def _option_xml(settings: SimSettings, native_ccd: bool) -> str:
+    """The ``<option>`` element (time step, no gravity, elliptic cones, solver, collision)."""
+    s = settings
+    return (
+        f'  <option timestep="{s.timestep:.17g}" gravity="0 0 0" cone="elliptic" '
+        f'impratio="{s.impratio:.17g}" noslip_iterations="{s.noslip_iterations}" solver="Newton" '
+        f'iterations="{s.iterations}" tolerance="{s.tolerance:.17g}" '
+        f'integrator="{s.integrator}" ccd_tolerance="{s.ccd_tolerance:.17g}" '
+        f'ccd_iterations="{s.ccd_iterations}">'
+        f'<flag nativeccd="{"enable" if native_ccd else "disable"}"/></option>'
+    )
+
+
+def _object_body_xml(dim: int, inertial: str, geoms, c_lin: float, c_rot: float) -> list[str]:
+    """The object's ``<body>`` lines: inertial, joints (planar slides x, y and hinge z, or a
+    free joint) with dampings c_lin [N s/m] and c_rot [N m s/rad], collision geoms."""
+    lines = ['    <body name="object" pos="0 0 0">', "      " + inertial]
+    if dim == 2:
+        lines += [
+            f'      <joint name="obj_x" type="slide" axis="1 0 0" damping="{c_lin:.17g}"/>',
+            f'      <joint name="obj_y" type="slide" axis="0 1 0" damping="{c_lin:.17g}"/>',
+            f'      <joint name="obj_th" type="hinge" axis="0 0 1" damping="{c_rot:.17g}"/>',
+        ]
+    else:
+        lines += [f'      <joint name="obj" type="free" damping="{c_lin:.17g}"/>']
+    return lines + ["      " + g for g in geoms] + ["    </body>"]
+
+
+def _finger_bodies_xml(contacts, f0, sigma, axes, centers, m_f: float, i_f: float,
+                       settings: SimSettings) -> list[str]:
+    """One ``<body>`` per finger: a sphere of mass m_f [kg] (rotational inertia i_f) on one
+    joint per contact coordinate along ``axes`` (D, 3) (slides; a hinge for torsion), each with
+    stiffness sigma_j, spring reference f0_j / sigma_j and critical damping 2 sqrt(sigma_j m)."""
+    c = contacts
+    ncpc = len(c.coords)
+    pos3 = np.zeros((c.k, 3))
+    pos3[:, : c.dim] = centers
+    lines = []
+    for i in range(c.k):
+        lines.append(f'    <body name="finger{i}" pos="{_fmt(pos3[i])}">')
+        lines.append(
+            f'      <inertial pos="0 0 0" mass="{m_f:.17g}" '
+            f'diaginertia="{_fmt([i_f] * 3)}"/>'
+        )
+        for j in range(ncpc):
+            q = i * ncpc + j
+            torsion = c.coords[j] == "tau"
+            damp = 2.0 * math.sqrt(sigma[q] * (i_f if torsion else m_f))
+            kind = "hinge" if torsion else "slide"
+            lines.append(
+                f'      <joint name="f{i}_{c.coords[j]}" type="{kind}" axis="{_fmt(axes[q])}" '
+                f'stiffness="{sigma[q]:.17g}" springref="{f0[q] / sigma[q]:.17g}" '
+                f'damping="{damp:.17g}"/>'
+            )
+        lines.append(
+            f'      <geom name="finger{i}" type="sphere" size="{settings.finger_radius:.17g}" '
+            'contype="0" conaffinity="0" rgba="0.9 0.4 0.3 1"/>'
+        )
+        lines.append("    </body>")
+    return lines
+
+
+def _contact_xml(contacts, pair_geoms, settings: SimSettings) -> list[str]:
+    """The ``<contact>`` block: one explicit finger-object ``<pair>`` per contact (condim 1
+    frictionless, 3 point, 4 soft with friction (mu, mu, gamma) x ``soft_friction_scale``)."""
+    c, s = contacts, settings
+    soft = c.model == "soft"
+    mu = np.asarray(c.mu, float)
+    gamma = np.asarray(c.torsion, float)
+    condim = {"frictionless": 1, "point": 3, "soft": 4}[c.model]
+    fr = s.soft_friction_scale if soft else 1.0
+    lines = ["  <contact>"]
+    for i in range(c.k):
+        friction = [fr * mu[i], fr * mu[i], fr * gamma[i] if soft else 0.0, 0.0, 0.0]
+        lines.append(
+            f'    <pair geom1="finger{i}" geom2="{pair_geoms[i]}" condim="{condim}" '
+            f'friction="{_fmt(friction)}" solref="{_fmt(s.solref)}" '
+            f'solimp="{_fmt(s.solimp)}" margin="0"/>'
+        )
+    return lines + ["  </contact>"]
+
+
+def _actuator_xml(dim: int) -> list[str]:
+    """The ``<actuator>`` block: one unit-gear motor per object degree of freedom, so that
+    ``ctrl`` is the wrench (f_x, f_y, tau) or (f, tau) about the object origin."""
+    lines = ["  <actuator>"]
+    if dim == 2:
+        lines += [f'    <motor joint="{name}" gear="1"/>' for name in ("obj_x", "obj_y", "obj_th")]
+    else:
+        lines += [f'    <motor joint="obj" gear="{_fmt(g)}"/>' for g in np.eye(6)]
+    return lines + ["  </actuator>"]
 
 
 def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimSettings()):
@@ -515,159 +687,54 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
         >>> xml.startswith("<mujoco"), layout["k"]
         (True, 3)
     """
-    c = scene.contacts
-    dim, k = c.dim, c.k
-    if c.model not in ("point", "frictionless", "soft"):
-        raise ValueError(
-            f"contacts: model {c.model!r} is not simulated (point, soft and frictionless only)"
-        )
-    D = c.n_coords
-    f0 = np.asarray(scene.preload, float)
-    sigma = np.asarray(sigma, float)
-    if f0.shape != (D,):
-        raise ValueError(f"preload: expected shape ({D},), got {f0.shape}")
-    if sigma.shape != (D,) or not np.all(sigma > 0) or not np.all(np.isfinite(sigma)):
-        raise ValueError(f"sigma: expected ({D},) positive finite stiffnesses, got {sigma}")
+    c, s = scene.contacts, settings
+    dim = c.dim
+    f0, sigma = _check_scene(scene, sigma)
     sigma_max = float(sigma.max() if sigma_max is None else sigma_max)
-    s = settings
-    points = np.asarray(c.points, float)
-    normals = np.asarray(c.normals, float)
-    frames = np.asarray(c.frames, float)
-    mu = np.asarray(c.mu, float)
-    normal_idx = np.asarray(c.normal_index)
-    tangent_idx = np.asarray(c.tangent_index).reshape(k, -1)
-    ncpc = len(c.coords)
-    if np.any(f0[normal_idx] <= 0):
-        raise ValueError("preload: every normal preload must be > 0 (a finger must touch)")
-
     obj = _object_geometry(scene.shape, dim, s, c)
-    asset, scale = obj.asset, obj.radius
-    m_f, m_o = _model_constants(scene, sigma_max, s)
-    if obj.volume is not None and s.object_mass is None and s.object_density is not None:
-        m_o = float(s.object_density) * obj.volume
-    soft = c.model == "soft"
-    if obj.com is None:
-        inertia = m_o * scale**2 / 2.0
-        inertial = (f'<inertial pos="0 0 0" mass="{m_o:.17g}" '
-                    f'diaginertia="{_fmt([inertia, inertia, inertia])}"/>')
-    else:  # a mesh: its centre of mass and inertia tensor, scaled to the mass
-        I = m_o * obj.inertia_per_mass
-        inertia = float(np.trace(I)) / 3.0
-        full = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
-        inertial = (f'<inertial pos="{_fmt(obj.com)}" mass="{m_o:.17g}" '
-                    f'fullinertia="{_fmt(full)}"/>')
-    # axes of each coordinate in world (= object initial) frame, padded to 3-D; a torsion
-    # coordinate's axis is the normal (its joint is a hinge about n)
-    axes = np.zeros((D, 3))
-    coord_contact = np.repeat(np.arange(k), ncpc)
-    for i in range(k):
-        for j, name in enumerate(c.coords):
-            col = {"t": 0, "t1": 0, "t2": 1, "n": dim - 1, "tau": dim - 1}[name]
-            axes[i * ncpc + j, :dim] = frames[i][:, col]
-    d_ratio = (1 - s.solimp[0]) / s.solimp[0]
-    k_imp = 1.0 / (s.solimp[0] ** 2 * s.solref[0] ** 2 * s.solref[1] ** 2)
-    # steady penetration r = (1-d)/(d k) * a0 with a0 = f0_n / m_eff (docstring)
-    pen = d_ratio * f0[normal_idx] * (1 / m_f + 1 / m_o) / k_imp
-    centers = points - (s.finger_radius - pen)[:, None] * normals
-
-    c_lin, c_rot = _object_damping(sigma, m_o, inertia, scale, s)
+    m_f, m_o = _masses(c, obj, sigma_max, s)
+    inertial, inertia = _object_inertial_xml(obj, m_o)
+    axes, coord_contact = _coordinate_axes(c)
+    centers = _finger_centers(c, f0, m_f, m_o, s)
+    c_lin, c_rot = _object_damping(sigma, m_o, inertia, obj.radius, s)
+    # a soft finger also spins about n (a hinge): its rotational inertia [kg m^2] resolves the
+    # torsional spring's mode as the mass resolves the slides' (sigma_max dt^2, in SI numbers)
+    i_f = m_f if c.model == "soft" else m_f * 1e-4
     # MuJoCo's native convex collision jitters sphere-mesh contacts by ~1e-7 m (a 1 % force
     # error at these stiffnesses: measured slips of 3e-7 m on a still grasp); libccd at
     # ccd_tolerance is exact to ~1e-12 m there, but misses the ~1e-7 m penetrations of
     # sphere-ellipsoid pairs, which the native code resolves at the same tolerance.
-    native = (not asset) if s.native_ccd is None else bool(s.native_ccd)
+    native = (not obj.asset) if s.native_ccd is None else bool(s.native_ccd)
     lines = [
         '<mujoco model="robustgrasp">',
         '  <compiler angle="radian" autolimits="true"/>',
-        f'  <option timestep="{s.timestep:.17g}" gravity="0 0 0" cone="elliptic" '
-        f'impratio="{s.impratio:.17g}" noslip_iterations="{s.noslip_iterations}" solver="Newton" '
-        f'iterations="{s.iterations}" tolerance="{s.tolerance:.17g}" '
-        f'integrator="{s.integrator}" ccd_tolerance="{s.ccd_tolerance:.17g}" '
-        f'ccd_iterations="{s.ccd_iterations}">'
-        f'<flag nativeccd="{"enable" if native else "disable"}"/></option>',
-        "  <asset>" + asset + "</asset>" if asset else "",
+        _option_xml(s, native),
+        "  <asset>" + obj.asset + "</asset>" if obj.asset else "",
         "  <worldbody>",
-        '    <body name="object" pos="0 0 0">',
-        "      " + inertial,
+        *_object_body_xml(dim, inertial, obj.geoms, c_lin, c_rot),
+        *_finger_bodies_xml(c, f0, sigma, axes, centers, m_f, i_f, s),
+        "  </worldbody>",
+        *_contact_xml(c, obj.pair_geoms, s),
+        *_actuator_xml(dim),
+        "</mujoco>",
     ]
-    if dim == 2:
-        lines += [
-            f'      <joint name="obj_x" type="slide" axis="1 0 0" damping="{c_lin:.17g}"/>',
-            f'      <joint name="obj_y" type="slide" axis="0 1 0" damping="{c_lin:.17g}"/>',
-            f'      <joint name="obj_th" type="hinge" axis="0 0 1" damping="{c_rot:.17g}"/>',
-        ]
-    else:
-        lines += [
-            f'      <joint name="obj" type="free" damping="{c_lin:.17g}"/>',
-        ]
-    lines += ["      " + g for g in obj.geoms] + ["    </body>"]
-    pos3 = np.zeros((k, 3))
-    pos3[:, :dim] = centers
-    # a soft finger also spins about n (a hinge): its rotational inertia [kg m^2] resolves the
-    # torsional spring's mode as the mass resolves the slides' (sigma_max dt^2, in SI numbers)
-    i_f = m_f if soft else m_f * 1e-4
-    for i in range(k):
-        lines.append(f'    <body name="finger{i}" pos="{_fmt(pos3[i])}">')
-        lines.append(
-            f'      <inertial pos="0 0 0" mass="{m_f:.17g}" '
-            f'diaginertia="{_fmt([i_f] * 3)}"/>'
-        )
-        for j in range(ncpc):
-            q = i * ncpc + j
-            torsion = c.coords[j] == "tau"
-            damp = 2.0 * math.sqrt(sigma[q] * (i_f if torsion else m_f))
-            kind = "hinge" if torsion else "slide"
-            lines.append(
-                f'      <joint name="f{i}_{c.coords[j]}" type="{kind}" axis="{_fmt(axes[q])}" '
-                f'stiffness="{sigma[q]:.17g}" springref="{f0[q] / sigma[q]:.17g}" '
-                f'damping="{damp:.17g}"/>'
-            )
-        lines.append(
-            f'      <geom name="finger{i}" type="sphere" size="{s.finger_radius:.17g}" '
-            'contype="0" conaffinity="0" rgba="0.9 0.4 0.3 1"/>'
-        )
-        lines.append("    </body>")
-    lines.append("  </worldbody>")
-    lines.append("  <contact>")
-    gamma = np.asarray(c.torsion, float)
-    for i in range(k):
-        condim = {"frictionless": 1, "point": 3, "soft": 4}[c.model]
-        fr = s.soft_friction_scale if soft else 1.0
-        friction = [fr * mu[i], fr * mu[i], fr * gamma[i] if soft else 0.0, 0.0, 0.0]
-        lines.append(
-            f'    <pair geom1="finger{i}" geom2="{obj.pair_geoms[i]}" condim="{condim}" '
-            f'friction="{_fmt(friction)}" solref="{_fmt(s.solref)}" '
-            f'solimp="{_fmt(s.solimp)}" margin="0"/>'
-        )
-    lines.append("  </contact>")
-    lines.append("  <actuator>")
-    if dim == 2:
-        for name in ("obj_x", "obj_y", "obj_th"):
-            lines.append(f'    <motor joint="{name}" gear="1"/>')
-    else:
-        for j in range(6):
-            g = np.zeros(6)
-            g[j] = 1.0
-            lines.append(f'    <motor joint="obj" gear="{_fmt(g)}"/>')
-    lines.append("  </actuator>")
-    lines.append("</mujoco>")
     xml = "\n".join(line for line in lines if line)
     layout = dict(
         dim=dim,
-        k=k,
-        D=D,
+        k=c.k,
+        D=c.n_coords,
         obj_nq=3 if dim == 2 else 7,
         obj_nv=3 if dim == 2 else 6,
         axes=axes[:, :dim],
         coord_contact=coord_contact,
-        normal_coord=normal_idx,
-        tangent_coord=tangent_idx,
+        normal_coord=np.asarray(c.normal_index),
+        tangent_coord=np.asarray(c.tangent_index).reshape(c.k, -1),
         finger_center=centers,
         finger_mass=m_f,
         finger_inertia=i_f,
         object_mass=m_o,
         object_inertia=inertia,
-        scale=scale,
+        scale=obj.radius,
         pair_geoms=list(obj.pair_geoms),
     )
     return xml, layout
