@@ -71,8 +71,7 @@ def add_verify_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
 
 def load_design(path_or_dict):
     """(Scene, wrench vertices (m, r), file's stiffness_ratio or None) from a design JSON."""
-    import robustgrasp as rg
-
+    from .._contacts import Contacts
     from ._model import Scene, shape_from_dict
 
     if isinstance(path_or_dict, dict):
@@ -89,9 +88,9 @@ def load_design(path_or_dict):
     model = d.get("model", "point")
     mu = d.get("mu", 0.5)
     if dim == 2:
-        contacts = rg.Contacts.planar(pts, d["normals"], mu=mu, model=model)
+        contacts = Contacts.planar(pts, d["normals"], mu=mu, model=model)
     elif dim == 3:
-        contacts = rg.Contacts.spatial(pts, d["normals"], mu=mu, model=model,
+        contacts = Contacts.spatial(pts, d["normals"], mu=mu, model=model,
                                        torsion=d.get("torsion", 0.0),
                                        tangents=d.get("tangents"))
     else:

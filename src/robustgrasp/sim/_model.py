@@ -740,6 +740,44 @@ def build_mjcf(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimS
     return xml, layout
 
 
+def _place_fingers(model, contacts, centers, finger_body, object_geoms, settings: SimSettings):
+    """(k, d) finger centres [m] moved along their normals until each sphere penetrates its
+    object geom by the steady depth build_mjcf placed it at (``mj_geomDistance``, Newton on the
+    signed distance: linear for flat / round faces); writes them to ``model.body_pos``.
+    ``ValueError`` if a finger does not reach the object within half its radius."""
+    import mujoco
+
+    dim, k = contacts.dim, contacts.k
+    normals = np.asarray(contacts.normals, float)
+    centers = np.array(centers, float)
+    points = np.asarray(contacts.points, float)
+    r = settings.finger_radius
+    target_pen = r - np.linalg.norm(points - centers, axis=1)  # the steady depth from build_mjcf
+    data = mujoco.MjData(model)
+    fromto = np.zeros(6)
+    for _ in range(3):  # Newton on the signed distance along n (linear for flat / round faces)
+        mujoco.mj_forward(model, data)
+        moved = False
+        for i in range(k):
+            g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"finger{i}")
+            dist = mujoco.mj_geomDistance(model, data, g, object_geoms[i], 0.5 * r, fromto)
+            if dist >= 0.5 * r:
+                raise ValueError(
+                    f"contacts: finger {i} at point {points[i]} does not reach the object within "
+                    f"{0.5 * r:.3g} m: the contact point is not on the shape's boundary"
+                )
+            err = dist + target_pen[i]  # want dist = -pen
+            if abs(err) > 1e-12:
+                moved = True
+                centers[i] += err * normals[i]
+                p3 = np.zeros(3)
+                p3[:dim] = centers[i]
+                model.body_pos[finger_body[i]] = p3
+        if not moved:
+            break
+    return centers
+
+
 def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = SimSettings()):
     """Compile the grasp model and place the fingers at the steady penetration.
 
@@ -780,33 +818,7 @@ def build_model(scene: Scene, sigma, sigma_max=None, settings: SimSettings = Sim
     )
     gobj = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
             for name in lay["pair_geoms"]]
-    normals = np.asarray(c.normals, float)
-    centers = lay["finger_center"].copy()
-    points = np.asarray(c.points, float)
-    r = settings.finger_radius
-    target_pen = r - np.linalg.norm(points - centers, axis=1)  # the steady depth from build_mjcf
-    data = mujoco.MjData(model)
-    fromto = np.zeros(6)
-    for _ in range(3):  # Newton on the signed distance along n (linear for flat / round faces)
-        mujoco.mj_forward(model, data)
-        moved = False
-        for i in range(k):
-            g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"finger{i}")
-            dist = mujoco.mj_geomDistance(model, data, g, gobj[i], 0.5 * r, fromto)
-            if dist >= 0.5 * r:
-                raise ValueError(
-                    f"contacts: finger {i} at point {points[i]} does not reach the object within "
-                    f"{0.5 * r:.3g} m: the contact point is not on the shape's boundary"
-                )
-            err = dist + target_pen[i]  # want dist = -pen
-            if abs(err) > 1e-12:
-                moved = True
-                centers[i] += err * normals[i]
-                p3 = np.zeros(3)
-                p3[:dim] = centers[i]
-                model.body_pos[bid[i]] = p3
-        if not moved:
-            break
+    centers = _place_fingers(model, c, lay["finger_center"], bid, gobj, settings)
     layout = _Layout(
         dim=dim,
         k=k,

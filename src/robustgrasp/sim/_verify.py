@@ -47,6 +47,8 @@ import time
 
 import numpy as np
 
+from .._bound import polyhedral_bound
+from .._grasp import grasp_matrix
 from .._status import SimOutcome
 from ._model import Scene, SimSettings, build_model, set_stiffness
 
@@ -443,9 +445,7 @@ def worst_stiffness(
         >>> corners.shape, sorted(set(corners.ravel().tolist()))   # corners of [1, 10]^6
         ((2, 6), [1.0, 10.0])
     """
-    import robustgrasp as rg
-
-    G = np.asarray(rg.grasp_matrix(contacts), float)
+    G = np.asarray(grasp_matrix(contacts), float)
     r, D = G.shape
     kappa = float(stiffness_ratio)
     f0 = np.asarray(preload, float)
@@ -601,6 +601,279 @@ def _run_mjx(base_model, stiff, spring, damp, wrenches_case, settings, layout, c
     return qs, qe, v, fn, compile_s
 
 
+# ---------------------------------------------------------------------------------- verify steps
+def _check_design(design, preload_scale):
+    """(scene, f0 (D,) [N], Gbar (r, D)): the design as a :class:`Scene`, its preload times
+    ``preload_scale`` and its grasp matrix. ``ValueError`` unless f0 has shape (D,) and is an
+    equilibrium: |Gbar f0| <= 1e-6 max(1, |f0|)."""
+    scene = Scene.from_design(design)
+    D = scene.contacts.n_coords
+    f0 = float(preload_scale) * np.asarray(scene.preload, float)
+    if f0.shape != (D,):
+        raise ValueError(f"design: preload must have shape ({D},), got {f0.shape}")
+    G = np.asarray(grasp_matrix(scene.contacts), float)
+    if np.linalg.norm(G @ f0) > 1e-6 * max(1.0, np.linalg.norm(f0)):
+        raise ValueError(
+            f"design: the preload is not an equilibrium, |Gbar f0| = {np.linalg.norm(G @ f0):.3g}"
+        )
+    return scene, f0, G
+
+
+def _choose_backend(backend: str, settings: SimSettings) -> tuple[str, SimSettings]:
+    """(backend, settings) with "auto" resolved: MJX on GPU / TPU, else C MuJoCo; the object
+    geometry "auto" becomes a mesh on MJX (its ellipsoid collision is too coarse for
+    micron-level contact, ``_model._mesh_xml``) and primitives on C MuJoCo."""
+    if backend == "auto":
+        import jax
+
+        backend = "mjx" if jax.default_backend() in ("gpu", "tpu", "cuda", "rocm") else "mujoco"
+    if backend not in ("mujoco", "mjx"):
+        raise ValueError(f"backend: expected 'auto', 'mujoco' or 'mjx', got {backend!r}")
+    if settings.object_geom == "auto":
+        settings = dataclasses.replace(
+            settings, object_geom="mesh" if backend == "mjx" else "primitive"
+        )
+    return backend, settings
+
+
+def _wrench_cases(wrenches, wrench_points, n_interior, r: int, rng):
+    """(ws (M, r) [N, N m about the object origin], is_vertex (M,) bool): the wrenches to
+    simulate: ``wrench_points`` as given (all reported as vertices), else the vertices of W
+    followed by ``n_interior`` random interior points (Dirichlet mixtures of the vertices; none
+    when W is a single point)."""
+    if wrench_points is not None:
+        ws = np.asarray(wrench_points, float).reshape(-1, r)
+        return ws, np.ones(len(ws), bool)
+    if wrenches is None:
+        raise ValueError("wrenches: expected a WrenchSet or vertices (m, r), or "
+                         "wrench_points")
+    V = _wrench_vertices(wrenches, r)
+    n_int = int(n_interior) if len(V) > 1 else 0
+    lam = rng.dirichlet(np.ones(len(V)), size=n_int) if n_int else np.zeros((0, len(V)))
+    return np.concatenate([V, lam @ V]), np.r_[np.ones(len(V), bool), np.zeros(n_int, bool)]
+
+
+def _check_ratio(stiffness_ratio) -> float:
+    """kappa as a float; ``ValueError`` unless finite and >= 1 (the physics draws stiffnesses)."""
+    kappa = float(stiffness_ratio)
+    if not (kappa >= 1.0) or math.isinf(kappa):
+        raise ValueError(
+            f"stiffness_ratio: the physics needs a finite ratio >= 1, got {stiffness_ratio} "
+            "(for a design certified at kappa = inf, simulate e.g. 10 or 1000: the stiffness "
+            "bound at any finite ratio lies inside the kappa = inf one)"
+        )
+    return kappa
+
+
+def _coordinate_scale(contacts, torsion_scale) -> tuple[float, np.ndarray]:
+    """(ts, cscale (D,)): the torsion box factor ts [m^2] (positive, finite) and each
+    coordinate's factor of the stiffness box: 1 for forces, ts for soft-finger torsions."""
+    ts = float(torsion_scale)
+    if not (ts > 0 and math.isfinite(ts)):
+        raise ValueError(f"torsion_scale: expected a positive finite number, got {torsion_scale}")
+    cscale = np.ones(contacts.n_coords)
+    cscale[np.ravel(contacts.torsion_index)] = ts
+    return ts, cscale
+
+
+def _given_draws(sigmas, D: int, cscale, kappa: float) -> np.ndarray:
+    """(S, D) explicit stiffness draws [N/m, N m/rad], checked: all > 0 and each row's ratio
+    (per coordinate box factor ``cscale``) within kappa."""
+    sig = np.asarray(sigmas, float).reshape(-1, D)
+    if np.any(sig <= 0):
+        raise ValueError("sigmas: stiffnesses must be > 0")
+    ratios = (sig / cscale).max(1) / (sig / cscale).min(1)
+    if np.any(ratios > kappa * (1 + 1e-9)):
+        raise ValueError(
+            f"sigmas: a draw has ratio {ratios.max():.4g} > stiffness_ratio {kappa:g}"
+        )
+    return sig
+
+
+def _random_draws(contacts, f0, ws, n_stiffness, stiffness, kappa, cscale, rng):
+    """((S, D) log-uniform draws in [s, kappa s] x cscale, the base stiffness s [N/m]).
+
+    s defaults to the quasi-rigid regime: max(|f0|, the wrenches' forces) / (1e-3 L), L the
+    object's size (:func:`L_ref`).
+    """
+    if isinstance(n_stiffness, bool) or not isinstance(n_stiffness, (int, np.integer)) \
+            or n_stiffness < 1:
+        raise ValueError(f"n_stiffness: expected an int >= 1, got {n_stiffness!r}")
+    if stiffness is None:
+        L = L_ref(np.asarray(contacts.points, float))
+        fscale = max(float(np.max(np.abs(f0))), float(np.max(np.abs(ws[:, : contacts.dim]))))
+        stiffness = fscale / (1e-3 * L)
+    D = contacts.n_coords
+    return cscale * sample_stiffness(n_stiffness, D, stiffness, kappa,
+                                     seed=rng.integers(2**31)), stiffness
+
+
+def _stiffness_draws(contacts, f0, ws, kappa, cscale, *, sigmas, n_stiffness, stiffness,
+                     n_worst, seed, rng) -> tuple[np.ndarray, list]:
+    """(sig (S, D) [N/m, N m/rad], kind (S,) "given" / "random" / "worst"): the explicit or
+    random draws, then ``n_worst`` worst corners of the box (:func:`worst_stiffness`) scaled by
+    the base stiffness (the draws' smallest for explicit ones). ``ValueError`` if S = 0."""
+    if n_worst is None:
+        n_worst = 0 if sigmas is not None else 4
+    if sigmas is not None:
+        sig = _given_draws(sigmas, contacts.n_coords, cscale, kappa)
+    else:
+        sig, stiffness = _random_draws(contacts, f0, ws, n_stiffness, stiffness, kappa, cscale,
+                                       rng)
+    kind = ["given" if sigmas is not None else "random"] * len(sig)
+    if n_worst:
+        base = float(stiffness) if sigmas is None else float((sig / cscale).min())
+        worst = base * worst_stiffness(contacts, f0, ws, kappa, n=n_worst, seed=seed,
+                                       coordinate_scale=cscale)
+        sig = np.concatenate([sig, worst])
+        kind += ["worst"] * len(worst)
+    if len(sig) == 0:
+        raise ValueError("n_stiffness: no stiffness draws to simulate (n_stiffness = n_worst = 0)")
+    return sig, kind
+
+
+def _build_models(scene: Scene, f0, sig, settings: SimSettings):
+    """(models, layout): one compiled model per stiffness draw sig (S, D), sharing one mass
+    matrix (the finger masses are sized on the largest stiffness of all draws)."""
+    model, layout = build_model(Scene(scene.contacts, f0, scene.shape), sig[0], sig.max(),
+                                settings)
+    models = []
+    for s in range(len(sig)):
+        m = model if s == 0 else _copy_model(model)
+        set_stiffness(m, layout, f0, sig[s], settings)
+        models.append(m)
+    return models, layout
+
+
+def _simulate(backend, models, layout, case_w, case_draw, settings, *, nthread, chunk_size,
+              progress):
+    """Run every case (settle, ramp, hold) on the backend.
+
+    Returns:
+        (q_settle (n, nq), q_end (n, nq), speed_end (n,) [m/s, rad/s], min_normal (n, k) [N],
+        compile_s, run_s) for the n cases, case i = (models[case_draw[i]], case_w[i]).
+    """
+    pbar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        pbar = tqdm(total=len(case_w), desc=f"verify ({backend})", unit="case")
+    t0 = time.perf_counter()
+    try:
+        if backend == "mujoco":
+            import mujoco
+
+            nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
+            qs, qe, v, fn, compile_s = _run_mujoco(
+                models, mujoco.MjData(models[0]), case_w, case_draw, settings, layout, nthread,
+                pbar
+            )
+        else:
+            stiff = np.stack([models[i].jnt_stiffness for i in case_draw])
+            spring = np.stack([models[i].qpos_spring for i in case_draw])
+            damp = np.stack([models[i].dof_damping for i in case_draw])
+            qs, qe, v, fn, compile_s = _run_mjx(
+                models[0], stiff, spring, damp, case_w, settings, layout, chunk_size, pbar
+            )
+    finally:
+        if pbar is not None:
+            pbar.close()
+    return qs, qe, v, fn, compile_s, time.perf_counter() - t0 - compile_s
+
+
+def _case_kinematics(contacts, models, layout, sig, case_draw, qs, qe):
+    """(forces (n, D), preload_forces (n, D) [N], slip (n, k) [m], spin (n, k) [rad]): the
+    spring forces at the end and after settling, in the current contact frames, and each
+    contact's slip of material points between the two."""
+    n, D, k = len(case_draw), contacts.n_coords, contacts.k
+    pts = np.asarray(contacts.points, float)
+    normals = np.asarray(contacts.normals, float)
+    forces, pre = np.empty((n, D)), np.empty((n, D))
+    slip, spin = np.empty((n, k)), np.empty((n, k))
+    for i in range(n):
+        sp = models[case_draw[i]].qpos_spring[layout.finger_qpos]
+        sg = sig[case_draw[i]]
+        forces[i] = _forces(qe[i], sg, sp, layout, contacts)
+        pre[i] = _forces(qs[i], sg, sp, layout, contacts)
+        slip[i], spin[i] = _slip(qe[i], qs[i], layout, pts, normals)
+    return forces, pre, slip, spin
+
+
+def _classify(contacts, f0, sig_c, slip, spin, min_normal, layout, settings):
+    """(status (n,) ``SimOutcome`` codes, released_force (n, k) [N]) of the n cases.
+
+    Broke: a normal spring force fell below ``break_tol``. Else slipped: slip > ``slip_tol``,
+    or slip x the contact's stiffest tangential spring (the force the slip released) >
+    ``slip_force_rtol`` x the largest normal preload, or (soft fingers) the spin released more
+    than ``spin_rtol`` of the torsional capacity. Else held.
+    """
+    c, n = contacts, len(sig_c)
+    # the spring force a slip released: slip x the contact's stiffest tangential (torsional)
+    # spring. A slip is tiny in metres when the springs are stiff (excess force / sigma), and
+    # the absolute slip_tol alone misses it.
+    ti = layout.tangent_coord
+    k_t = sig_c[:, ti].max(axis=2) if ti.shape[1] else np.zeros((n, c.k))
+    released_t = slip * k_t
+    released = released_t
+    si = layout.torsion_coord
+    spun = np.zeros((n, c.k), bool)
+    if si.shape[1]:
+        # a soft finger's spin releases the torque spin x sigma_tau, compared with its capacity
+        # scale gamma max f0^n. MuJoCo's spin friction creeps (up to ~6 % of it measured on held
+        # cases; ~50 % on a torsional witness), hence the looser spin_rtol. Needs a physical
+        # torsional stiffness (torsion_scale ~ L^2): with the SI box's ~1e6 N m/rad the poses'
+        # error (~1e-8 rad) alone would exceed it.
+        gam = np.maximum(np.asarray(c.torsion, float), 1e-3 * L_ref(np.asarray(c.points, float)))
+        torque = spin * sig_c[:, si[:, 0]]
+        spun = torque > settings.spin_rtol * gam * float(np.max(f0[c.normal_index]))
+        released = np.maximum(released_t, torque / gam)
+    f_ref = float(np.max(np.abs(f0[c.normal_index])))
+    slipped = (slip > settings.slip_tol) | (released_t > settings.slip_force_rtol * f_ref) | spun
+    status = np.full(n, HELD)
+    status[np.any(slipped, axis=1)] = SLIPPED
+    status[np.any(min_normal < settings.break_tol, axis=1)] = BROKE
+    return status, released
+
+
+def _predicted_change(G, sig_c, case_w) -> np.ndarray:
+    """(n, D) the quasi-rigid force change -Sigma G^T (G Sigma G^T)^{-1} w of each case [N]
+    (Theorem 1's stiffness form, in numpy: no JAX compile)."""
+    SGt = sig_c[:, :, None] * G.T[None]
+    y = np.linalg.solve(np.einsum("rd,cdq->crq", G, SGt), case_w[:, :, None])[:, :, 0]
+    return -np.einsum("cdr,cr->cd", SGt, y)
+
+
+def _bound_distances(G, ws, force_change, bound_ratio, bound_rtol, bound_atol, check_bound):
+    """(distance (n,), tol (n,)) [N]: the inf-norm distance of each case's force change to the
+    hull of ``polyhedral_bound(G, w, stiffness_ratio=bound_ratio)`` at its wrench (case i has
+    wrench i mod M), and the tolerance bound_rtol max |b| + bound_atol. Zeros if not
+    ``check_bound``."""
+    n, M = len(force_change), len(ws)
+    dist, tol = np.zeros(n), np.zeros(n)
+    if check_bound:
+        bnd = polyhedral_bound(G, ws, stiffness_ratio=bound_ratio)
+        P = np.asarray(bnd.points)
+        valid = np.asarray(bnd.valid)
+        for i in range(n):
+            Pj = P[i % M][valid[i % M]]
+            tol[i] = bound_rtol * float(np.max(np.abs(Pj))) + bound_atol
+            dist[i] = hull_distance(Pj, force_change[i])
+    return dist, tol
+
+
+def _quasi_rigid_ratio(contacts, f0, sig, cscale, ts) -> np.ndarray:
+    """(S,) max |f0| / (min sigma L) per draw over the force coordinates (L: :func:`L_ref`):
+    << 1 is the paper's quasi-rigid regime."""
+    L = L_ref(np.asarray(contacts.points, float))
+    lin = cscale == 1.0 if ts != 1.0 else np.ones(len(cscale), bool)  # force coordinates (N/m)
+    return float(np.max(np.abs(f0))) / (sig[:, lin].min(axis=1) * L)
+
+
+def _by_draw(S: int, M: int, **cases) -> dict:
+    """Per-case arrays (S M, ...) reshaped to (S, M, ...): case i is (draw i // M, wrench i % M)."""
+    return {name: x.reshape(S, M, *x.shape[1:]) for name, x in cases.items()}
+
+
 # ---------------------------------------------------------------------------------- verify
 def verify(
     design,
@@ -692,213 +965,42 @@ def verify(
         >>> low.all_held
         False
     """
-    import robustgrasp as rg
-
-    scene = Scene.from_design(design)
+    scene, f0, G = _check_design(design, preload_scale)
     c = scene.contacts
-    D, r, k = c.n_coords, c.wrench_dim, c.k
-    f0 = float(preload_scale) * np.asarray(scene.preload, float)
-    if f0.shape != (D,):
-        raise ValueError(f"design: preload must have shape ({D},), got {f0.shape}")
-    G = np.asarray(rg.grasp_matrix(c), float)
-    if np.linalg.norm(G @ f0) > 1e-6 * max(1.0, np.linalg.norm(f0)):
-        raise ValueError(
-            f"design: the preload is not an equilibrium, |Gbar f0| = {np.linalg.norm(G @ f0):.3g}"
-        )
-    if backend == "auto":
-        import jax
-
-        backend = "mjx" if jax.default_backend() in ("gpu", "tpu", "cuda", "rocm") else "mujoco"
-    if backend not in ("mujoco", "mjx"):
-        raise ValueError(f"backend: expected 'auto', 'mujoco' or 'mjx', got {backend!r}")
-    if settings.object_geom == "auto":
-        # MJX's ellipsoid collision is too coarse for micron-level contact (see _model._mesh_xml)
-        settings = dataclasses.replace(
-            settings, object_geom="mesh" if backend == "mjx" else "primitive"
-        )
+    backend, settings = _choose_backend(backend, settings)
     rng = np.random.default_rng(seed)
-
-    # wrenches: vertices of W, then interior points
-    if wrench_points is not None:
-        ws = np.asarray(wrench_points, float).reshape(-1, r)
-        is_vertex = np.ones(len(ws), bool)
-    else:
-        if wrenches is None:
-            raise ValueError("wrenches: expected a WrenchSet or vertices (m, r), or "
-                             "wrench_points")
-        V = _wrench_vertices(wrenches, r)
-        n_int = int(n_interior) if len(V) > 1 else 0
-        lam = rng.dirichlet(np.ones(len(V)), size=n_int) if n_int else np.zeros((0, len(V)))
-        ws = np.concatenate([V, lam @ V])
-        is_vertex = np.r_[np.ones(len(V), bool), np.zeros(n_int, bool)]
-
-    # stiffness draws
-    pts = np.asarray(c.points, float)
-    kappa = float(stiffness_ratio)
-    if not (kappa >= 1.0) or math.isinf(kappa):
-        raise ValueError(
-            f"stiffness_ratio: the physics needs a finite ratio >= 1, got {stiffness_ratio} "
-            "(for a design certified at kappa = inf, simulate e.g. 10 or 1000: the stiffness "
-            "bound at any finite ratio lies inside the kappa = inf one)"
-        )
-    if n_worst is None:
-        n_worst = 0 if sigmas is not None else 4
-    ts = float(torsion_scale)
-    if not (ts > 0 and math.isfinite(ts)):
-        raise ValueError(f"torsion_scale: expected a positive finite number, got {torsion_scale}")
-    cscale = np.ones(D)
-    cscale[np.ravel(c.torsion_index)] = ts
-    if sigmas is not None:
-        sig = np.asarray(sigmas, float).reshape(-1, D)
-        if np.any(sig <= 0):
-            raise ValueError("sigmas: stiffnesses must be > 0")
-        ratios = (sig / cscale).max(1) / (sig / cscale).min(1)
-        if np.any(ratios > kappa * (1 + 1e-9)):
-            raise ValueError(
-                f"sigmas: a draw has ratio {ratios.max():.4g} > stiffness_ratio {kappa:g}"
-            )
-    else:
-        if isinstance(n_stiffness, bool) or not isinstance(n_stiffness, (int, np.integer)) \
-                or n_stiffness < 1:
-            raise ValueError(f"n_stiffness: expected an int >= 1, got {n_stiffness!r}")
-        if stiffness is None:
-            L = L_ref(pts)
-            fscale = max(float(np.max(np.abs(f0))), float(np.max(np.abs(ws[:, : c.dim]))))
-            stiffness = fscale / (1e-3 * L)
-        sig = cscale * sample_stiffness(n_stiffness, D, stiffness, kappa, seed=rng.integers(2**31))
-    kind = ["given" if sigmas is not None else "random"] * len(sig)
-    if n_worst:
-        base = float(stiffness) if sigmas is None else float((sig / cscale).min())
-        worst = base * worst_stiffness(c, f0, ws, kappa, n=n_worst, seed=seed,
-                                       coordinate_scale=cscale)
-        sig = np.concatenate([sig, worst])
-        kind += ["worst"] * len(worst)
-    if len(sig) == 0:
-        raise ValueError("n_stiffness: no stiffness draws to simulate (n_stiffness = n_worst = 0)")
+    ws, is_vertex = _wrench_cases(wrenches, wrench_points, n_interior, c.wrench_dim, rng)
+    kappa = _check_ratio(stiffness_ratio)
+    ts, cscale = _coordinate_scale(c, torsion_scale)
+    sig, kind = _stiffness_draws(c, f0, ws, kappa, cscale, sigmas=sigmas, n_stiffness=n_stiffness,
+                                 stiffness=stiffness, n_worst=n_worst, seed=seed, rng=rng)
     S, M = len(sig), len(ws)
-
-    model, layout = build_model(Scene(c, f0, scene.shape), sig[0], sig.max(), settings)
-    models = []
-    for s in range(S):
-        m = model if s == 0 else _copy_model(model)
-        set_stiffness(m, layout, f0, sig[s], settings)
-        models.append(m)
-    if S > 0:
-        set_stiffness(models[0], layout, f0, sig[0], settings)
-    case_draw = np.repeat(np.arange(S), M)
+    models, layout = _build_models(scene, f0, sig, settings)
+    case_draw = np.repeat(np.arange(S), M)  # case i: draw i // M, wrench i % M
     case_w = np.tile(ws, (S, 1))
-    n_cases = S * M
-
-    pbar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        pbar = tqdm(total=n_cases, desc=f"verify ({backend})", unit="case")
-    t0 = time.perf_counter()
-    try:
-        if backend == "mujoco":
-            import mujoco
-
-            nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
-            qs, qe, v, fn, compile_s = _run_mujoco(
-                models, mujoco.MjData(model), case_w, case_draw, settings, layout, nthread, pbar
-            )
-        else:
-            stiff = np.stack([models[i].jnt_stiffness for i in case_draw])
-            spring = np.stack([models[i].qpos_spring for i in case_draw])
-            damp = np.stack([models[i].dof_damping for i in case_draw])
-            qs, qe, v, fn, compile_s = _run_mjx(
-                model, stiff, spring, damp, case_w, settings, layout, chunk_size, pbar
-            )
-    finally:
-        if pbar is not None:
-            pbar.close()
-    run_s = time.perf_counter() - t0 - compile_s
-
-    # post-processing (numpy, per case)
-    normals = np.asarray(c.normals, float)
-    forces = np.empty((n_cases, D))
-    pre = np.empty((n_cases, D))
-    slip = np.empty((n_cases, k))
-    spin = np.empty((n_cases, k))
-    for i in range(n_cases):
-        m = models[case_draw[i]]
-        sp = m.qpos_spring[layout.finger_qpos]
-        sg = sig[case_draw[i]]
-        forces[i] = _forces(qe[i], sg, sp, layout, c)
-        pre[i] = _forces(qs[i], sg, sp, layout, c)
-        slip[i], spin[i] = _slip(qe[i], qs[i], layout, pts, normals)
+    qs, qe, v, fn, compile_s, run_s = _simulate(
+        backend, models, layout, case_w, case_draw, settings, nthread=nthread,
+        chunk_size=chunk_size, progress=progress,
+    )
+    forces, pre, slip, spin = _case_kinematics(c, models, layout, sig, case_draw, qs, qe)
+    status, released = _classify(c, f0, sig[case_draw], slip, spin, fn, layout, settings)
+    predicted = _predicted_change(G, sig[case_draw], case_w)
     dF = forces - pre
-    # the spring force a slip released: slip x the contact's stiffest tangential (torsional)
-    # spring. A slip is tiny in metres when the springs are stiff (excess force / sigma), and
-    # the absolute slip_tol alone misses it.
-    ti = layout.tangent_coord
-    sig_c = sig[case_draw]
-    k_t = sig_c[:, ti].max(axis=2) if ti.shape[1] else np.zeros((n_cases, k))
-    released = slip * k_t
-    si = layout.torsion_coord
-    spun = np.zeros((n_cases, k), bool)
-    if si.shape[1]:
-        # a soft finger's spin releases the torque spin x sigma_tau, compared with its capacity
-        # scale gamma max f0^n. MuJoCo's spin friction creeps (up to ~6 % of it measured on held
-        # cases; ~50 % on a torsional witness), hence the looser spin_rtol. Needs a physical
-        # torsional stiffness (torsion_scale ~ L^2): with the SI box's ~1e6 N m/rad the poses'
-        # error (~1e-8 rad) alone would exceed it.
-        gam = np.maximum(np.asarray(c.torsion, float), 1e-3 * L_ref(pts))
-        torque = spin * sig_c[:, si[:, 0]]
-        spun = torque > settings.spin_rtol * gam * float(np.max(f0[c.normal_index]))
-        released = np.maximum(released, torque / gam)
-    f_ref = float(np.max(np.abs(f0[c.normal_index])))
-    released_t = slip * k_t
-    slipped = (slip > settings.slip_tol) | (released_t > settings.slip_force_rtol * f_ref) | spun
-    status = np.full(n_cases, HELD)
-    status[np.any(slipped, axis=1)] = SLIPPED
-    status[np.any(fn < settings.break_tol, axis=1)] = BROKE
-    # the stiffness form, in numpy (no JAX compile): -Sigma G^T (G Sigma G^T)^{-1} w per case
-    SGt = sig[case_draw][:, :, None] * G.T[None]
-    y = np.linalg.solve(np.einsum("rd,cdq->crq", G, SGt), case_w[:, :, None])[:, :, 0]
-    predicted = -np.einsum("cdr,cr->cd", SGt, y)
-    pred_slack = cone_slack(c, f0 + predicted).min(axis=1)
-
-    bound_ratio = kappa if D <= 12 and ts == 1.0 else math.inf
-    dist = np.zeros(n_cases)
-    tol = np.zeros(n_cases)
-    if check_bound:
-        bnd = rg.polyhedral_bound(G, ws, stiffness_ratio=bound_ratio)
-        P = np.asarray(bnd.points)
-        valid = np.asarray(bnd.valid)
-        for i in range(n_cases):
-            j = i % M
-            Pj = P[j][valid[j]]
-            tol[i] = bound_rtol * float(np.max(np.abs(Pj))) + bound_atol
-            dist[i] = hull_distance(Pj, dF[i])
-    in_bound = dist <= tol
-
-    L = L_ref(pts)
-    lin = cscale == 1.0 if ts != 1.0 else np.ones(D, bool)  # force coordinates (N/m)
-    qr = float(np.max(np.abs(f0))) / (sig[:, lin].min(axis=1) * L)
-    shp2 = (S, M)
+    bound_ratio = kappa if c.n_coords <= 12 and ts == 1.0 else math.inf
+    dist, tol = _bound_distances(G, ws, dF, bound_ratio, bound_rtol, bound_atol, check_bound)
     return VerifyReport(
-        held=(status == HELD).reshape(shp2),
-        status=status.reshape(shp2),
+        **_by_draw(
+            S, M, held=status == HELD, status=status, slip=slip, spin=spin,
+            released_force=released, min_normal=fn, forces=forces, preload_forces=pre,
+            force_change=dF, predicted=predicted,
+            predicted_slack=cone_slack(c, f0 + predicted).min(axis=1), bound_distance=dist,
+            bound_tol=tol, in_bound=dist <= tol, residual_speed=v,
+        ),
         wrenches=ws,
         is_vertex=is_vertex,
         sigmas=sig,
-        slip=slip.reshape(S, M, k),
-        spin=spin.reshape(S, M, k),
-        released_force=released.reshape(S, M, k),
-        min_normal=fn.reshape(S, M, k),
-        forces=forces.reshape(S, M, D),
-        preload_forces=pre.reshape(S, M, D),
-        force_change=dF.reshape(S, M, D),
-        predicted=predicted.reshape(S, M, D),
-        predicted_slack=pred_slack.reshape(shp2),
         sigma_kind=np.asarray(kind),
-        bound_distance=dist.reshape(shp2),
-        bound_tol=tol.reshape(shp2),
-        in_bound=in_bound.reshape(shp2),
-        residual_speed=v.reshape(shp2),
-        quasi_rigid_ratio=qr,
+        quasi_rigid_ratio=_quasi_rigid_ratio(c, f0, sig, cscale, ts),
         stiffness_ratio=kappa,
         bound_ratio=bound_ratio,
         backend=backend,
@@ -906,8 +1008,8 @@ def verify(
         timings=dict(
             compile_s=compile_s,
             run_s=run_s,
-            n_cases=n_cases,
-            cases_per_s=n_cases / max(run_s, 1e-12),
+            n_cases=S * M,
+            cases_per_s=S * M / max(run_s, 1e-12),
         ),
     )
 
