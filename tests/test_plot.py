@@ -159,3 +159,93 @@ def test_plot_history_axes():
     ax3 = plt.figure().add_subplot(projection="3d")
     with pytest.raises(ValueError, match="2-D axes"):
         plot_history(d, ax=ax3)
+
+
+# --------------------------------------------------------------------------- drawn-artist pin
+def _artist_record(ax):
+    """Every artist plot_grasp drew, as JSON-able data: type, coordinates (rounded to 1e-9, i.e.
+    1 nm / 1 nN at these sizes), colours, widths, labels, texts, limits, legend and title."""
+    import matplotlib.colors as mcolors
+
+    ax.figure.canvas.draw()
+
+    def num(a):
+        a = np.round(np.asarray(a, np.float64), 9) + 0.0  # + 0.0: no "-0"
+        return [list(a.shape), [f"{x:.9f}" for x in a.ravel()]]
+
+    def col(c):
+        return mcolors.to_rgba_array(c).round(6).tolist()
+
+    out = []
+    for ln in ax.lines:
+        d = np.stack(ln.get_data_3d(), -1) if hasattr(ln, "get_data_3d") else ln.get_xydata()
+        out.append(["line", type(ln).__name__, num(d), col(ln.get_color()), ln.get_linewidth(),
+                    ln.get_alpha(), ln.get_linestyle(), str(ln.get_marker()),
+                    ln.get_markersize(), ln.get_label(), ln.get_zorder()])
+    for co in ax.collections:
+        rec = ["collection", type(co).__name__, co.get_label(), col(co.get_facecolor()),
+               col(co.get_edgecolor()), np.asarray(co.get_linewidth()).tolist(), co.get_alpha(),
+               co.get_zorder()]
+        if hasattr(co, "_segments3d"):
+            segs = [np.asarray(s, np.float64).reshape(-1, 3) for s in co._segments3d]
+            rec += [[len(s) for s in segs], num(np.concatenate(segs))]
+        elif hasattr(co, "_offsets3d"):
+            rec.append(num(np.stack([np.asarray(v) for v in co._offsets3d], -1)))
+        else:
+            rec += [num(co.get_offsets()), [num(p.vertices) for p in co.get_paths()]]
+        out.append(rec)
+    for p in ax.patches:
+        out.append(["patch", type(p).__name__, num(p.get_path().vertices),
+                    col(p.get_facecolor()), p.get_zorder()])
+    for t in ax.texts:
+        pos = [t._x, t._y, t._z] if hasattr(t, "_z") else t.get_position()
+        rec = ["text", type(t).__name__, t.get_text(), t.get_fontsize(), t.get_ha(), t.get_va(),
+               num(pos)]
+        if hasattr(t, "xy"):
+            rec += [num(t.xy), json.dumps(t.arrowprops, sort_keys=True, default=str)]
+        out.append(rec)
+    is3d = ax.name == "3d"
+    leg = ax.get_legend()
+    out.append(["axes", ax.name, num([ax.get_xlim(), ax.get_ylim()]
+                                     + ([ax.get_zlim()] if is3d else [])),
+                str(ax.get_aspect()), ax.get_xlabel(), ax.get_ylabel(),
+                ax.get_zlabel() if is3d else None, ax.get_title(),
+                [t.get_text() for t in leg.get_texts()], leg._loc,
+                np.asarray(ax.get_box_aspect()).round(6).tolist() if is3d else None])
+    return out
+
+
+def _plot_pin_cases():
+    """(name, axes) for planar and spatial grasps with and without cones / worst-case forces."""
+    ell = shapes.Ellipse(0.05, 0.025)
+    c = ell.contacts(jnp.array([0.0, 1 / 3, 2 / 3]), mu=0.8)
+    W = rg.WrenchSet.box([-1.0, -1.0, -0.01], [1.0, 1.0, 0.01])
+    f0 = np.asarray(rg.min_preload(c, W).forces)
+    yield "planar", plot_grasp((ell, c, f0), wrenches=W)
+    yield "planar_kappa", plot_grasp((ell, c, f0), wrenches=W, stiffness_ratio=5.0,
+                                     force_length=0.4, title="t")
+    cf = ell.contacts(jnp.array([0.0, 1 / 3, 2 / 3]), mu=0.8, model="frictionless")
+    yield "planar_frictionless", plot_grasp((ell, cf, None))
+    sph, cs, fs = sphere_grasp()
+    yield "spatial", plot_grasp((sph, cs, fs), wrenches=W6)
+    yield "spatial_bare", plot_grasp((sph, cs, fs), wrenches=W6, show_cones=False,
+                                     show_worst=False)
+
+
+def _plot_digests():
+    import hashlib
+
+    return {name: hashlib.sha256(json.dumps(_artist_record(ax)).encode()).hexdigest()[:16]
+            for name, ax in _plot_pin_cases()}
+
+
+PLOT_DIGESTS = {"planar": "c0ca2846239c6781", "planar_kappa": "25b8185fce33d934",
+                "planar_frictionless": "cecf43edc28b7985", "spatial": "9092af776d35e775",
+                "spatial_bare": "4e5a3f54e99e686b"}
+
+
+def test_drawn_artists_are_pinned():
+    """plot_grasp draws exactly the pinned artists (every line's, collection's, patch's and
+    text's data, style and label; limits, legend, title) for planar and spatial grasps with and
+    without cones, worst-case forces and preloads."""
+    assert _plot_digests() == PLOT_DIGESTS

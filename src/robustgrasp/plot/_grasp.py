@@ -104,6 +104,159 @@ def _cone_lines(p, n, t1, mu, length, n_gen=8):
     return gens, rim
 
 
+_LABELS = {"preload": "preload f0", "worst": "worst case f0 + b"}
+
+
+def _drawn_forces(contacts, f0, W, kappa, show_worst):
+    """{"preload": (k, d), ["worst": (k, d)]} object-frame forces to draw [N]."""
+    forces = {}
+    if f0 is not None:
+        c = len(contacts.coords)
+        forces["preload"] = _to_object(contacts, f0.reshape(contacts.k, c))
+        if show_worst and W is not None and W.is_polytope:
+            forces["worst"] = _to_object(contacts, worst_case_forces(contacts, f0, W, kappa))
+    return forces
+
+
+def _force_scale(forces, force_length, size):
+    """Arrow length per newton: the largest drawn force is ``force_length`` x size long."""
+    fmax = max([np.max(np.linalg.norm(v, axis=-1)) for v in forces.values()] + [1e-300])
+    return force_length * size / fmax
+
+
+# ------------------------------------------------------------------------------ planar layers
+def _planar_object(ax, outline):
+    """The filled outline and the object origin."""
+    closed = np.concatenate([outline, outline[:1]])
+    ax.fill(closed[:, 0], closed[:, 1], color="0.9", zorder=0)
+    ax.plot(closed[:, 0], closed[:, 1], color="0.3", lw=1.2)
+    ax.plot([0], [0], "+", color="0.5")
+
+
+def _planar_cones(ax, P, N, mu, size):
+    """Each friction cone as its two edges, drawn outside the object (behind the contact)."""
+    T = np.stack([N[:, 1], -N[:, 0]], -1)
+    L = 0.35 * size
+    for i in range(len(P)):
+        for sgn in (-1, 1):
+            e = N[i] + sgn * mu[i] * T[i]
+            e = e / np.linalg.norm(e)
+            ax.plot([P[i, 0], P[i, 0] - L * e[0]], [P[i, 1], P[i, 1] - L * e[1]],
+                    color="tab:green", lw=0.8, alpha=0.8)
+
+
+def _planar_forces(ax, P, forces, scale):
+    """Preload and worst-case forces as arrows ending at the contacts, one legend entry each."""
+    for name, style in (("preload", dict(color="tab:blue", lw=2.0)),
+                        ("worst", dict(color="tab:red", lw=1.2, ls="--"))):
+        if name not in forces:
+            continue
+        Fv = forces[name] * scale
+        for i in range(len(P)):
+            ax.annotate("", xy=P[i], xytext=P[i] - Fv[i],
+                        arrowprops=dict(arrowstyle="->", **style))
+        ax.plot([], [], label=_LABELS[name], **style)
+
+
+def _planar_contacts(ax, P, N, size):
+    """The contact points and their indices (just inside the object)."""
+    ax.plot(P[:, 0], P[:, 1], "o", color="k", ms=5, label="contacts")
+    for i in range(len(P)):
+        ax.annotate(str(i), P[i] + 0.04 * size * (-N[i]), ha="center", va="center",
+                    fontsize=9)
+
+
+def _planar_frame(ax, outline, size):
+    """Equal aspect, limits padded by 0.55 size around the outline, axis labels."""
+    ax.set_aspect("equal")
+    pad = 0.55 * size
+    ax.set_xlim(outline[:, 0].min() - pad, outline[:, 0].max() + pad)
+    ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def _draw_planar(ax, outline, P, N, mu, size, forces, scale, friction):
+    _planar_object(ax, outline)
+    if friction:
+        _planar_cones(ax, P, N, mu, size)
+    _planar_forces(ax, P, forces, scale)
+    _planar_contacts(ax, P, N, size)
+    _planar_frame(ax, outline, size)
+
+
+# ----------------------------------------------------------------------------- spatial layers
+def _spatial_object(ax, shape):
+    """The surface as a wireframe on a longitude x colatitude grid."""
+    grid = _surface_grid(shape)
+    ax.plot_wireframe(grid[..., 0], grid[..., 1], grid[..., 2], color="0.55", lw=0.4,
+                      alpha=0.6)
+
+
+def _spatial_cones(ax, P, N, frames, mu, size):
+    """Each friction cone as 8 generators and a rim of slant length 0.3 size."""
+    for i in range(len(P)):
+        gens, rim = _cone_lines(P[i], N[i], frames[i][:, 0], mu[i], 0.3 * size)
+        for g in gens:
+            ax.plot(g[:, 0], g[:, 1], g[:, 2], color="tab:green", lw=0.7, alpha=0.8)
+        ax.plot(rim[:, 0], rim[:, 1], rim[:, 2], color="tab:green", lw=0.7, alpha=0.8,
+                label="friction cones" if i == 0 else None)
+
+
+def _spatial_forces(ax, P, forces, scale):
+    """Preload and worst-case forces as 3-D arrows ending at the contacts."""
+    for name, style in (("preload", dict(color="tab:blue", lw=2.0)),
+                        ("worst", dict(color="tab:red", lw=1.3))):
+        if name not in forces:
+            continue
+        Fv = forces[name] * scale
+        S0 = P - Fv
+        ax.quiver(S0[:, 0], S0[:, 1], S0[:, 2], Fv[:, 0], Fv[:, 1], Fv[:, 2],
+                  arrow_length_ratio=0.2, label=_LABELS[name], **style)
+
+
+def _spatial_contacts(ax, P, N, size):
+    """The contact points and their indices (inside the object)."""
+    ax.scatter(P[:, 0], P[:, 1], P[:, 2], color="k", s=25, depthshade=False,
+               label="contacts")
+    for i in range(len(P)):
+        q = P[i] - 0.08 * size * N[i]
+        ax.text(q[0], q[1], q[2], str(i), fontsize=9)
+
+
+def _spatial_frame(ax, outline, size):
+    """A cube around the outline padded by 0.45 size, unit box aspect, axis labels."""
+    lo, hi = outline.min(0), outline.max(0)
+    mid, half = (lo + hi) / 2, 0.5 * float(np.max(hi - lo)) + 0.45 * size
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+
+
+def _draw_spatial(ax, shape, contacts, outline, P, N, mu, size, forces, scale, friction):
+    _spatial_object(ax, shape)
+    if friction:
+        _spatial_cones(ax, P, N, np.asarray(contacts.frames, np.float64), mu, size)
+    _spatial_forces(ax, P, forces, scale)
+    _spatial_contacts(ax, P, N, size)
+    _spatial_frame(ax, outline, size)
+
+
+def _default_title(grasp, shape, contacts):
+    """A summary of a GraspDesign (shape, k, kappa, required preload, status); None otherwise."""
+    from .._synthesis import GraspDesign
+
+    if not isinstance(grasp, GraspDesign):
+        return None
+    kap = "inf" if math.isinf(grasp.stiffness_ratio) else f"{grasp.stiffness_ratio:g}"
+    return (f"{type(shape).__name__}, k = {contacts.k}, kappa = {kap}: required "
+            f"preload {float(grasp.value):.4g} N ({grasp.status})")
+
+
 def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=True,
                show_worst=True, force_length=0.6, title=None):
     """Draw a grasp: object, contacts, friction cones, preloads, worst-case forces.
@@ -151,92 +304,16 @@ def plot_grasp(grasp, ax=None, wrenches=None, stiffness_ratio=None, show_cones=T
     mu = np.asarray(contacts.mu, np.float64)
     outline = np.asarray(shape.sample_boundary(400 if dim == 2 else 600), np.float64)
     size = float(np.max(np.ptp(outline, axis=0)))
-    forces = {}
-    if f0 is not None:
-        c = len(contacts.coords)
-        forces["preload"] = _to_object(contacts, f0.reshape(contacts.k, c))
-        if show_worst and W is not None and W.is_polytope:
-            forces["worst"] = _to_object(contacts, worst_case_forces(contacts, f0, W, kappa))
-    fmax = max([np.max(np.linalg.norm(v, axis=-1)) for v in forces.values()] + [1e-300])
-    scale = force_length * size / fmax
-    labels = {"preload": "preload f0", "worst": "worst case f0 + b"}
+    forces = _drawn_forces(contacts, f0, W, kappa, show_worst)
+    scale = _force_scale(forces, force_length, size)
     friction = show_cones and contacts.model != "frictionless"
     if dim == 2:
-        closed = np.concatenate([outline, outline[:1]])
-        ax.fill(closed[:, 0], closed[:, 1], color="0.9", zorder=0)
-        ax.plot(closed[:, 0], closed[:, 1], color="0.3", lw=1.2)
-        ax.plot([0], [0], "+", color="0.5")
-        T = np.stack([N[:, 1], -N[:, 0]], -1)
-        if friction:
-            L = 0.35 * size
-            for i in range(contacts.k):
-                for sgn in (-1, 1):
-                    e = N[i] + sgn * mu[i] * T[i]
-                    e = e / np.linalg.norm(e)
-                    # the cone of pushing forces, drawn outside the object (behind the contact)
-                    ax.plot([P[i, 0], P[i, 0] - L * e[0]], [P[i, 1], P[i, 1] - L * e[1]],
-                            color="tab:green", lw=0.8, alpha=0.8)
-        for name, style in (("preload", dict(color="tab:blue", lw=2.0)),
-                            ("worst", dict(color="tab:red", lw=1.2, ls="--"))):
-            if name not in forces:
-                continue
-            Fv = forces[name] * scale
-            for i in range(contacts.k):
-                ax.annotate("", xy=P[i], xytext=P[i] - Fv[i],
-                            arrowprops=dict(arrowstyle="->", **style))
-            ax.plot([], [], label=labels[name], **style)
-        ax.plot(P[:, 0], P[:, 1], "o", color="k", ms=5, label="contacts")
-        for i in range(contacts.k):
-            ax.annotate(str(i), P[i] + 0.04 * size * (-N[i]), ha="center", va="center",
-                        fontsize=9)
-        ax.set_aspect("equal")
-        pad = 0.55 * size
-        ax.set_xlim(outline[:, 0].min() - pad, outline[:, 0].max() + pad)
-        ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
+        _draw_planar(ax, outline, P, N, mu, size, forces, scale, friction)
     else:
-        grid = _surface_grid(shape)
-        ax.plot_wireframe(grid[..., 0], grid[..., 1], grid[..., 2], color="0.55", lw=0.4,
-                          alpha=0.6)
-        Fr = np.asarray(contacts.frames, np.float64)
-        if friction:
-            for i in range(contacts.k):
-                gens, rim = _cone_lines(P[i], N[i], Fr[i][:, 0], mu[i], 0.3 * size)
-                for g in gens:
-                    ax.plot(g[:, 0], g[:, 1], g[:, 2], color="tab:green", lw=0.7, alpha=0.8)
-                ax.plot(rim[:, 0], rim[:, 1], rim[:, 2], color="tab:green", lw=0.7, alpha=0.8,
-                        label="friction cones" if i == 0 else None)
-        for name, style in (("preload", dict(color="tab:blue", lw=2.0)),
-                            ("worst", dict(color="tab:red", lw=1.3))):
-            if name not in forces:
-                continue
-            Fv = forces[name] * scale
-            S0 = P - Fv
-            ax.quiver(S0[:, 0], S0[:, 1], S0[:, 2], Fv[:, 0], Fv[:, 1], Fv[:, 2],
-                      arrow_length_ratio=0.2, label=labels[name], **style)
-        ax.scatter(P[:, 0], P[:, 1], P[:, 2], color="k", s=25, depthshade=False,
-                   label="contacts")
-        for i in range(contacts.k):
-            q = P[i] - 0.08 * size * N[i]
-            ax.text(q[0], q[1], q[2], str(i), fontsize=9)
-        lo, hi = outline.min(0), outline.max(0)
-        mid, half = (lo + hi) / 2, 0.5 * float(np.max(hi - lo)) + 0.45 * size
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_zlim(mid[2] - half, mid[2] + half)
-        ax.set_box_aspect((1, 1, 1))
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
+        _draw_spatial(ax, shape, contacts, outline, P, N, mu, size, forces, scale, friction)
     ax.legend(loc="upper right", fontsize=8)
     if title is None:
-        from .._synthesis import GraspDesign
-
-        if isinstance(grasp, GraspDesign):
-            kap = "inf" if math.isinf(grasp.stiffness_ratio) else f"{grasp.stiffness_ratio:g}"
-            title = (f"{type(shape).__name__}, k = {contacts.k}, kappa = {kap}: required "
-                     f"preload {float(grasp.value):.4g} N ({grasp.status})")
+        title = _default_title(grasp, shape, contacts)
     if title:
         ax.set_title(title, fontsize=10)
     return ax
