@@ -454,40 +454,65 @@ def worst_stiffness(
     if n <= 0:
         return np.zeros((0, D))
     cs = np.ones(D) if coordinate_scale is None else np.asarray(coordinate_scale, float)
+    per_contact = _corner_scorer(contacts, G, f0, ws, cs)
+    if D <= 16:
+        cand, score = _enumerate_corners(per_contact, D, kappa)
+    else:
+        cand, score = _descend_corners(per_contact, D, kappa, seed)
+    return cand[_pick_corners(cand, score, n)] * cs
 
-    def per_contact(sig):  # (c, D) -> (c, k) smallest slack over the wrenches
+
+def _corner_scorer(contacts, G, f0, ws, cs):
+    """sig (c, D) -> (c, k): each contact's smallest cone slack over the wrenches ws (M, r) at
+    the stiffness rows sig * cs."""
+
+    def per_contact(sig):
         A = _stiffness_maps(G, sig * cs)
         F = f0 + np.einsum("ndr,mr->nmd", A, ws)
         return cone_slack(contacts, F).min(axis=1)
 
-    if D <= 16:
-        cand, score = [], []
-        bits = np.arange(D)
-        for a in range(1, 2**D, 4096):  # code 0 (all 1) and 2^D - 1 (all kappa) are the same
-            codes = np.arange(a, min(a + 4096, 2**D))
-            codes = codes[codes != 2**D - 1]
-            sig = np.where((codes[:, None] >> bits) & 1, kappa, 1.0)
-            cand.append(sig)
-            score.append(per_contact(sig))
-        cand, score = np.concatenate(cand), np.concatenate(score)
-    else:
-        rng = np.random.default_rng(seed)
-        cand, score = [], []
-        for start in rng.integers(0, 2, size=(8, D)):
-            sig = np.where(start, kappa, 1.0)
-            best = per_contact(sig[None])[0].min()
-            improved = True
-            while improved:
-                flips = np.repeat(sig[None], D, 0)
-                flips[np.arange(D), np.arange(D)] = kappa + 1.0 - sig
-                sc = per_contact(flips)
-                j = int(np.argmin(sc.min(axis=1)))
-                improved = sc[j].min() < best - 1e-12
-                if improved:
-                    sig, best = flips[j], sc[j].min()
-                cand.append(flips)
-                score.append(sc)
-        cand, score = np.concatenate(cand), np.concatenate(score)
+    return per_contact
+
+
+def _enumerate_corners(per_contact, D, kappa):
+    """All 2^D - 2 proper corners of {1, kappa}^D, in blocks of 4096: (cand (C, D), score
+    (C, k))."""
+    cand, score = [], []
+    bits = np.arange(D)
+    for a in range(1, 2**D, 4096):  # code 0 (all 1) and 2^D - 1 (all kappa) are the same
+        codes = np.arange(a, min(a + 4096, 2**D))
+        codes = codes[codes != 2**D - 1]
+        sig = np.where((codes[:, None] >> bits) & 1, kappa, 1.0)
+        cand.append(sig)
+        score.append(per_contact(sig))
+    return np.concatenate(cand), np.concatenate(score)
+
+
+def _descend_corners(per_contact, D, kappa, seed):
+    """Coordinate descent over corners from 8 random starts (seed); every corner visited is a
+    candidate: (cand (C, D), score (C, k))."""
+    rng = np.random.default_rng(seed)
+    cand, score = [], []
+    for start in rng.integers(0, 2, size=(8, D)):
+        sig = np.where(start, kappa, 1.0)
+        best = per_contact(sig[None])[0].min()
+        improved = True
+        while improved:
+            flips = np.repeat(sig[None], D, 0)
+            flips[np.arange(D), np.arange(D)] = kappa + 1.0 - sig
+            sc = per_contact(flips)
+            j = int(np.argmin(sc.min(axis=1)))
+            improved = sc[j].min() < best - 1e-12
+            if improved:
+                sig, best = flips[j], sc[j].min()
+            cand.append(flips)
+            score.append(sc)
+    return np.concatenate(cand), np.concatenate(score)
+
+
+def _pick_corners(cand, score, n):
+    """Indices of <= n distinct corners: each contact's worst first, then the overall worst,
+    sorted by their smallest slack."""
     total = score.min(axis=1)
     per = sorted(set(np.argmin(score, axis=0).tolist()), key=lambda j: total[j])
     order = per + list(np.argsort(total, kind="stable")[: n + len(per)])
@@ -497,8 +522,7 @@ def worst_stiffness(
         if key not in seen:
             seen.add(key)
             out.append(j)
-    out = sorted(out[:n], key=lambda j: total[j])
-    return cand[out] * cs
+    return sorted(out[:n], key=lambda j: total[j])
 
 
 # ---------------------------------------------------------------------------------- backends
