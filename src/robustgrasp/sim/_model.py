@@ -280,6 +280,23 @@ _OBJECT_GEOM_ATTRS = 'contype="0" conaffinity="0" rgba="0.6 0.7 0.9 1"'
 
 def _object_geom_xml(shape, dim, settings, contacts=None) -> tuple[str, str, float]:
     """(asset xml, geom xml, characteristic radius [m]) for the object's collision geometry."""
+    _check_object_shape(shape, dim)
+    pos = _object_pos(shape, dim)
+    if settings.object_geom == "mesh":
+        return _mesh_xml(shape, dim, settings, contacts, pos)
+    if settings.object_geom not in ("primitive", "auto"):
+        raise ValueError(
+            f"settings: object_geom must be 'auto', 'primitive' or 'mesh', got "
+            f"{settings.object_geom!r}"
+        )
+    prim = _primitive_geom_xml(shape, dim, pos)
+    if prim is not None:
+        return "", *prim
+    return _mesh_xml(shape, dim, settings, contacts, pos)
+
+
+def _check_object_shape(shape, dim):
+    """``ValueError`` unless shape is a convex shape of dimension dim."""
     if shape is None:
         raise ValueError("shape: the simulator needs an object shape")
     if not bool(getattr(shape, "is_convex", True)):
@@ -290,22 +307,24 @@ def _object_geom_xml(shape, dim, settings, contacts=None) -> tuple[str, str, flo
     sdim = int(getattr(shape, "dim", dim))
     if sdim != dim:
         raise ValueError(f"shape: a {sdim}-D shape for {dim}-D contacts")
-    kind = _shape_kind(shape)
-    common = _OBJECT_GEOM_ATTRS
+
+
+def _object_pos(shape, dim):
+    """(3,) position of a shape's nonzero ``center`` in the object body [m]; None otherwise."""
     center = getattr(shape, "center", None)
     if center is not None and np.any(np.asarray(center) != 0):
         pos = np.zeros(3)
         pos[:dim] = np.asarray(center, float)
-    else:
-        pos = None
+        return pos
+    return None
+
+
+def _primitive_geom_xml(shape, dim, pos):
+    """(geom xml, characteristic radius [m]) of a shape MuJoCo has as a primitive (planar
+    ellipse / disc as an ellipsoid, sphere, ellipsoid, sharp box); None for any other."""
+    kind = _shape_kind(shape)
+    common = _OBJECT_GEOM_ATTRS
     pos_attr = f' pos="{_fmt(pos)}"' if pos is not None else ""
-    if settings.object_geom == "mesh":
-        return _mesh_xml(shape, dim, settings, contacts, pos)
-    if settings.object_geom not in ("primitive", "auto"):
-        raise ValueError(
-            f"settings: object_geom must be 'auto', 'primitive' or 'mesh', got "
-            f"{settings.object_geom!r}"
-        )
     if dim == 2 and kind in ("Ellipse", "Disc"):
         if kind == "Disc":
             a = b = float(shape.radius)
@@ -314,26 +333,23 @@ def _object_geom_xml(shape, dim, settings, contacts=None) -> tuple[str, str, flo
         # the ellipsoid's equator is the ellipse; its in-plane normals are the ellipse's
         c = max(a, b)
         size = _fmt([a, b, c])
-        geom = f'<geom name="object" type="ellipsoid" size="{size}"{pos_attr} {common}/>'
-        return "", geom, max(a, b)
+        return f'<geom name="object" type="ellipsoid" size="{size}"{pos_attr} {common}/>', max(a, b)
     if dim == 3 and kind == "Sphere":
         r = float(_get(shape, "radius"))
-        return "", f'<geom name="object" type="sphere" size="{r:.17g}"{pos_attr} {common}/>', r
+        return f'<geom name="object" type="sphere" size="{r:.17g}"{pos_attr} {common}/>', r
     if dim == 3 and kind == "Ellipsoid":
         radii = np.asarray(_get(shape, "radii"), float)
         return (
-            "",
             f'<geom name="object" type="ellipsoid" size="{_fmt(radii)}"{pos_attr} {common}/>',
             float(radii.max()),
         )
     if dim == 3 and kind == "Box" and float(getattr(shape, "rounding", 0.0)) == 0.0:
         h = np.asarray(_get(shape, "half_extents"), float)
         return (
-            "",
             f'<geom name="object" type="box" size="{_fmt(h)}"{pos_attr} {common}/>',
             float(np.linalg.norm(h)),
         )
-    return _mesh_xml(shape, dim, settings, contacts, pos)
+    return None
 
 
 def _object_geometry(shape, dim, settings, contacts):
