@@ -572,57 +572,77 @@ def _run_mujoco(models, base_data, wrenches_case, model_index, settings, layout,
 def _run_mjx(base_model, stiff, spring, damp, wrenches_case, settings, layout, chunk, pbar):
     """MJX, jax.vmap over cases, float64, chunked. Returns as _run_mujoco plus compile time."""
     import jax
-    import jax.numpy as jnp
     from mujoco import mjx
 
     # MJX needs float64 (float32 exploded: measured) and broadcasts implicitly
     with jax.enable_x64(True), jax.numpy_rank_promotion("allow"):
-        mx = mjx.put_model(base_model)
-        prof = jnp.asarray(settings.load_profile())
-        i0 = settings.n_settle
-        qa = jnp.asarray(layout.finger_qpos[layout.normal_coord])
-        ja = jnp.asarray(layout.finger_joint[layout.normal_coord])
-
-        def one(st, sp, dp, w):
-            m = mx.replace(jnt_stiffness=st, qpos_spring=sp, dof_damping=dp)
-            d = mjx.make_data(m)
-
-            def step(carry, s):
-                d, fmin = carry
-                d = mjx.step(m, d.replace(ctrl=w * s))
-                fn = m.jnt_stiffness[ja] * (m.qpos_spring[qa] - d.qpos[qa])
-                return (d, jnp.minimum(fmin, fn)), None
-
-            big = jnp.full(qa.shape, jnp.inf)
-            (d, _), _ = jax.lax.scan(step, (d, big), prof[:i0])
-            q_settle = d.qpos
-            (d, fmin), _ = jax.lax.scan(step, (d, big), prof[i0:])
-            return q_settle, d.qpos, jnp.max(jnp.abs(d.qvel)), fmin
-
+        one = _mjx_case(mjx.put_model(base_model), settings, layout)
         run = jax.jit(jax.vmap(one))
         n = len(wrenches_case)
         chunk = max(1, min(chunk, n))
         args = [np.asarray(x, float) for x in (stiff, spring, damp, wrenches_case)]
-
-        def pad(x, a, b):
-            y = x[a:b]
-            if b - a < chunk:
-                y = np.concatenate([y, np.repeat(y[-1:], chunk - (b - a), axis=0)])
-            return jnp.asarray(y)
-
         t0 = time.perf_counter()
-        compiled = run.lower(*[pad(x, 0, chunk) for x in args]).compile()
+        compiled = run.lower(*[_pad_chunk(x, 0, chunk, chunk) for x in args]).compile()
         compile_s = time.perf_counter() - t0
-        outs = [[], [], [], []]
-        for a in range(0, n, chunk):
-            b = min(n, a + chunk)
-            res = jax.block_until_ready(compiled(*[pad(x, a, b) for x in args]))
-            for lst, r in zip(outs, res, strict=True):
-                lst.append(np.asarray(r)[: b - a])
-            if pbar is not None:
-                pbar.update(b - a)
+        outs = _run_chunks(compiled, args, n, chunk, pbar)
     qs, qe, v, fn = (np.concatenate(o) for o in outs)
     return qs, qe, v, fn, compile_s
+
+
+def _mjx_case(mx, settings, layout):
+    """One case on MJX: (stiffness, spring, damping, wrench) -> (q_settle, q_end, speed_end,
+    min finger normal force over the loading)."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    prof = jnp.asarray(settings.load_profile())
+    i0 = settings.n_settle
+    qa = jnp.asarray(layout.finger_qpos[layout.normal_coord])
+    ja = jnp.asarray(layout.finger_joint[layout.normal_coord])
+
+    def one(st, sp, dp, w):
+        m = mx.replace(jnt_stiffness=st, qpos_spring=sp, dof_damping=dp)
+        d = mjx.make_data(m)
+
+        def step(carry, s):
+            d, fmin = carry
+            d = mjx.step(m, d.replace(ctrl=w * s))
+            fn = m.jnt_stiffness[ja] * (m.qpos_spring[qa] - d.qpos[qa])
+            return (d, jnp.minimum(fmin, fn)), None
+
+        big = jnp.full(qa.shape, jnp.inf)
+        (d, _), _ = jax.lax.scan(step, (d, big), prof[:i0])
+        q_settle = d.qpos
+        (d, fmin), _ = jax.lax.scan(step, (d, big), prof[i0:])
+        return q_settle, d.qpos, jnp.max(jnp.abs(d.qvel)), fmin
+
+    return one
+
+
+def _pad_chunk(x, a, b, chunk):
+    """Rows a:b of x, padded to chunk rows by repeating the last one, as a JAX array."""
+    import jax.numpy as jnp
+
+    y = x[a:b]
+    if b - a < chunk:
+        y = np.concatenate([y, np.repeat(y[-1:], chunk - (b - a), axis=0)])
+    return jnp.asarray(y)
+
+
+def _run_chunks(compiled, args, n, chunk, pbar):
+    """The n cases through the compiled chunk program: four lists of per-chunk outputs."""
+    import jax
+
+    outs = [[], [], [], []]
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        res = jax.block_until_ready(compiled(*[_pad_chunk(x, a, b, chunk) for x in args]))
+        for lst, r in zip(outs, res, strict=True):
+            lst.append(np.asarray(r)[: b - a])
+        if pbar is not None:
+            pbar.update(b - a)
+    return outs
 
 
 # ---------------------------------------------------------------------------------- verify steps
