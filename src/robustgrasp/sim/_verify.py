@@ -454,40 +454,65 @@ def worst_stiffness(
     if n <= 0:
         return np.zeros((0, D))
     cs = np.ones(D) if coordinate_scale is None else np.asarray(coordinate_scale, float)
+    per_contact = _corner_scorer(contacts, G, f0, ws, cs)
+    if D <= 16:
+        cand, score = _enumerate_corners(per_contact, D, kappa)
+    else:
+        cand, score = _descend_corners(per_contact, D, kappa, seed)
+    return cand[_pick_corners(cand, score, n)] * cs
 
-    def per_contact(sig):  # (c, D) -> (c, k) smallest slack over the wrenches
+
+def _corner_scorer(contacts, G, f0, ws, cs):
+    """sig (c, D) -> (c, k): each contact's smallest cone slack over the wrenches ws (M, r) at
+    the stiffness rows sig * cs."""
+
+    def per_contact(sig):
         A = _stiffness_maps(G, sig * cs)
         F = f0 + np.einsum("ndr,mr->nmd", A, ws)
         return cone_slack(contacts, F).min(axis=1)
 
-    if D <= 16:
-        cand, score = [], []
-        bits = np.arange(D)
-        for a in range(1, 2**D, 4096):  # code 0 (all 1) and 2^D - 1 (all kappa) are the same
-            codes = np.arange(a, min(a + 4096, 2**D))
-            codes = codes[codes != 2**D - 1]
-            sig = np.where((codes[:, None] >> bits) & 1, kappa, 1.0)
-            cand.append(sig)
-            score.append(per_contact(sig))
-        cand, score = np.concatenate(cand), np.concatenate(score)
-    else:
-        rng = np.random.default_rng(seed)
-        cand, score = [], []
-        for start in rng.integers(0, 2, size=(8, D)):
-            sig = np.where(start, kappa, 1.0)
-            best = per_contact(sig[None])[0].min()
-            improved = True
-            while improved:
-                flips = np.repeat(sig[None], D, 0)
-                flips[np.arange(D), np.arange(D)] = kappa + 1.0 - sig
-                sc = per_contact(flips)
-                j = int(np.argmin(sc.min(axis=1)))
-                improved = sc[j].min() < best - 1e-12
-                if improved:
-                    sig, best = flips[j], sc[j].min()
-                cand.append(flips)
-                score.append(sc)
-        cand, score = np.concatenate(cand), np.concatenate(score)
+    return per_contact
+
+
+def _enumerate_corners(per_contact, D, kappa):
+    """All 2^D - 2 proper corners of {1, kappa}^D, in blocks of 4096: (cand (C, D), score
+    (C, k))."""
+    cand, score = [], []
+    bits = np.arange(D)
+    for a in range(1, 2**D, 4096):  # code 0 (all 1) and 2^D - 1 (all kappa) are the same
+        codes = np.arange(a, min(a + 4096, 2**D))
+        codes = codes[codes != 2**D - 1]
+        sig = np.where((codes[:, None] >> bits) & 1, kappa, 1.0)
+        cand.append(sig)
+        score.append(per_contact(sig))
+    return np.concatenate(cand), np.concatenate(score)
+
+
+def _descend_corners(per_contact, D, kappa, seed):
+    """Coordinate descent over corners from 8 random starts (seed); every corner visited is a
+    candidate: (cand (C, D), score (C, k))."""
+    rng = np.random.default_rng(seed)
+    cand, score = [], []
+    for start in rng.integers(0, 2, size=(8, D)):
+        sig = np.where(start, kappa, 1.0)
+        best = per_contact(sig[None])[0].min()
+        improved = True
+        while improved:
+            flips = np.repeat(sig[None], D, 0)
+            flips[np.arange(D), np.arange(D)] = kappa + 1.0 - sig
+            sc = per_contact(flips)
+            j = int(np.argmin(sc.min(axis=1)))
+            improved = sc[j].min() < best - 1e-12
+            if improved:
+                sig, best = flips[j], sc[j].min()
+            cand.append(flips)
+            score.append(sc)
+    return np.concatenate(cand), np.concatenate(score)
+
+
+def _pick_corners(cand, score, n):
+    """Indices of <= n distinct corners: each contact's worst first, then the overall worst,
+    sorted by their smallest slack."""
     total = score.min(axis=1)
     per = sorted(set(np.argmin(score, axis=0).tolist()), key=lambda j: total[j])
     order = per + list(np.argsort(total, kind="stable")[: n + len(per)])
@@ -497,8 +522,7 @@ def worst_stiffness(
         if key not in seen:
             seen.add(key)
             out.append(j)
-    out = sorted(out[:n], key=lambda j: total[j])
-    return cand[out] * cs
+    return sorted(out[:n], key=lambda j: total[j])
 
 
 # ---------------------------------------------------------------------------------- backends
@@ -548,57 +572,77 @@ def _run_mujoco(models, base_data, wrenches_case, model_index, settings, layout,
 def _run_mjx(base_model, stiff, spring, damp, wrenches_case, settings, layout, chunk, pbar):
     """MJX, jax.vmap over cases, float64, chunked. Returns as _run_mujoco plus compile time."""
     import jax
-    import jax.numpy as jnp
     from mujoco import mjx
 
     # MJX needs float64 (float32 exploded: measured) and broadcasts implicitly
     with jax.enable_x64(True), jax.numpy_rank_promotion("allow"):
-        mx = mjx.put_model(base_model)
-        prof = jnp.asarray(settings.load_profile())
-        i0 = settings.n_settle
-        qa = jnp.asarray(layout.finger_qpos[layout.normal_coord])
-        ja = jnp.asarray(layout.finger_joint[layout.normal_coord])
-
-        def one(st, sp, dp, w):
-            m = mx.replace(jnt_stiffness=st, qpos_spring=sp, dof_damping=dp)
-            d = mjx.make_data(m)
-
-            def step(carry, s):
-                d, fmin = carry
-                d = mjx.step(m, d.replace(ctrl=w * s))
-                fn = m.jnt_stiffness[ja] * (m.qpos_spring[qa] - d.qpos[qa])
-                return (d, jnp.minimum(fmin, fn)), None
-
-            big = jnp.full(qa.shape, jnp.inf)
-            (d, _), _ = jax.lax.scan(step, (d, big), prof[:i0])
-            q_settle = d.qpos
-            (d, fmin), _ = jax.lax.scan(step, (d, big), prof[i0:])
-            return q_settle, d.qpos, jnp.max(jnp.abs(d.qvel)), fmin
-
+        one = _mjx_case(mjx.put_model(base_model), settings, layout)
         run = jax.jit(jax.vmap(one))
         n = len(wrenches_case)
         chunk = max(1, min(chunk, n))
         args = [np.asarray(x, float) for x in (stiff, spring, damp, wrenches_case)]
-
-        def pad(x, a, b):
-            y = x[a:b]
-            if b - a < chunk:
-                y = np.concatenate([y, np.repeat(y[-1:], chunk - (b - a), axis=0)])
-            return jnp.asarray(y)
-
         t0 = time.perf_counter()
-        compiled = run.lower(*[pad(x, 0, chunk) for x in args]).compile()
+        compiled = run.lower(*[_pad_chunk(x, 0, chunk, chunk) for x in args]).compile()
         compile_s = time.perf_counter() - t0
-        outs = [[], [], [], []]
-        for a in range(0, n, chunk):
-            b = min(n, a + chunk)
-            res = jax.block_until_ready(compiled(*[pad(x, a, b) for x in args]))
-            for lst, r in zip(outs, res, strict=True):
-                lst.append(np.asarray(r)[: b - a])
-            if pbar is not None:
-                pbar.update(b - a)
+        outs = _run_chunks(compiled, args, n, chunk, pbar)
     qs, qe, v, fn = (np.concatenate(o) for o in outs)
     return qs, qe, v, fn, compile_s
+
+
+def _mjx_case(mx, settings, layout):
+    """One case on MJX: (stiffness, spring, damping, wrench) -> (q_settle, q_end, speed_end,
+    min finger normal force over the loading)."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    prof = jnp.asarray(settings.load_profile())
+    i0 = settings.n_settle
+    qa = jnp.asarray(layout.finger_qpos[layout.normal_coord])
+    ja = jnp.asarray(layout.finger_joint[layout.normal_coord])
+
+    def one(st, sp, dp, w):
+        m = mx.replace(jnt_stiffness=st, qpos_spring=sp, dof_damping=dp)
+        d = mjx.make_data(m)
+
+        def step(carry, s):
+            d, fmin = carry
+            d = mjx.step(m, d.replace(ctrl=w * s))
+            fn = m.jnt_stiffness[ja] * (m.qpos_spring[qa] - d.qpos[qa])
+            return (d, jnp.minimum(fmin, fn)), None
+
+        big = jnp.full(qa.shape, jnp.inf)
+        (d, _), _ = jax.lax.scan(step, (d, big), prof[:i0])
+        q_settle = d.qpos
+        (d, fmin), _ = jax.lax.scan(step, (d, big), prof[i0:])
+        return q_settle, d.qpos, jnp.max(jnp.abs(d.qvel)), fmin
+
+    return one
+
+
+def _pad_chunk(x, a, b, chunk):
+    """Rows a:b of x, padded to chunk rows by repeating the last one, as a JAX array."""
+    import jax.numpy as jnp
+
+    y = x[a:b]
+    if b - a < chunk:
+        y = np.concatenate([y, np.repeat(y[-1:], chunk - (b - a), axis=0)])
+    return jnp.asarray(y)
+
+
+def _run_chunks(compiled, args, n, chunk, pbar):
+    """The n cases through the compiled chunk program: four lists of per-chunk outputs."""
+    import jax
+
+    outs = [[], [], [], []]
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        res = jax.block_until_ready(compiled(*[_pad_chunk(x, a, b, chunk) for x in args]))
+        for lst, r in zip(outs, res, strict=True):
+            lst.append(np.asarray(r)[: b - a])
+        if pbar is not None:
+            pbar.update(b - a)
+    return outs
 
 
 # ---------------------------------------------------------------------------------- verify steps
