@@ -680,14 +680,24 @@ def in_wrench_set(W: Wrenches, w, tol=1e-9) -> bool:
     return bool(np.linalg.norm(u) <= 1 + 1e-7 and np.linalg.norm(back - w) <= 1e-7 * scale)
 
 
-def in_hull(points: np.ndarray, x: np.ndarray, tol: float) -> bool:
-    """x in conv(points) up to tol (an LP in the convex weights, HiGHS)."""
-    m = points.shape[0]
+def hull_distance(points: np.ndarray, x: np.ndarray) -> float:
+    """max-norm distance from x to conv(points): min t s.t. |x - points^T lam| <= t, lam >= 0,
+    sum lam = 1 (an LP, HiGHS). A distance, not a feasibility test: the hulls here are often
+    lower-dimensional (for a fixed w every bound point lies in -G^+ w + ker G), where an
+    equality-constrained feasibility LP fails on the round-off of the points themselves."""
+    m, D = points.shape
+    A_ub = np.vstack([np.hstack([points.T, -np.ones((D, 1))]),
+                      np.hstack([-points.T, -np.ones((D, 1))])])
     res = scipy.optimize.linprog(
-        np.zeros(m), A_eq=np.vstack([points.T, np.ones((1, m))]),
-        b_eq=np.concatenate([x, [1.0]]), bounds=[(0, None)] * m, method="highs",
-        options=dict(primal_feasibility_tolerance=max(tol, 1e-10)))
-    return res.status == 0
+        np.r_[np.zeros(m), 1.0], A_ub=A_ub, b_ub=np.concatenate([x, -x]),
+        A_eq=np.r_[np.ones(m), 0.0][None], b_eq=[1.0], bounds=[(0, None)] * (m + 1),
+        method="highs", options=dict(primal_feasibility_tolerance=1e-10))
+    return float(res.fun) if res.status == 0 else math.inf
+
+
+def in_hull(points: np.ndarray, x: np.ndarray, tol: float) -> bool:
+    """x in conv(points) up to ``tol`` in the max norm (:func:`hull_distance`)."""
+    return hull_distance(points, x) <= tol
 
 
 # ============================================================================== closure

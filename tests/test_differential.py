@@ -860,7 +860,9 @@ def run_bound(case: Case, rng):
         for _ in range(3):
             sig = np.exp(rng.uniform(0, math.log(case.kappa), G.shape[1]))
             x = ref.stiffness_solution(G, w, sig)
-            if P.shape[0] == 0 or not ref.in_hull(P, x, 1e-9 * big):
+            # to the accuracy the points themselves are checked to (at kappa = 1e8 the corner
+            # solutions carry ~1e-9 relative round-off; a missing corner is off by ~big)
+            if P.shape[0] == 0 or not ref.in_hull(P, x, tol_set):
                 out.add("a stiffness solution outside the hull of the finite-kappa points",
                         f"sigma {sig.tolist()}, Delta f {x.tolist()}")
                 break

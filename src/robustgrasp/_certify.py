@@ -426,50 +426,50 @@ def _equilibrium(contacts, G, f_in, preload) -> _Equilibrium:
 
 @dataclasses.dataclass(frozen=True)
 class _Points:
-    """The force changes to check: ``w`` the wrench (r,) and ``index`` (vertex j, map n) of each
-    (j = -2: an ellipsoid's maximiser; (-1, -1): the unloaded preload), ``df`` (P, D) [N],
-    ``load`` the load scale max |Delta f| over the bound points [N], ``polytope`` W's kind."""
+    """The force changes to check, P of them: ``w`` (P, r) the wrench of each, ``vertex`` (P,)
+    its vertex of W (-2: an ellipsoid's maximiser; -1: the unloaded preload), ``map`` (P,) its
+    bound map (-1: unloaded), ``df`` (P, D) [N], ``load`` the load scale max |Delta f| over the
+    bound points [N], ``polytope`` W's kind."""
 
-    w: list
-    index: list
+    w: np.ndarray
+    vertex: np.ndarray
+    map: np.ndarray
     df: np.ndarray
     load: float
     polytope: bool
 
 
 def _bound_points(contacts, A, wrenches: WrenchSet, include_unloaded: bool) -> _Points:
-    """Every bound point A_n w at every vertex of a polytope W; for an ellipsoid, per 64-facet
-    pyramid row (and normal row) the maximiser of -row . (A_n w) over W."""
-    r, D = A.shape[2], A.shape[1]
-    ws, idx, df = [], [], []
+    """Every bound point A_n w at every vertex of a polytope W (vertex-major); for an ellipsoid,
+    per 64-facet pyramid row (and normal row) the maximiser of -row . (A_n w) over W."""
+    N, D, r = A.shape
     if wrenches.is_polytope:
         V = np.asarray(wrenches.vertices, np.float64)
         P = np.einsum("ndr,jr->jnd", A, V)  # (m, N, D)
-        for j in range(V.shape[0]):
-            for n_ in range(A.shape[0]):
-                ws.append(V[j])
-                idx.append((j, n_))
-                df.append(P[j, n_])
+        ws = np.repeat(V, N, axis=0)
+        vertex = np.repeat(np.arange(V.shape[0]), N)
+        df = P.reshape(-1, D)
         load = float(np.max(np.abs(P))) if P.size else 0.0
     else:
         c = np.asarray(wrenches.center, np.float64)
         L = np.asarray(wrenches.shape, np.float64)
-        for row in cone_rows(contacts, "pyramid", 64, include_normal=True, xp=np)[0]:
-            for n_ in range(A.shape[0]):
-                ell = -A[n_].T @ row  # maximise -row . (A w) over the ellipsoid
-                u = L.T @ ell
-                nu = np.linalg.norm(u)
-                w = c + (L @ (u / nu) if nu > 0 else 0.0)
-                ws.append(w)
-                idx.append((-2, n_))
-                df.append(A[n_] @ w)
+        rows = cone_rows(contacts, "pyramid", 64, include_normal=True, xp=np)[0]  # (R, D)
+        ell = -np.einsum("ndr,qd->qnr", A, rows)  # maximise -row . (A_n w) over the ellipsoid
+        u = ell @ L  # (R, N, r): L^T ell
+        nu = np.linalg.norm(u, axis=-1, keepdims=True)
+        pos = nu > 0
+        ws = (c + np.where(pos, (u / np.where(pos, nu, 1.0)) @ L.T, 0.0)).reshape(-1, r)
+        vertex = np.full(ws.shape[0], -2)
+        df = np.einsum("ndr,qnr->qnd", A, ws.reshape(rows.shape[0], N, r)).reshape(-1, D)
         # max |A_n w| over the ellipsoid, per coordinate: |A_n[d] c| + ||L^T A_n[d]||
         load = float(np.max(np.abs(A @ c) + np.linalg.norm(A @ L, axis=-1))) if A.size else 0.0
+    maps = np.tile(np.arange(N), ws.shape[0] // max(N, 1)) if N else np.zeros(0, int)
     if include_unloaded:
-        ws.append(np.zeros(r))
-        idx.append((-1, -1))
-        df.append(np.zeros(D))
-    return _Points(ws, idx, np.array(df).reshape(-1, D), load, bool(wrenches.is_polytope))
+        ws = np.vstack([ws, np.zeros((1, r))])
+        vertex, maps = np.r_[vertex, -1], np.r_[maps, -1]
+        df = np.vstack([df, np.zeros((1, D))])
+    return _Points(ws.reshape(-1, r), vertex.astype(int), maps.astype(int), df.reshape(-1, D),
+                   load, bool(wrenches.is_polytope))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -520,10 +520,10 @@ def _check_points(contacts, eqm: _Equilibrium, A, cond, pts: _Points, tols, rtol
     tol_n = rtol * (pts.load if pts.load > 0 else scale)
     F = f0 + pts.df  # (P, D)
     S, S0, raw = _cone_slacks(contacts, pts.polytope, F, f0)
-    idx, ws = pts.index, pts.w
+    ws, vertex, maps = pts.w, pts.vertex, pts.map
     if S.shape[0] == 0:  # nothing to check (no bound point, W = {0} excluded)
         S = S0 = raw = np.zeros((1, contacts.k))
-        idx, ws = [(-1, -1)], [np.zeros(A.shape[2])]
+        ws, vertex, maps = np.zeros((1, A.shape[2])), np.array([-1]), np.array([-1])
     eps = np.finfo(np.float64).eps
     resolution = tols.resolution * eps * float(np.max(np.abs(F)))
     balanced = eqm.balanced
@@ -533,8 +533,9 @@ def _check_points(contacts, eqm: _Equilibrium, A, cond, pts: _Points, tols, rtol
     # accurate to ~c eps |A_n| |w|; near-singular supports (c ~ 1e7-1e12) make it exceed the
     # tolerance, and the verdict is then given only where it survives that error
     amap = (cond * np.linalg.norm(A, ord=2, axis=(1, 2))) if rank_ok else np.zeros(0)
-    err = np.array([tols.resolution * eps * amap[n_] * float(np.linalg.norm(w_)) if n_ >= 0
-                    else 0.0 for (_, n_), w_ in zip(idx, ws)])[:, None]
+    wn = np.sqrt(np.einsum("pr,pr->p", ws, ws))
+    err = np.where(maps >= 0, tols.resolution * eps * amap[np.maximum(maps, 0)] * wn
+                   if rank_ok else 0.0, 0.0)[:, None]
     sure_slip = bool(np.min(S + err) < -tol_n)  # outside the cone even after the round-off
     unresolved = (bool(np.min(S - err) < -tol_n) and not sure_slip and balanced
                   and not too_large and rank_ok)
@@ -549,7 +550,7 @@ def _check_points(contacts, eqm: _Equilibrium, A, cond, pts: _Points, tols, rtol
         factor = math.inf
     else:
         factor = 1.0 + max(0.0, -slack_n) / d0 * (1 + 1e-9)
-    j, n_ = idx[pi]
+    j, n_ = int(vertex[pi]), int(maps[pi])
     return _Check(S, err, amap, pi, ci, j, n_, np.asarray(ws[pi], np.float64), slack_n,
                   float(np.min(raw) / scale), tol_n, float(np.max(np.abs(F))), resolution,
                   balanced, rank_ok, too_large, unresolved, robust, factor)
@@ -578,12 +579,12 @@ def _witness(contacts, G, f0, kappa, keys, pts: _Points, chk: _Check) -> _Witnes
         S, err, k = chk.S, chk.err, chk.S.shape[1]
         for fl in np.argsort((S + err).ravel(), kind="stable")[:64]:
             p_, c_ = divmod(int(fl), k)
-            if S[p_, c_] + err[p_, 0] >= -chk.tol_n or pts.index[p_][1] < 0:
+            if S[p_, c_] + err[p_, 0] >= -chk.tol_n or pts.map[p_] < 0:
                 break
             wp = np.asarray(pts.w[p_], np.float64)
             for e_ in (1e-3, 1e-5, 1e-7, 1e-9, 1e-11, 1e-14, 1e-17, 1e-20):
                 sig = np.full(D, e_)
-                sig[list(keys[pts.index[p_][1]])] = 1.0
+                sig[list(keys[pts.map[p_]])] = 1.0
                 if _cone_distance(contacts, f0 + _stiffness_solution(G, wp, sig))[c_] < 0:
                     w, sigma, wc = wp, sig, c_
                     break
