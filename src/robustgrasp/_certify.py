@@ -212,16 +212,16 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
     if not math.isinf(stiffness_ratio):
         dropped = []
         if full:
-            for bits in itertools.product((0, 1), repeat=D):
-                if all(bits):
-                    continue
-                # Sigma^{1/2} G-hat^T = Q R: A = -Sigma^{1/2} Q R^{-T} T (cond sqrt(kappa), not
-                # the kappa of G Sigma G^T; accurate to ~1e-12 at kappa = 1e9)
-                sroot = np.where(np.array(bits, bool), math.sqrt(stiffness_ratio), 1.0)
-                Q, R = np.linalg.qr(sroot[:, None] * Ghat.T)
-                maps.append(-(sroot[:, None] * Q) @ np.linalg.solve(R.T, np.diag(T)))
-                keys.append(tuple(bits))
-                conds.append(np.linalg.cond(R))
+            # every corner but all-kappa (a scaled copy of all-one), in itertools.product order
+            bits = np.array(list(itertools.product((0, 1), repeat=D))[:-1], bool)  # (N, D)
+            # Sigma^{1/2} G-hat^T = Q R: A = -Sigma^{1/2} Q R^{-T} T (cond sqrt(kappa), not
+            # the kappa of G Sigma G^T; accurate to ~1e-12 at kappa = 1e9); stacked LAPACK calls
+            sroot = np.where(bits, math.sqrt(stiffness_ratio), 1.0)[:, :, None]  # (N, D, 1)
+            Q, R = np.linalg.qr(sroot * Ghat.T[None])
+            RT = np.swapaxes(R, 1, 2)
+            maps = list(-(sroot * Q) @ np.linalg.solve(RT, np.broadcast_to(np.diag(T), RT.shape)))
+            keys = [tuple(int(b) for b in row) for row in bits]
+            conds = list(np.linalg.cond(R))
     A = np.array(maps) if maps else np.zeros((0, D, r))
     if with_cond:
         return A, keys, dropped, np.asarray(conds, np.float64).reshape(-1)
