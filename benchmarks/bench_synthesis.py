@@ -11,6 +11,7 @@ Run: ``python -m benchmarks.bench_synthesis`` (``--budget`` seconds for the base
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import time
@@ -19,25 +20,45 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+_SUPPORTS = np.array(list(itertools.combinations(range(6), 3)))  # 20 supports of 3 of 6
+
+
+def _numpy_bound_points(p, n, V):
+    """The baseline's own float64 bound (kappa = inf), independent of the library: G-bar from
+    cross products (planar coordinates (t, n), t = (n_y, -n_x)), the basic solutions
+    -G_S^{-1} w at every vertex w of W over every 3-subset S of the 6 coordinates with G_S
+    nonsingular (Hadamard ratio |det G_S| / prod |columns| > 1e-10 after dividing the torque
+    row by the largest contact distance: scale-free). Returns (G (3, 6), points (P, 6))."""
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    t = np.stack([n[:, 1], -n[:, 0]], 1)
+    cols = []
+    for i in range(3):
+        for d in (t[i], n[i]):
+            cols.append([d[0], d[1], p[i, 0] * d[1] - p[i, 1] * d[0]])
+    G = np.array(cols).T
+    ell = max(float(np.max(np.linalg.norm(p, axis=1))), 1e-300)
+    GS = np.transpose(G[:, _SUPPORTS], (1, 0, 2)) * np.array([1.0, 1.0, 1.0 / ell])[:, None]
+    had = np.abs(np.linalg.det(GS)) / np.prod(np.linalg.norm(GS, axis=1), axis=1)
+    keep = had > 1e-10
+    A = np.zeros((int(keep.sum()), 6, 3))
+    inv = np.linalg.inv(np.transpose(G[:, _SUPPORTS[keep]], (1, 0, 2)))  # unscaled G_S^{-1}
+    for m, S in enumerate(_SUPPORTS[keep]):
+        A[m, S] = -inv[m]
+    return G, np.einsum("ndr,jr->njd", A, V).reshape(-1, 6)
+
 
 def _scipy_candidate(shape, u, W_vertices, mu):
-    """One candidate's exact max-objective preload with numpy bound maps + HiGHS."""
+    """One candidate's exact max-objective preload with the baseline's numpy bound + HiGHS."""
     from scipy.optimize import linprog
-
-    import robustgrasp as rg
-    from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
 
     pts_, nrm = [], []
     for s in u:
         p, n = shape.boundary(s)
         pts_.append(np.asarray(p))
         nrm.append(np.asarray(n))
-    c = rg.Contacts.planar(np.array(pts_), np.array(nrm), mu=mu)
-    G = numpy_grasp_matrix(c)
-    A, _, _ = numpy_bound_maps(G)
-    if A.shape[0] == 0:
+    G, pts = _numpy_bound_points(np.array(pts_), np.array(nrm), W_vertices)
+    if pts.shape[0] == 0:
         return math.inf
-    pts = np.einsum("ndr,jr->njd", A, W_vertices).reshape(-1, 6)
     rows, rhs = [], []
     for i in range(3):
         for sgn in (1.0, -1.0):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+import reference  # tests/reference.py: float64 numpy + HiGHS, no library internals
 import robustgrasp as rg
-from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
 
 W_BOX = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
 
@@ -24,14 +24,19 @@ def _planar_batch(rng, B, k, mu):
                                                                         jnp.asarray(n))
 
 
+def _reference_problem(p, n, mu, W, kappa=math.inf):
+    return reference.Problem(reference.Grasp.from_contacts(rg.Contacts.planar(p, n, mu=mu)),
+                             reference.Wrenches.from_wrenchset(W), kappa=kappa)
+
+
 def highs_preload(p, n, mu, W, objective, kappa=math.inf):
-    """Reference: the exact preload LP from numpy bound maps (cross-product G-bar), by HiGHS."""
-    c = rg.Contacts.planar(p, n, mu=mu)
-    G = numpy_grasp_matrix(c)
-    A, _, _ = numpy_bound_maps(G, kappa)
-    V = np.asarray(W.vertices, float)
+    """Reference: the exact preload LP, written row by row here from the bound points of the
+    independent float64 reference (``tests/reference.py``: cross-product G-bar, its own supports),
+    solved by HiGHS."""
+    prob = _reference_problem(p, n, mu, W, kappa)
+    assert not prob.maps.ambiguous.any(), "a near-singular support: the reference is ambiguous"
+    G, pts = prob.G, prob.points()
     k, D = len(p), G.shape[1]
-    pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, D)
     nv = D + (objective == "max")
     rows, rhs = [], []
     for i in range(k):  # coordinates (t_i, n_i); mu f^n -+ f^t >= max over bound points
@@ -68,12 +73,14 @@ def test_planar_matches_highs(rng, objective, kappa):
     np.testing.assert_array_equal(np.isfinite(val), fin)
     np.testing.assert_array_equal(np.asarray(res.feasible)[idx], fin)
     np.testing.assert_allclose(val[fin], ref[fin], rtol=1e-8)
-    # the returned preloads are internal forces that really resist W (independent check)
+    # the returned preloads are internal forces that really resist W (independent check: the
+    # reference's equilibrium residual and worst cone slack over its bound points x W)
     for i in idx[fin][:10]:
-        c = rg.Contacts.planar(p[i], n[i], mu=0.8)
-        f = np.asarray(res.forces[i])
-        assert np.max(np.abs(numpy_grasp_matrix(c) @ f)) < 1e-9 * np.max(np.abs(f))
-        assert float(rg.robust_margin(c, jnp.asarray(f), W_BOX, kappa)) >= -1e-9
+        prob = _reference_problem(p[i], n[i], 0.8, W_BOX, kappa)
+        f = np.asarray(res.forces[i], float)
+        chk = reference.worst_slack(prob, f)
+        assert chk.residual < 1e-9
+        assert chk.slack >= -reference.tolerance_newtons(prob, f), chk
 
 
 def test_matches_vmapped_engine_planar_k4_and_frictionless(rng):

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import reference  # tests/reference.py: float64 numpy + HiGHS, no library internals
 import robustgrasp as rg
 
 
@@ -193,9 +194,9 @@ def test_float32_engine_agrees_with_float64(rng, float32):
     assert c32.points.dtype == jnp.float32
     B = rg.polyhedral_bound(rg.grasp_matrix(c32), jnp.ones(3, jnp.float32))
     assert B.points.dtype == jnp.float32
-    G64 = rg._certify.numpy_grasp_matrix(c32)
-    A, keys, _ = rg._certify.numpy_bound_maps(G64)
-    ref = np.abs(A @ np.ones(3)).max()
+    prob = reference.Problem(reference.Grasp.from_contacts(c32),
+                             reference.Wrenches(vertices=np.ones((1, 3))))
+    ref = np.abs(prob.points()).max()  # float64, from the independent reference
     assert float(np.abs(B.points).max()) == pytest.approx(ref, rel=1e-3)
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
+import reference  # tests/reference.py: float64 numpy + HiGHS, no library internals
 from robustgrasp.cli import build_parser, main
 
 
@@ -33,10 +33,10 @@ def test_demo_bound_roundtrip(tmp_path, capsys):
     P, N, mu = np.array(d["points"]), np.array(d["normals"]), np.array(d["mu"])
     import robustgrasp as rg
 
-    c = rg.Contacts.planar(P, N, mu=mu)
-    G = numpy_grasp_matrix(c)
-    A, _, _ = numpy_bound_maps(G)
-    pts = np.einsum("ndr,jr->njd", A, np.array(d["wrench_vertices"])).reshape(-1, 6)
+    prob = reference.Problem(reference.Grasp.from_contacts(rg.Contacts.planar(P, N, mu=mu)),
+                             reference.Wrenches(vertices=np.array(d["wrench_vertices"], float)))
+    assert not prob.maps.ambiguous.any()
+    G, pts = prob.G, prob.points()  # the reference's G-bar and bound points at W's vertices
     rows, rhs = [], []
     for i in range(3):
         for sgn in (1.0, -1.0):

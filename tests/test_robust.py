@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+import reference  # tests/reference.py: float64 numpy + HiGHS, no library internals
 import robustgrasp as rg
-from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
 
 S2 = 1 / np.sqrt(2)
 
@@ -112,11 +112,19 @@ def random_grasp(rng, k, mu=0.8):
     return rg.Contacts.planar(p, n, mu=mu)
 
 
+def reference_points(c, W_vertices, kappa=math.inf):
+    """G-bar (r, D) from cross products and the bound points (P, D) at W's vertices, from the
+    independent float64 reference (``tests/reference.py``); no near-singular support allowed."""
+    prob = reference.Problem(reference.Grasp.from_contacts(c),
+                             reference.Wrenches(vertices=np.asarray(W_vertices, float)),
+                             kappa=kappa)
+    assert not prob.maps.ambiguous.any(), "a near-singular support: the reference is ambiguous"
+    return prob.G, prob.points()
+
+
 def highs_min_preload(c, W_vertices, kappa, objective, include_unloaded=True):
-    """Independent LP: constraints written point by point from numpy bound maps."""
-    G = numpy_grasp_matrix(c)
-    A, _, _ = numpy_bound_maps(G, kappa)
-    pts = np.einsum("ndr,jr->jnd", A, np.asarray(W_vertices)).reshape(-1, G.shape[1])
+    """Independent LP: constraints written point by point from the reference's bound points."""
+    G, pts = reference_points(c, W_vertices, kappa)
     if include_unloaded:
         pts = np.vstack([pts, np.zeros(G.shape[1])])
     mu = np.asarray(c.mu)
@@ -285,9 +293,7 @@ def test_spatial_socp_between_circumscribed_and_inscribed_pyramids(rng):
     cert = rg.certify(c, np.asarray(soc.forces) * (1 + 1e-5), W)
     assert cert.robust, cert.message
     # circumscribed pyramid (an outer approximation, independent HiGHS LP) is a lower bound
-    G = numpy_grasp_matrix(c)
-    A, _, _ = numpy_bound_maps(G)
-    pts = np.einsum("ndr,jr->jnd", A, np.asarray(W.vertices)).reshape(-1, 9)
+    G, pts = reference_points(c, W.vertices)
     pts = np.vstack([pts, np.zeros(9)])
     rows, rhs = [], []
     for i in range(3):
@@ -336,8 +342,6 @@ def test_float32_preload_certified_in_float64(rng, float32):
     ``safety_factor`` (the raw float32 optimum sits on the robust set's boundary in float32
     arithmetic), and is still close to minimal. Every grasp here is feasible by an independent
     float64 HiGHS LP, so the test cannot pass by reporting infeasible."""
-    import reference  # tests/reference.py: float64 numpy + HiGHS, no library internals
-
     W = rg.WrenchSet.box([-1, -1, -0.3], [1, 1, 0.3])
     checked = 0
     while checked < 5:
@@ -384,9 +388,7 @@ def test_frictionless_form_closure_grasp_min_preload(rng):
 
 
 def highs_frictionless(c, W):
-    G = numpy_grasp_matrix(c)
-    A, _, _ = numpy_bound_maps(G)
-    pts = np.einsum("ndr,jr->jnd", A, np.asarray(W.vertices)).reshape(-1, c.k)
+    G, pts = reference_points(c, W.vertices)
     lb = np.maximum(np.max(-pts, axis=0), 0)
     res = linprog(np.ones(c.k), A_eq=G, b_eq=np.zeros(3), bounds=[(l, None) for l in lb],
                   method="highs")

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+import reference  # tests/reference.py: float64 numpy + HiGHS, no library internals
 import robustgrasp as rg
 from robustgrasp import _batched as Bt
 from robustgrasp import _synthesis as S
 from robustgrasp import shapes
-from robustgrasp._certify import numpy_bound_maps, numpy_grasp_matrix
 from robustgrasp._numerics import soa_jit
 
 CI = os.environ.get("CI", "").lower() == "true"
@@ -26,11 +26,12 @@ W_BOX = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
 
 
 def highs_max_preload(contacts, W, kappa=math.inf):
-    """Reference: min max_i f_i^n s.t. G f = 0, mu f^n -+ f^t >= max_b (+-b^t - mu b^n), HiGHS."""
-    G = numpy_grasp_matrix(contacts)
-    A, _, _ = numpy_bound_maps(G, kappa)
-    V = np.asarray(W.vertices, float)
-    pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, G.shape[1])
+    """Reference: min max_i f_i^n s.t. G f = 0, mu f^n -+ f^t >= max_b (+-b^t - mu b^n), HiGHS,
+    over the bound points b of the independent float64 reference (``tests/reference.py``)."""
+    prob = reference.Problem(reference.Grasp.from_contacts(contacts),
+                             reference.Wrenches.from_wrenchset(W), kappa=kappa)
+    assert not prob.maps.ambiguous.any(), "a near-singular support: the reference is ambiguous"
+    G, pts = prob.G, prob.points()
     k, D = contacts.k, G.shape[1]
     mu = np.asarray(contacts.mu, float)
     rows, rhs = [], []
@@ -408,11 +409,9 @@ def _turned(frames, angles):
 
 
 def _ref_value(contacts, W, kappa=math.inf):
-    import reference as ref  # tests/reference.py: float64 numpy + HiGHS, no library internals
-
-    g = ref.Grasp.from_contacts(contacts)
-    r = ref.preload_lp(ref.Problem(g, ref.Wrenches.from_wrenchset(W), kappa=kappa,
-                                   cone="pyramid", facets=8), "max")
+    g = reference.Grasp.from_contacts(contacts)
+    r = reference.preload_lp(reference.Problem(g, reference.Wrenches.from_wrenchset(W),
+                                               kappa=kappa, cone="pyramid", facets=8), "max")
     return r.value if r.status == "optimal" else math.inf
 
 
