@@ -5,6 +5,10 @@ vertex, float64) against, in the same run, (a) a plain numpy loop computing the 
 solutions and (b) the paper's Appendix C route (sphere arrangement + LPs, ``bound_pieces``).
 Compile time is reported apart from run time (``.lower().compile()``, then the best of repeated
 ``block_until_ready`` runs).
+
+``--baseline PATH`` (another checkout's ``src``, or ``ROBUSTGRASP_BASELINE_SRC``) adds a same-run
+A/B table of the engine alone: each case in fresh interpreters, alternating between this tree and
+the baseline (``benchmarks/_ab.py``), best of ``--rounds`` (default 3) per side.
 """
 
 from __future__ import annotations
@@ -173,7 +177,56 @@ def main(quick: bool = False):
     return rows
 
 
+AB_SNIPPET = r"""
+import json
+import jax
+import numpy as np
+jax.config.update("jax_enable_x64", True)
+import bench_bound as bb
+rng = np.random.default_rng(0)
+G = bb.{MAKE}(rng, {B}, {K})
+W = bb._box_vertices({R}, 8, rng)
+e = bb.engine(G, W, repeats=5)
+print(json.dumps(dict(rate=e["grasps_per_s"], compile=e["compile"],
+                      checksum=float(np.abs(e["points"]).sum()))))
+"""
+
+
+def main_ab(argv):
+    """The engine alone, this tree against a baseline tree, same run (fresh processes)."""
+    from _ab import ab, baseline_src, load_average
+
+    quick = "--quick" in argv
+    rounds = int(argv[argv.index("--rounds") + 1]) if "--rounds" in argv else 3
+    base = baseline_src(argv)
+    cases = [("planar k=3", "_random_planar", 3, 3, 2_000 if quick else 10_000),
+             ("planar k=6", "_random_planar", 6, 3, 200 if quick else 1_000),
+             ("spatial k=4", "_random_spatial", 4, 6, 100 if quick else 1_000)]
+    rows = ["| case | grasps | this tree grasps/s | baseline grasps/s | this / baseline | "
+            "compile s (this / baseline) | checksum rel. diff |", "|---|---|---|---|---|---|---|"]
+    for name, make, k, r, B in cases:
+        code = (AB_SNIPPET.replace("{MAKE}", make).replace("{B}", str(B))
+                .replace("{K}", str(k)).replace("{R}", str(r)))
+        res = ab(code, base, rounds, "rate", better=max)
+        new, old = res["new"], res["base"]
+        if old is None:
+            rows.append(f"| {name} | {B} | {new['rate']:.3g} | - | - | {new['compile']:.2f} | - |")
+            continue
+        d = abs(new["checksum"] - old["checksum"]) / max(abs(old["checksum"]), 1e-300)
+        rows.append(f"| {name} | {B} | {new['rate']:.3g} | {old['rate']:.3g} | "
+                    f"{new['rate'] / old['rate']:.2f}x | {new['compile']:.2f} / "
+                    f"{old['compile']:.2f} | {d:.1e} |")
+        print(rows[-1], flush=True)
+    rows.append("")
+    rows.append(f"machine shared with other jobs (load average {load_average()} at the end); "
+                f"best of {rounds} alternating fresh processes per side")
+    return rows
+
+
 if __name__ == "__main__":
     import sys
 
-    print("\n".join(main(quick="--quick" in sys.argv)))
+    if "--baseline" in sys.argv or "--ab" in sys.argv:
+        print("\n".join(main_ab(sys.argv[1:])))
+    else:
+        print("\n".join(main(quick="--quick" in sys.argv)))

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._linalg import cross_lists, det_lead, hadamard_ratio, inv_lead
 from ._numerics import is_traced, nondimensional, singular_tol, torque_length
 
 __all__ = [
@@ -209,9 +210,8 @@ def support_hadamard(Gbar, length_scale=None):
     Ghat, L = nondimensional(Gbar, length=length_scale)
     S = support_indices(D, r)
     GS = jax.lax.stop_gradient(jnp.transpose(Ghat[:, S], (1, 0, 2)))
-    det = jnp.abs(_det3(GS) if r == 3 else jnp.linalg.det(GS))
-    tiny = jnp.finfo(GS.dtype).tiny
-    had = det / jnp.maximum(jnp.prod(jnp.linalg.norm(GS, axis=-2), axis=-1), tiny)
+    det = det_lead(GS)
+    had = hadamard_ratio(GS, det)
     if length_scale is None:
         # The bare-G-bar length cannot tell a zero moment arm from round-off: when every arm is
         # round-off (frictionless lines all through the origin) it would blow the round-off up
@@ -219,8 +219,7 @@ def support_hadamard(Gbar, length_scale=None):
         # they are unit-dependent only for lengths beyond ~1e12 or below ~1e-12 of the unit.
         q = r - (2 if r == 3 else 3)
         GSr = jax.lax.stop_gradient(jnp.transpose(Gbar[:, S], (1, 0, 2)))
-        raw = det * jax.lax.stop_gradient(L) ** q / jnp.maximum(
-            jnp.prod(jnp.linalg.norm(GSr, axis=-2), axis=-1), tiny)
+        raw = hadamard_ratio(GSr, det * jax.lax.stop_gradient(L) ** q)
         had = jnp.where(jnp.any(raw > singular_tol(Gbar.dtype)), had, 0.0)
     return had
 
@@ -238,18 +237,14 @@ def _supports_r3(Gbar, length_scale=None):
     D = Gbar.shape[1]
     S = support_indices(D, 3)
     g = [[Gbar[i, S[:, j]] for i in range(3)] for j in range(3)]
-
-    def cross(a, b):
-        return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-    cof = [cross(g[1], g[2]), cross(g[2], g[0]), cross(g[0], g[1])]
+    cof = [cross_lists(g[1], g[2]), cross_lists(g[2], g[0]), cross_lists(g[0], g[1])]
     # the Hadamard ratio (a decision: no gradient) of G-hat = diag(1, 1, 1/L) G-bar
     L = torque_length(Gbar) if length_scale is None else length_scale
     L = jax.lax.stop_gradient(jnp.asarray(L, Gbar.dtype))
     inv_l = jnp.ones((), Gbar.dtype) / L
     gs = [[jax.lax.stop_gradient(x) for x in col] for col in g]
     gh = [[c[0], c[1], c[2] * inv_l] for c in gs]
-    ch = cross(gh[1], gh[2])
+    ch = cross_lists(gh[1], gh[2])
     det = jnp.abs(gh[0][0] * ch[0] + gh[0][1] * ch[1] + gh[0][2] * ch[2])
     tiny = jnp.finfo(Gbar.dtype).tiny
 
@@ -291,28 +286,6 @@ def _place_r3(x, D, pos=None):
 def rank_ok(support_had, tol):
     """G-bar has full rank r iff some support is nonsingular (scale-free: on G-hat)."""
     return jnp.any(support_had > tol)
-
-
-def _hadamard_ratio(M):
-    """|det M| / prod_j ||m_j|| for a batch of square matrices (no gradient: a decision only)."""
-    M = jax.lax.stop_gradient(M)
-    norms = jnp.prod(jnp.linalg.norm(M, axis=-2), axis=-1)
-    det = _det3(M) if M.shape[-1] == 3 else jnp.linalg.det(M)
-    return jnp.abs(det) / jnp.maximum(norms, jnp.finfo(M.dtype).tiny)
-
-
-def _det3(M):
-    a, b, c = M[..., :, 0], M[..., :, 1], M[..., :, 2]
-    return jnp.sum(a * jnp.cross(b, c), axis=-1)
-
-
-def _inv(M):
-    """Batched inverse; closed form (adjugate) for 3x3, which XLA on CPU runs far faster."""
-    if M.shape[-1] == 3:
-        a, b, c = M[..., :, 0], M[..., :, 1], M[..., :, 2]
-        rows = jnp.stack([jnp.cross(b, c), jnp.cross(c, a), jnp.cross(a, b)], axis=-2)
-        return rows / _det3(M)[..., None, None]
-    return jnp.linalg.inv(M)
 
 
 def vertex_maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
@@ -395,7 +368,7 @@ def _maps(Gbar, stiffness_ratio=math.inf, tol=None, length_scale=None):
         GS = jnp.transpose(Gbar[:, S], (1, 0, 2))  # (N, r, r): columns of the support
         valid = sup_had > tol
         GS_safe = jnp.where(valid[:, None, None], GS, eye)  # double where: no NaN gradients
-        ninv = jnp.where(valid[:, None, None], -_inv(GS_safe), 0.0)  # (N, r, r)
+        ninv = jnp.where(valid[:, None, None], -inv_lead(GS_safe), 0.0)  # (N, r, r)
         # place row j of -G_S^{-1} at coordinate S[n, j] by a static gather (a one-hot einsum
         # here ran 5x slower under vmap on CPU)
         padded = jnp.concatenate([ninv, jnp.zeros((len(S), 1, r), ninv.dtype)], axis=1)
@@ -426,7 +399,7 @@ def _corner_maps(Gbar, kappa, full_rank, length_scale=None):
     A = jnp.where(full_rank, A, 0.0)
     sigma = jnp.where(jnp.asarray(corner_patterns(D), bool), kappa, 1.0).astype(Gbar.dtype)
     M = jnp.einsum("rd,nd,qd->nrq", Ghat, sigma, Ghat)
-    return A, _hadamard_ratio(M), full_rank
+    return A, hadamard_ratio(M), full_rank
 
 
 def _corner_maps_soa(Gh, T, kappa):
@@ -567,7 +540,7 @@ def polyhedral_bound(Gbar, w, stiffness_ratio=math.inf, tol=None, length_scale=N
         # invalid slots repeat the first valid support (see below), substituted in the small
         # (N, r, r) and (N, D) arrays rather than in the large output
         first = jnp.argmax(valid)
-        ninv = -_inv(GS_safe)
+        ninv = -inv_lead(GS_safe)
         ninv = jnp.where(valid[:, None, None], ninv, ninv[first])
         pos = jnp.asarray(_position_map(D, r))
         pos = jnp.where(valid[:, None], pos, pos[first])

@@ -25,8 +25,8 @@ from ._numerics import singular_tol
 
 __all__ = [
     "det2", "adjugate_lists", "eliminate", "gauss_det", "gauss_solve", "hadamard_last",
-    "safe_inverse_last", "safe_solve_last", "esum", "det3", "det_lead", "inv_lead",
-    "hadamard_ratio", "safe_solve_lead",
+    "safe_inverse_last", "safe_solve_last", "esum", "cross_lists", "det3", "det_lead",
+    "inv_lead", "hadamard_ratio", "safe_solve_lead",
 ]
 
 
@@ -170,6 +170,15 @@ def safe_solve_last(M, b, norm_axis=1):
     return jnp.where(ok, x, 0.0), ok
 
 
+def cross_lists(a, b):
+    """a x b for 3-vectors given as lists of three arrays (entries over the batch, any shape).
+
+    Lists, not stacked arrays, as :func:`adjugate_lists`: the rows of a 3 x 3 inverse are the
+    cross products of its columns (b x c, c x a, a x b) / det, elementwise over the batch.
+    """
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 def esum(spec: str, x, y):
     """einsum of two operands as broadcast multiply + sum.
 
@@ -238,15 +247,17 @@ def inv_lead(M):
     return jnp.linalg.inv(M)
 
 
-def hadamard_ratio(M):
+def hadamard_ratio(M, det=None):
     """|det M| / prod_j ||m_j|| (columns) of (..., n, n), in [0, 1]; no gradient (a decision).
 
     Scale-free: multiplying any column by a nonzero number leaves it unchanged, so a singularity
-    test on it does not depend on units. 1 for orthogonal columns, 0 for singular M.
+    test on it does not depend on units. 1 for orthogonal columns, 0 for singular M. ``det``
+    (...,): the determinant when the caller has it already (:func:`det_lead` otherwise).
     """
     M = jax.lax.stop_gradient(M)
+    det = det_lead(M) if det is None else jax.lax.stop_gradient(det)
     norms = jnp.prod(jnp.linalg.norm(M, axis=-2), axis=-1)
-    return jnp.abs(det_lead(M)) / jnp.maximum(norms, jnp.finfo(M.dtype).tiny)
+    return jnp.abs(det) / jnp.maximum(norms, jnp.finfo(M.dtype).tiny)
 
 
 def safe_solve_lead(A, b, tol=None, return_inverse=False):
