@@ -43,8 +43,6 @@ from typing import Literal
 
 import jax.numpy as jnp
 import numpy as np
-import scipy.optimize
-import scipy.spatial
 
 from . import cones
 from ._contacts import Contacts
@@ -261,6 +259,8 @@ def _cone_rows(contacts: Contacts, n_facets: int, outer: bool) -> list[np.ndarra
 
 def _margin_lp(gbar: np.ndarray, rows: list[np.ndarray], n_index: np.ndarray):
     """max t s.t. Gbar f = 0, sum f_n = k, H_i (f_i - t e_n) >= 0. Returns (t, f)."""
+    import scipy.optimize
+
     r, big_d = gbar.shape
     k = len(rows)
     c = big_d // k
@@ -424,6 +424,8 @@ def form_closure(contacts: Contacts, *, tol: float | None = None) -> ClosureResu
 
 # ----------------------------------------------------------------------------- quality
 def _hull_vertices(points: np.ndarray) -> np.ndarray:
+    import scipy.spatial
+
     try:
         return points[scipy.spatial.ConvexHull(points).vertices]
     except scipy.spatial.QhullError:
@@ -497,6 +499,8 @@ def epsilon_metric(
         >>> rg.epsilon_metric(c.replace(mu=np.zeros(2)), "l1")   # not force closure
         0.0
     """
+    import scipy.spatial
+
     contacts = _check_contacts(contacts)
     pts = wrench_set(contacts, norm, _facets(facets, n_facets), length_scale)
     r = pts.shape[-1]
@@ -544,6 +548,8 @@ def task_wrench_quality(
         >>> rg.task_wrench_quality(c, W)   # each finger carries mu f_n = 0.5 N: t* = 2 mu
         1.0
     """
+    import scipy.optimize
+
     contacts = _check_contacts(contacts)
     if norm not in ("linf", "l1"):
         raise ValueError(f"norm: expected 'linf' or 'l1', got {norm!r}")

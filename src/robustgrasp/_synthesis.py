@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _search
-from ._batched import _Config, _make_config, evaluate_blocks
+from ._batched import _Config, _make_config, _min_preload_batch_jit, evaluate_blocks
 from ._contacts import Contacts
 from ._design import Constraints, GraspDesign, GraspProblem
 from ._numerics import default_float, is_traced
@@ -786,10 +786,12 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
     cert = certify(contacts, f0, W, stiffness_ratio=p.stiffness_ratio,
                    include_unloaded=p.include_unloaded)
     if not cert.robust:
-        one = jax.tree.map(lambda x: x[None], contacts)
-        _, feasible, forces = (o[0] for o in _evaluate(lambda c: c, one, W, cfg)[:3])
-        if bool(feasible):
-            f1 = np.asarray(forces, np.float64)
+        # the engine's LP as one jitted program (run eagerly, each of its ~250 operations
+        # would compile on its own: 45 s of a first design on a loaded machine)
+        one = jax.tree.map(lambda x: np.asarray(x)[None], contacts)
+        res = _min_preload_batch_jit(one, W, cfg)
+        if bool(np.asarray(res.feasible)[0]):
+            f1 = np.asarray(res.forces, np.float64)[0]
             cert1 = certify(contacts, f1, W, stiffness_ratio=p.stiffness_ratio,
                             include_unloaded=p.include_unloaded)
             if cert1.robust:

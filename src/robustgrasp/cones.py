@@ -46,8 +46,6 @@ import functools
 from typing import Literal
 
 import numpy as np
-import scipy.optimize
-import scipy.spatial
 
 from ._typing import Vectors, VectorsLike
 
@@ -149,6 +147,8 @@ def _dedupe(v: np.ndarray, tol: float) -> np.ndarray:
 
 
 def _linprog(c, **kw):
+    import scipy.optimize
+
     res = scipy.optimize.linprog(c, method="highs", **kw)
     return res
 
@@ -181,6 +181,8 @@ class _Structure:
 
 def _pos_structure(vectors: np.ndarray, n: int, tol: float, name: str) -> _Structure:
     """The structure of pos(vectors) (module docstring, steps 1-3)."""
+    import scipy.spatial
+
     e = _normalise(vectors, tol)
     empty = np.zeros((0, n))
     span, span_perp = _row_space(e, n, tol, name)
