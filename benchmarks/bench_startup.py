@@ -3,9 +3,12 @@
 * **first design in a fresh process**: a new interpreter with an empty persistent compilation
   cache runs the demo's first synthesis (ellipse a = 0.05 m, b = 0.025 m, k = 3, mu = 0.5,
   kappa = inf, W the box |f_x|, |f_y| <= 1 N, |tau| <= 0.02 N m; the default search), certified:
-  wall time from interpreter start, the ``import robustgrasp`` part, the number of XLA programs
-  compiled (``jax_log_compiles``) and their total compile time. Then the whole ``robustgrasp
-  demo`` (both designs and the margins tables) as a separate fresh process.
+  wall time from interpreter start, its CPU time (user + sys of the process: on a shared machine
+  less noisy than wall time), the ``import robustgrasp`` part, the number of XLA programs
+  compiled (``jax_log_compiles``) and their total compile time; then a second design in the same
+  process (seed 1, warm caches; it may compile the engine's fallback LP of the final solve).
+  Then the whole ``robustgrasp demo`` (both designs and the margins tables) as a separate fresh
+  process.
 * **sampling**: candidates per second of the planar screening kernel (the score of one CEM batch:
   contacts from the shape, bound, exact max-objective LP), batch 4096, best of repeats.
 
@@ -44,8 +47,13 @@ W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
 d = rg.synthesize(rg.GraspProblem(shape, 3, W, mu=0.5), seed=0)
 T2 = time.perf_counter()
 assert d.certified
+import os; cpu = os.times()
+T3 = time.perf_counter()
+d2 = rg.synthesize(rg.GraspProblem(shape, 3, W, mu=0.5), seed=1)
+warm = time.perf_counter() - T3
 print(json.dumps(dict(first=T2 - T0, imp=T1 - T0, n_compiles=len(compiles),
-                      compile_s=sum(compiles), value=float(d.value))))
+                      compile_s=sum(compiles), value=float(d.value), cpu=cpu.user + cpu.system,
+                      warm=warm)))
 """
 
 DEMO = r"""
@@ -107,7 +115,10 @@ def main(argv):
         return f"{x:.2f} s"
 
     row("first design, fresh process, empty cache", first, "first", secs, "<= 4 s")
+    row("  its CPU time (user + sys, all threads: less sensitive to the load)", first, "cpu",
+        secs, "")
     row("  of which import robustgrasp", first, "imp", secs, "")
+    row("second design in the same process (seed 1, warm)", first, "warm", secs, "< 1 s")
     row("  XLA programs compiled", first, "n_compiles", str, "")
     row("  total XLA compile time", first, "compile_s", secs, "")
     if demo:
