@@ -257,17 +257,21 @@ if __name__ == "__main__" and "--synthesis" not in sys.argv:
 
 # ----------------------------------------------------------------------------- synthesis scoring
 def synthesis_rows(quick=False, designs=True):
-    """Synthesis on the batch kernel vs the engine's path, same run: candidates/s of the search
-    score (1024 candidates new; fewer old), the new path's compile, and a warm certified design
-    with default settings (``synthesize(problem, solver="spatial")``, second call)."""
+    """Synthesis on the batch kernel (the default for spatial point contacts in float64) vs the
+    engine's vmapped path (``solver="vertex"`` / ``"ipm"``), same run: candidates/s of the search
+    score (1024 candidates new; fewer old), the kernel's compile (sampling score, then Adam's
+    gradient chunk), and a warm certified design with default settings (``synthesize(problem)``
+    twice in one process, the second timed). The engine's warm design is timed where it takes
+    under a minute (sphere k = 3, kappa = inf) and otherwise estimated as the default search's
+    evaluations over its candidates/s."""
     import dataclasses
 
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import robustgrasp as rg
+    from robustgrasp import _search, shapes
     from robustgrasp import _synthesis as S
-    from robustgrasp import shapes
     from robustgrasp._numerics import soa_jit
 
     W = rg.WrenchSet.box(LO, HI)
@@ -275,12 +279,16 @@ def synthesis_rows(quick=False, designs=True):
              ("sphere k=3", shapes.Sphere(0.04), 3, 10.0, 256),
              ("box k=4", shapes.Box([0.04, 0.03, 0.02]), 4, math.inf, 64),
              ("box k=4", shapes.Box([0.04, 0.03, 0.02]), 4, 10.0, 32)]
-    rows = ["| case | kappa | new cand./s | old cand./s | new / old | new compile s "
-            "| warm design s (new, defaults) | value N | status |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| case | kappa | kernel cand./s | engine cand./s | kernel / engine | kernel compile "
+            "s (score, gradient) | warm design s: kernel (defaults) | engine (timed or est.) "
+            "| value N | status |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    evals = rg.Hybrid().cem.n_samples * rg.Hybrid().cem.n_iters + (
+        rg.Hybrid().adam.steps * rg.Hybrid().adam.n_starts)
     for name, shape, k, kappa, n_old in cases:
         problem = rg.GraspProblem(shape, k, W, mu=MU, stiffness_ratio=kappa)
-        obj, data = S._search_objective(problem, "spatial")
+        obj, data = S._search_objective(problem, None)
+        assert obj.wkind is not None  # the kernel is the automatic path
         old = dataclasses.replace(obj, wkind=None)
         n_new = 256 if quick else 1024
         z = obj.sample(jax.random.PRNGKey(0), n_new, data)
@@ -290,17 +298,32 @@ def synthesis_rows(quick=False, designs=True):
         jax.block_until_ready(f_new(z, data))
         first = time.perf_counter() - t0
         _, t_new = _best(lambda: f_new(z, data), 1)
+        # Adam's gradient chunk on 16 starts (the default Hybrid), compile only
+        adam = rg.Hybrid().adam
+        z16 = np.asarray(z[:adam.n_starts])
+        state = adam._init(z16, np.zeros(adam.n_starts))
+        t0 = time.perf_counter()
+        _search._adam_chunk.lower(state, np.int32(0), np.int32(adam.steps),
+                                  adam._rates(z16.dtype), data, obj, adam.chunk).compile()
+        t_grad = time.perf_counter() - t0
         zo = z[:n_old // (4 if quick else 1)]
         _, t_old = _best(lambda: f_old(zo, data), 1)
         r_new, r_old = n_new / t_new, zo.shape[0] / t_old
-        t_design, value, status = float("nan"), float("nan"), "-"
+        t_design, value, status, t_engine = float("nan"), float("nan"), "-", evals / r_old
+        engine = f"~{t_engine:.0f} (est.)"
         if designs:
-            rg.synthesize(problem, solver="spatial")
+            rg.synthesize(problem)
             t0 = time.perf_counter()
-            d = rg.synthesize(problem, solver="spatial")
+            d = rg.synthesize(problem)
             t_design, value, status = time.perf_counter() - t0, d.value, d.status
+            if k == 3 and math.isinf(kappa):
+                rg.synthesize(problem, solver="vertex")
+                t0 = time.perf_counter()
+                rg.synthesize(problem, solver="vertex")
+                engine = f"{time.perf_counter() - t0:.1f}"
         rows.append(f"| {name} | {kappa:g} | {r_new:.3g} | {r_old:.3g} | {r_new / r_old:.0f}x | "
-                    f"{max(first - t_new, 0):.0f} | {t_design:.1f} | {value:.4g} | {status} |")
+                    f"{max(first - t_new, 0):.0f}, {t_grad:.0f} | {t_design:.1f} | {engine} | "
+                    f"{value:.4g} | {status} |")
         print(rows[-1], flush=True)
     return rows
 

@@ -57,10 +57,13 @@ def test_scores_match_highs(shape, k, kappa):
     assert n_ok >= 3
 
 
-def test_gradient_matches_highs_differences():
-    """jax.grad of the kernel's score (envelope theorem: the value read at the optimal basis)
-    against central differences of the HiGHS value, sphere k = 3, kappa = inf."""
-    obj, data = _objective(rg.shapes.Sphere(0.04), 3, math.inf)
+@pytest.mark.parametrize("kappa", [math.inf, 10.0])
+def test_gradient_matches_highs_differences(kappa):
+    """jax.grad of the kernel's score against central differences of the HiGHS value, sphere
+    k = 3. Envelope theorem twice: the value is read at the optimal basis, and at finite kappa
+    each robust offset c_l = max over the 2^D stiffness corners is differentiated at its arg-max
+    corner only; both must agree with differences of the reference LP at a generic point."""
+    obj, data = _objective(rg.shapes.Sphere(0.04), 3, kappa)
     z = np.asarray(obj.sample(jax.random.PRNGKey(2), 64, data))
     v, ok = (np.asarray(x) for x in jax.jit(obj.score)(jnp.asarray(z), data))
     order = np.argsort(np.where(ok, v, np.inf))
@@ -86,10 +89,17 @@ def test_solver_names_choose_the_path():
     assert obj.wkind == "box"
     old, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="vertex")
     assert old.wkind is None
-    default, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver=None)
-    assert default.wkind is None  # opt-in
-    with jax.enable_x64(False), pytest.raises(ValueError, match="solver"):
-        _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="spatial")
+    for name in (None, "auto"):  # the automatic path of spatial point contacts in float64
+        default, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver=name)
+        assert default.wkind == "box"
+    soft = rg.GraspProblem(rg.shapes.Sphere(0.04), 3, W6, mu=0.5, model="soft")
+    assert S._search_objective(soft, None)[0].wkind is None  # the engine's path
+    with pytest.raises(ValueError, match="solver"):
+        S._search_objective(soft, "spatial")
+    with jax.enable_x64(False):
+        assert _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver=None)[0].wkind is None
+        with pytest.raises(ValueError, match="solver"):
+            _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver="spatial")
 
 
 def test_synthesize_certifies_with_the_kernel():

@@ -36,7 +36,10 @@ tight loops and ran the latter 30-40x slower (benchmarks/README.md).
 * kappa = inf maps without inverses: row d of G_S^{-1} is c_T / (c_T . g_d), T = S - {d}, with
   c_T the cofactor vector of five columns (all 5 x 5 minors of G-bar by the Laplace recursion).
 * finite kappa: G Sigma G^T from rank-one sums split into inner (vectorised) and outer (scanned)
-  corner bits; an unrolled LDL^T per corner. Accuracy degrades like kappa cond(G)^2 eps (the
+  corner bits; an unrolled LDL^T per corner. Gradients: each offset c_l = max over corners is
+  differentiated at its arg-max corner only (envelope theorem; the scan runs on constants and
+  records the arg-max, one 6 x 6 solve per row re-reads it), so the reverse pass stores nothing
+  per corner. Accuracy degrades like kappa cond(G)^2 eps (the
   Gram matrix); kappa = 1e6 still matches HiGHS to 1e-6 in the tests.
 
 Measured (benchmarks/bench_spatial.py, float64, shared 2-core machine): box k = 4, 8-facet pyramid,
@@ -553,24 +556,85 @@ def _rank_ok_gram(G):
 
 
 def _offsets_corners(G, mu, W, cfg, inscribed=True):
-    maps_of, steps = _corner_maps(G, cfg)
+    """Pyramid offsets c (L, B) over every stiffness corner, the corner validity and None.
+
+    c_l = max_n h_l(n) over the 2^D corners n. The maximum is found by a scan over the corners
+    with the data held constant (``stop_gradient``), which also records each row's arg-max corner
+    n*(l); the value is then re-read at n*(l) alone, differentiably (one r x r Gram solve per row
+    and grasp, :func:`_corner_rows_at`). By the envelope (Danskin) theorem d c_l / d theta =
+    d h_l(n*) / d theta wherever the maximiser is unique (elsewhere it is one subgradient), so the
+    reverse pass stores nothing per corner: differentiating the scan itself compiled for ~200 s
+    (k = 4) and kept every step's residuals.
+    """
+    sg = jax.lax.stop_gradient
+    G0, mu0 = sg(G), sg(mu)
+    maps_of, steps = _corner_maps(G0, cfg)
     k = cfg.k
+    inner = min(cfg.chunk, G.shape[1] - 1)
 
     def body(carry, step):
-        cmax, allok = carry
+        cmax, arg, allok = carry
         P, ok = maps_of(step)
-        cols = []
+        cols, args = [], []
         for i in range(k):
-            maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]
-            for h in _h_pyramid(maps, mu[i][None], cfg, inscribed):
-                cols.append(jnp.max(jnp.where(ok, h, -jnp.inf), axis=0))
-        return (jnp.maximum(cmax, jnp.stack(cols)), allok & jnp.all(ok, axis=0)), None
+            maps = [_prep_maps(P[3 * i + c], W0, cfg.wkind) for c in range(3)]
+            for h in _h_pyramid(maps, mu0[i][None], cfg, inscribed):
+                hm = jnp.where(ok, h, -jnp.inf)
+                cols.append(jnp.max(hm, axis=0))
+                args.append(jnp.argmax(hm, axis=0).astype(jnp.int32))
+        cols, args = jnp.stack(cols), jnp.stack(args) + step * (2 ** inner)
+        better = cols > cmax
+        return (jnp.where(better, cols, cmax), jnp.where(better, args, arg),
+                allok & jnp.all(ok, axis=0)), None
 
+    W0 = jax.tree.map(sg, W)
     L = k * (cfg.facets + (1 if cfg.normal_rows else 0))
     Bsz = G.shape[-1]
-    init = (jnp.full((L, Bsz), -jnp.inf, G.dtype), jnp.ones(Bsz, bool))
-    (c, allok), _ = jax.lax.scan(body, init, jnp.arange(steps))
-    return c, allok & _rank_ok_gram(G), None
+    init = (jnp.full((L, Bsz), -jnp.inf, G.dtype), jnp.zeros((L, Bsz), jnp.int32),
+            jnp.ones(Bsz, bool))
+    (c, arg, allok), _ = jax.lax.scan(body, init, jnp.arange(steps, dtype=jnp.int32))
+    c_at = _corner_rows_at(G, mu, W, cfg, arg, inscribed)
+    # the scan's value, with the derivative of the arg-max corner's re-read value
+    fin = jnp.isfinite(c)
+    c = jnp.where(fin, c + (c_at - sg(c_at)), c)
+    return c, allok & _rank_ok_gram(G0), None
+
+
+def _corner_rows_at(G, mu, W, cfg, arg, inscribed=True):
+    """h_l at one corner per row: arg (L, B) int32 corner patterns (bit d set: sigma_d = kappa).
+
+    Row l of contact i: its direction -A^T C_l^T = sum_c C_l[c] sigma_d (G Sigma G^T)^{-1} g_d
+    (d = 3 i + c) at its own corner Sigma, then h_W of it. Written as batched dense algebra
+    (one 6 x 6 solve per row and grasp, ``jnp.linalg.solve``) rather than unrolled per-entry
+    arithmetic: only its derivative is used (the value comes from the scan), and an unrolled
+    reverse pass compiled for minutes. Returns (L, B).
+    """
+    r, D, Bsz = G.shape
+    dtype = G.dtype
+    owner, a1, a2, an = _pyramid_coeffs(cfg, mu, inscribed)  # an (L, B)
+    bits = (arg[None] >> jnp.arange(D, dtype=arg.dtype)[:, None, None]) & 1  # (D, L, B)
+    sig = jnp.where(bits > 0, cfg.kappa, 1.0).astype(dtype)
+    M = jnp.einsum("dlb,pdb,qdb->lbpq", sig, G, G)  # (L, B, r, r)
+    cols = np.stack([3 * owner + c for c in range(3)], axis=1)  # (L, 3) static
+    rhs = jnp.transpose(G[:, cols], (1, 3, 0, 2))  # (r, L, 3, B) -> (L, B, r, 3)
+    X = jnp.linalg.solve(M, rhs)  # (L, B, r, 3)
+    rows = np.arange(cols.shape[0])
+    sig_c = jnp.stack([sig[cols[:, c], rows] for c in range(3)], axis=-1)  # (L, B, 3)
+    coef = jnp.stack([jnp.broadcast_to(jnp.asarray(a1, dtype)[:, None], an.shape),
+                      jnp.broadcast_to(jnp.asarray(a2, dtype)[:, None], an.shape), an],
+                     axis=-1)  # (L, B, 3)
+    d = jnp.einsum("lbqc,lbc->lbq", X, sig_c * coef)  # (L, B, r)
+    if cfg.wkind == "box":
+        c, rad = W
+        return jnp.einsum("lbq,q->lb", d, c) + jnp.einsum("lbq,q->lb", jnp.abs(d), rad)
+    if cfg.wkind == "ellipsoid":
+        c, Lsh = W
+        v = jnp.einsum("lbq,qj->lbj", d, Lsh)
+        sq = jnp.sum(v * v, axis=-1)
+        pos = sq > 0
+        return jnp.einsum("lbq,q->lb", d, c) + jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)),
+                                                          0.0)
+    return jnp.max(jnp.einsum("lbq,jq->lbj", d, W), axis=-1)
 
 
 # =============================================================================== the LP

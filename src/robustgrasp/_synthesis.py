@@ -578,14 +578,20 @@ def synthesize(
             names ``"hybrid"``, ``"cem"`` (alias ``"sampling"``), ``"adam"`` (alias
             ``"gradient"``) for that strategy with its defaults.
         seed: PRNG seed (results are deterministic for a seed).
-        solver: the batched LP solver that scores candidates: None (automatic: vertex
-            enumeration up to 4000 bases, else an interior point), ``"spatial"`` (spatial point
-            contacts in float64 only: the batch-last dual-simplex kernel for both phases, whose
-            gradient is the implicit derivative at the optimal basis -- the simplex iterations
-            are not differentiated; it scores 17-211x more candidates per second than the
-            automatic paths, but compiles for 45-100 s, and its kappa < inf gradient for 200 s
-            with a large memory footprint, so it is not yet the default), ``"vertex"`` or
-            ``"ipm"``. The final float64 re-solve is always HiGHS.
+        solver: the batched LP solver that scores candidates. None or ``"auto"`` (the
+            automatic path) gives spatial point contacts (k >= 3) in float64 the batch-last
+            dual-simplex kernel of :mod:`robustgrasp._soa_spatial` for both phases (closed-form
+            box / ellipsoid supports; 17-211x more candidates per second than the engine's
+            vmapped LPs); its gradient is the implicit derivative at the optimal basis, and at
+            finite kappa each robust offset (a maximum over the 2^D stiffness corners) is
+            differentiated at its arg-max corner only (envelope theorem), so neither the simplex
+            iterations nor the corner scan are differentiated. Every other problem takes the
+            engine's path (vertex enumeration up to 4000 bases, else an interior point): planar
+            grasps, float32 (its values carry a float32 safety factor), soft fingers and
+            frictionless contacts (the kernel's LP has point-contact coordinates only).
+            ``"spatial"`` asks for the kernel by name (ValueError where it does not apply);
+            ``"vertex"`` or ``"ipm"`` force the engine's path. The final float64 re-solve is
+            always HiGHS.
         progress: show a tqdm progress bar (CEM iterations, then Adam steps).
         callback: ``callback(phase, done, total, best)`` after every CEM iteration
             (``phase="cem"``) and every chunk of Adam steps (``"adam"``); ``best`` is the best
@@ -723,10 +729,13 @@ def _search_objective(problem: GraspProblem, solver):
 
 
 def _spatial_kernel_applies(p: GraspProblem, solver) -> bool:
-    """The search scores with the spatial batch kernel: ``solver="spatial"`` with spatial point
-    contacts (k >= 3) in float64; every other solver keeps the engine's vmapped paths (and so
-    does float32, whose values carry a float32 safety factor)."""
-    if solver != "spatial":  # opt-in until its compile time and memory are tamed
+    """The search scores with the spatial batch kernel: spatial point contacts (k >= 3) in
+    float64, on the automatic path (``solver`` None or ``"auto"``) or by name (``"spatial"``,
+    which raises where the kernel does not apply). Every other problem keeps the engine's
+    vmapped paths: float32 (whose values carry a float32 safety factor), soft fingers and
+    frictionless contacts (the kernel's LP has the (t1, t2, n) coordinates of point contacts
+    only), and the explicit ``"vertex"`` / ``"ipm"`` solvers."""
+    if solver not in (None, "auto", "spatial"):
         return False
     ok = (p.dim == 3 and p.model == "point" and p.n_contacts >= 3
           and np.dtype(default_float()) == np.float64)
