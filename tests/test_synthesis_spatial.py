@@ -92,10 +92,10 @@ def test_solver_names_choose_the_path():
     for name in (None, "auto"):  # the automatic path of spatial point contacts in float64
         default, _ = _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver=name)
         assert default.wkind == "box"
-    soft = rg.GraspProblem(rg.shapes.Sphere(0.04), 3, W6, mu=0.5, model="soft")
-    assert S._search_objective(soft, None)[0].wkind is None  # the engine's path
+    bare = rg.GraspProblem(rg.shapes.Sphere(0.04), 7, W6, mu=0.5, model="frictionless")
+    assert S._search_objective(bare, None)[0].wkind is None  # the engine's path
     with pytest.raises(ValueError, match="solver"):
-        S._search_objective(soft, "spatial")
+        S._search_objective(bare, "spatial")
     with jax.enable_x64(False):
         assert _objective(rg.shapes.Sphere(0.04), 3, 10.0, solver=None)[0].wkind is None
         with pytest.raises(ValueError, match="solver"):
