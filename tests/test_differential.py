@@ -436,6 +436,14 @@ ASTRONOMICAL = 1e9  # x the load scale
 TOO_LARGE_RATIO = 1e6  # max |f0| / load scale above which certify may refuse (round-off)
 
 
+def _ambiguous_rtol(R: RefAnswer) -> float:
+    """Relative accuracy of values decided by near-singular (ambiguous) supports: their maps are
+    float64-accurate to ~c eps (c the condition number; 2e-4 at c = 1e12); 0 if there are none."""
+    if not R.ambiguous:
+        return 0.0
+    return 1e3 * ref.EPS * float(np.max(R.prob.maps.cond, initial=1.0))
+
+
 def compare_preload(case: Case, path: str, lib: LibAnswer, R: RefAnswer, out: Disagreements,
                     vtol=1e-6):
     """The feasibility / value / status contract for one library answer."""
@@ -469,8 +477,8 @@ def compare_preload(case: Case, path: str, lib: LibAnswer, R: RefAnswer, out: Di
                     else np.max(f[R.prob.grasp.ni]))
         if not math.isclose(obj, lib.value, rel_tol=1e-9, abs_tol=1e-12 * R.S):
             out.add("value is not the objective of the forces", f"{head}; objective {obj!r}")
-        if R.hi.status == "optimal":
-            if lib.value > R.hi.value + vtol * max(abs(R.hi.value), R.S):
+        if R.hi.status == "optimal":  # hi keeps the near-singular supports: their round-off
+            if lib.value > R.hi.value + max(vtol, _ambiguous_rtol(R)) * max(abs(R.hi.value), R.S):
                 out.add("value above the reference optimum", head)
         if R.lo.status == "optimal":
             if lib.value < R.lo.value - vtol * max(abs(R.lo.value), R.S):
@@ -540,8 +548,9 @@ def _verdict(case, prob, f0, robust, who, what, out, must_accept, cert=None):
     if cert is not None and getattr(cert, "unresolved", False):
         # a documented refusal: the bound points' own float64 round-off (condition number of a
         # near-singular support x eps x |A| |w|) straddles the tolerance; accepted only when the
-        # reference's round-off is that large too (it cannot resolve the verdict either)
-        if ref.map_error(prob) > 1e-9 * prob.load_scale("good"):
+        # reference's round-off is that large too (it cannot resolve the verdict either), over
+        # every support it keeps, the ambiguous ones included (the certificate keeps those)
+        if ref.map_error(prob, "all") > 1e-9 * prob.load_scale("good"):
             return robust
         out.add(f"{who} refuses as unresolvable a preload that is not", head)
         return robust
@@ -1019,8 +1028,11 @@ def run_units(case: Case):
         if Rb.lo.status == R.lo.status == "optimal" and not math.isclose(
                 Rb.lo.value, R.lo.value, rel_tol=1e-6, abs_tol=1e-9 * Rb.S):
             out.add("REFERENCE not unit invariant", f"{Rb.lo.value!r} vs {R.lo.value!r}")
+        # values agree to 1e-6, or to the round-off of the worst support the LP may use when
+        # some support is near-singular (condition c: c eps relative, e.g. 2e-4 at c = 1e12)
+        rel_u = max(1e-6, _ambiguous_rtol(Rb))
         if base.feasible != a.feasible or (base.feasible and not math.isclose(
-                base.value, a.value, rel_tol=1e-6, abs_tol=1e-9 * Rb.S)):
+                base.value, a.value, rel_tol=rel_u, abs_tol=1e-9 * Rb.S)):
             out.add("units change the answer", f"m: {base.text()}; x{s:g}: {a.text()}")
         if base.feasible and a.feasible:  # verdicts in the other unit on the converted preload
             try:
@@ -1384,6 +1396,23 @@ def test_targeted_certify_near_singular_triangle():
                       case.wrenches())
     assert not cert.robust and cert.unresolved and cert.witness_w is None
     assert "cannot resolve" in cert.message
+
+
+def test_targeted_units_near_singular_triangle():
+    """Example 3's triangle nudged 1e-9 (support condition ~1e12, preloads 1.6e12 N for a 1 N
+    load): the metre, mm and um answers agree to that support's float64 round-off, and the
+    certificate's 'unresolved' refusal is accepted because the reference cannot resolve it either
+    (found by a 10^4-draw run: the checks had used 1e-6 and the well-conditioned maps only)."""
+    P = np.array([[-9.99969198793319e-10, 0.9999999999921592],
+                  [-0.8660254037844386, -0.5000000000000001],
+                  [0.8660254037844384, -0.5000000000000004]])
+    lo = np.array([-0.5893795596843754, -0.8871627835596765, -0.0676499622749589])
+    hi = np.array([0.39060372379139063, 0.7836520032208467, 0.1687430787657571])
+    N = np.array([[-6.123233995736766e-17, -1.0], [0.8660254037844386, 0.5000000000000001],
+                  [-0.8660254037844384, 0.5000000000000004]])
+    case = Case(dim=2, model="point", points=P, normals=N,
+                mu=np.full(3, 0.5), W=("box", lo, hi), objective="sum", label="nudged triangle")
+    report(run_units(case), case)
 
 
 def test_targeted_certify_rank_deficient_frictionless_octahedron():
