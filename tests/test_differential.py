@@ -38,6 +38,7 @@ import json
 import math
 import os
 import time
+import zlib
 
 import jax
 import numpy as np
@@ -562,10 +563,15 @@ def _verdict(case, prob, f0, robust, who, what, out, must_accept, cert=None):
             return robust
         out.add(f"{who} refuses as too large a preload that is not", head)
         return robust
-    if res <= 1e-6 and allc.slack > band_hi:
+    # certify and is_robust refuse a preload whose residual ||G-hat f0|| / ||f0|| exceeds their
+    # stated equilibrium tolerance sqrt(eps) (documented): such a rejection is not an error
+    Gs = prob.G * ref.torque_scale(prob.grasp.r, prob.ell)[:, None]
+    unbalanced = res * np.linalg.norm(Gs, 2) > 0.5 * math.sqrt(ref.EPS)
+    if res <= 1e-6 and not unbalanced and allc.slack > band_hi:
         out.add(f"{who} rejects a robust preload" + (" (the library's own optimum)"
                                                     if must_accept else ""), head)
-    elif must_accept and res <= 1e-6 and allc.slack >= -band_lo and good.slack >= -band_lo:
+    elif (must_accept and res <= 1e-6 and not unbalanced and allc.slack >= -band_lo
+          and good.slack >= -band_lo):
         if not (case.dim == 3 and case.W[0] == "ellipsoid"):
             out.add(f"{who} rejects the library's own optimum", head)
     if cert is not None and res <= 1e-6 and good.slack < -10 * band_lo:
@@ -786,7 +792,7 @@ def _candidates(case: Case, R: RefAnswer, rng):
 def run_certify(case: Case, with_margin=True):
     out = Disagreements()
     R = reference_answer(case, cone="exact")
-    rng = np.random.default_rng(abs(hash(case.label)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(case.label.encode()))  # stable across processes
     for what, f in _candidates(case, R, rng):
         check_certificate(case, f, case.kappa, out, what, prob=R.prob)
         if with_margin:
@@ -1413,6 +1419,28 @@ def test_targeted_units_near_singular_triangle():
     case = Case(dim=2, model="point", points=P, normals=N,
                 mu=np.full(3, 0.5), W=("box", lo, hi), objective="sum", label="nudged triangle")
     report(run_units(case), case)
+
+
+@pytest.mark.slow
+def test_targeted_certify_unbalanced_huge_preload_is_a_documented_refusal():
+    """A tetrahedral grasp nudged 1e-7 and a closure preload scaled to 1e3 x the load: its
+    equilibrium residual (2e-8 relative, ~4e-8 on G-hat) exceeds certify's stated sqrt(eps), so
+    the rejection is documented, not an error (found by a 10^4-draw run)."""
+    P = T4.copy()
+    P[0] = [0.5773502374209175, 0.5773503233495627, 0.5773501913600017]
+    tangents = np.array([
+        [-0.8916860151571405, 0.060104657862041874, 0.8315813572950986],
+        [0.17331068776121566, -0.7771719765012359, 0.9504826642624516],
+        [0.07369691803191879, -1.1647629309211618, -1.2384598489530807],
+        [-0.05241770003316583, -0.26817624776457355, -0.32059394779773936]])
+    lo = np.array([-0.6851944011373657, -0.7583660635540246, -0.6206322700851579,
+                   -0.13887648557545898, -0.09736242055792056, -0.036619516249059514])
+    hi = np.array([0.8812674653382071, 0.714310853429097, 0.6277747051736822,
+                   0.04054597663979184, 0.03304902456271615, 0.04976658240641678])
+    case = Case(dim=3, model="point", points=P, normals=-T4, mu=np.full(4, 0.5),
+                W=("box", lo, hi), objective="sum", cone="pyramid", tangents=tangents,
+                label="tetra k=4 point seed=345 nudge=1e-07")
+    report(run_certify(case), case)
 
 
 def test_targeted_certify_rank_deficient_frictionless_octahedron():
