@@ -165,6 +165,84 @@ def test_float32_agrees_with_float64(rng, float32):
     np.testing.assert_allclose(v[fin], ref[fin], rtol=1e-3)
 
 
+# ------------------------------------------------------------------ finite kappa is data
+def _cache_sizes():
+    from robustgrasp import _batched, _robust
+
+    return _batched._min_preload_batch_jit._cache_size(), _robust._min_preload_jit._cache_size()
+
+
+@pytest.mark.parametrize("method", ["vertex", "ipm"])
+def test_finite_kappa_is_data_not_a_compile(rng, method):
+    """A second finite stiffness ratio reuses the compiled program (the value is traced data),
+    and both values match HiGHS on the independent reference bound at that kappa."""
+    B = 24 if method == "vertex" else 8
+    p, n, C = _planar_batch(rng, B, 3, 0.8)
+    sizes = []
+    for kappa in (7.0, 23.0):
+        res = rg.min_preload_batch(C, W_BOX, kappa, objective="max", method=method)
+        sizes.append(_cache_sizes())
+        ref = np.array([highs_preload(p[i], n[i], 0.8, W_BOX, "max", kappa) for i in range(B)])
+        v = np.asarray(res.value)
+        fin = np.isfinite(ref)
+        assert fin.sum() >= 3
+        np.testing.assert_array_equal(np.isfinite(v), fin)
+        np.testing.assert_allclose(v[fin], ref[fin], rtol=1e-7)
+    assert sizes[1] == sizes[0]  # no new compilation for the second finite kappa
+    # kappa = inf is another program (other bound maps), and still the paper's bound
+    res = rg.min_preload_batch(C, W_BOX, math.inf, objective="max", method=method)
+    ref = np.array([highs_preload(p[i], n[i], 0.8, W_BOX, "max") for i in range(B)])
+    fin = np.isfinite(ref)
+    np.testing.assert_allclose(np.asarray(res.value)[fin], ref[fin], rtol=1e-7)
+
+
+def test_gradient_in_kappa_matches_highs_differences(rng):
+    """Not a public feature (stiffness_ratio is validated as a concrete number), but the traced
+    kappa must not give NaN: jax.grad of the value in kappa through the batch program, against
+    central differences of the HiGHS reference."""
+    from robustgrasp._batched import _make_config, _min_preload_batch_jit
+
+    p, n, C = _planar_batch(rng, 12, 3, 0.8)
+    cfg = _make_config(C, 3, "point", 10.0, "max", "pyramid", 8, True, 0.8, "vertex")
+    vals = np.asarray(rg.min_preload_batch(C, W_BOX, 10.0, objective="max").value)
+    b = int(np.flatnonzero(np.isfinite(vals))[0])
+
+    def value(kappa):
+        return _min_preload_batch_jit(C, W_BOX, kappa, cfg).value[b]
+
+    g = float(jax.grad(value)(jnp.asarray(10.0)))
+    h = 1e-4
+    fd = (highs_preload(p[b], n[b], 0.8, W_BOX, "max", 10.0 + h)
+          - highs_preload(p[b], n[b], 0.8, W_BOX, "max", 10.0 - h)) / (2 * h)
+    assert math.isfinite(g)
+    assert abs(g - fd) <= 1e-4 * (abs(fd) + 1e-3 * abs(vals[b])), (g, fd)
+
+
+def test_finite_kappa_is_data_float32(rng, float32):
+    """float32 at two finite kappas: one compilation, values near HiGHS, feasibility and
+    statuses as float64's (the float32 map-error logic reads the traced kappa)."""
+    p, n, _ = _planar_batch(rng, 40, 3, 0.8)
+    C32 = jax.vmap(lambda a, b: rg.Contacts.planar(a, b, mu=0.8))(
+        jnp.asarray(p, jnp.float32), jnp.asarray(n, jnp.float32))
+    sizes = []
+    for kappa in (5.0, 40.0):
+        r32 = rg.min_preload_batch(C32, W_BOX, kappa, objective="max")
+        sizes.append(_cache_sizes()[0])
+        assert r32.value.dtype == jnp.float32
+        ref = np.array([highs_preload(p[i], n[i], 0.8, W_BOX, "max", kappa) for i in range(40)])
+        v = np.asarray(r32.value)
+        fin = np.isfinite(ref)
+        assert fin.sum() >= 8
+        np.testing.assert_array_equal(np.isfinite(v), fin)
+        S = rg.PreloadStatus
+        np.testing.assert_array_equal(np.asarray(r32.status),
+                                      np.where(fin, S.OPTIMAL, S.INFEASIBLE))
+        np.testing.assert_allclose(v[fin], ref[fin], rtol=1e-3)
+        sf = np.asarray(r32.safety_factor)[fin]
+        assert np.all(np.isfinite(sf)) and np.all(sf >= 1.0) and np.all(sf < 1.1)
+    assert sizes[1] == sizes[0]
+
+
 def test_bad_input():
     p = jnp.array([[0.05, 0.0], [-0.025, 0.043], [-0.025, -0.043]])
     n = -p / jnp.linalg.norm(p, axis=-1, keepdims=True)

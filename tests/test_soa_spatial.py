@@ -393,6 +393,40 @@ def test_row_offsets_match_enumeration(rng):
         np.testing.assert_allclose(np.asarray(c[b]), ref, rtol=1e-9, atol=1e-9 * ref.max())
 
 
+# ----------------------------------------------------------------------------- kappa is data
+def test_finite_kappa_is_data_not_a_compile(rng):
+    """A second finite stiffness ratio reuses every compiled spatial program (the kernel, its
+    row offsets, min_preload_batch's spatial path): kappa is traced data, only whether it is
+    finite is static. Both values match HiGHS / the enumeration written here."""
+    from robustgrasp import _batched
+    from robustgrasp._soa_spatial import _batch_jit, _offsets_jit, spatial_row_offsets
+
+    k, B = 3, 8
+    p, n, F = grasps(rng, B, k, spread=0.05)
+    mu = np.full((B, k), 1.0)
+    C = jax.vmap(lambda a, b: rg.Contacts.spatial(a, b, mu=1.0))(jnp.asarray(p), jnp.asarray(n))
+    Fc = np.asarray(C.frames, float)  # the same frame rule as np_frames
+    V = np.asarray(W6.vertices, float)
+    sizes = []
+    for kappa in (6.0, 60.0):
+        # (max_rounds as min_preload_batch sets it: the same compiled kernel for both calls)
+        res = spatial_preload_batch(p, n, F, mu, W6, kappa, "sum", max_rounds=24)
+        assert np.sum(np.asarray(res.status) == 0) >= 2
+        check_against_highs(p, F, mu, W6, kappa, "sum", res)
+        mb = rg.min_preload_batch(C, W6, kappa, objective="sum", cone="pyramid")  # the kernel
+        check_against_highs(p, Fc, mu, W6, kappa, "sum", mb)
+        c, ok = spatial_row_offsets(p, F, mu, W6, kappa)
+        assert np.all(np.asarray(ok))
+        for b in range(2):
+            A = np_bound_maps(np_gbar(p[b], F[b]), kappa)
+            pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, 3 * k)
+            ref = np.maximum(np.max(-pts @ np_pyramid(mu[b], 8, False).T, axis=0), 0.0)
+            np.testing.assert_allclose(np.asarray(c[b]), ref, rtol=1e-9, atol=1e-9 * ref.max())
+        sizes.append((_batch_jit._cache_size(), _offsets_jit._cache_size(),
+                      _batched._min_preload_batch_jit._cache_size()))
+    assert sizes[1] == sizes[0]
+
+
 # ----------------------------------------------------------------------------- rank test
 @pytest.mark.parametrize("kappa", [10.0, 1e6, 1e9])
 def test_rank_flag_matches_svd(rng, kappa):

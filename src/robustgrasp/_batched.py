@@ -46,7 +46,7 @@ from ._grasp import grasp_matrix
 from ._linalg import esum as _esum
 from ._linalg import safe_inverse_last as _safe_inverse
 from ._linalg import safe_solve_last as _safe_solve
-from ._numerics import contact_length, lp_rtol, singular_tol, soa_jit
+from ._numerics import contact_length, is_traced, lp_rtol, singular_tol, soa_jit
 from ._problem import _singular_tol, _unit_rows, precision_blind
 from ._robust import (
     PreloadResult,
@@ -66,12 +66,17 @@ _MAX_BASES = 4000  # above this many LP bases per candidate, fall back to the en
 # =============================================================================== the LP options
 @dataclasses.dataclass(frozen=True)
 class _Config:
-    """Static options of the preload LP (hashable: a jit cache key)."""
+    """Static options of the preload LP (hashable: a jit cache key).
+
+    Only *whether* the stiffness ratio is finite is static (``finite``): a finite kappa is data,
+    a traced scalar of the working dtype passed next to the config (:func:`kappa_data`), so every
+    finite value shares one compilation; kappa = inf (the paper's bound, other maps) is static.
+    """
 
     k: int
     dim: int
     model: str
-    stiffness_ratio: float
+    finite: bool  # stiffness ratio kappa < inf (its value is data: see kappa_data)
     objective: str
     cone: str
     facets: int
@@ -103,8 +108,8 @@ def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, includ
         except (TypeError, jax.errors.TracerArrayConversionError,
                 jax.errors.ConcretizationTypeError):
             normal_rows = True
-    cfg = _Config(int(k), dim, model, kappa, objective, cone, facets, bool(include_unloaded),
-                  normal_rows, "vertex")
+    cfg = _Config(int(k), dim, model, not math.isinf(kappa), objective, cone, facets,
+                  bool(include_unloaded), normal_rows, "vertex")
     nb = _n_lp_bases(cfg)
     spatial_ok = dim == 3 and model == "point" and int(k) >= 3
     if method == "auto":  # the engine's enumeration / interior point (synthesis' default)
@@ -123,6 +128,23 @@ def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, includ
             "the exact Coulomb cones) or cone='pyramid'"
         )
     return dataclasses.replace(cfg, method=method)
+
+
+def kappa_data(stiffness_ratio, dtype):
+    """The traced form of a validated stiffness ratio: a scalar array of ``dtype`` holding kappa
+    where it is finite, a placeholder 1 for kappa = inf (then unused: ``_Config.finite`` is
+    False). The value never enters a jit cache key (one compilation for every finite kappa)."""
+    kappa = float(stiffness_ratio)
+    return jnp.asarray(kappa if math.isfinite(kappa) else 1.0, dtype)
+
+
+def _kappa_of(cfg, kappa):
+    """kappa for the bound code: the traced scalar where finite, math.inf (static) where not."""
+    if not cfg.finite:
+        return math.inf
+    if kappa is None:
+        raise ValueError("stiffness_ratio: a finite ratio needs its value (kappa_data)")
+    return kappa
 
 
 def _coords_per_contact(cfg) -> int:
@@ -180,17 +202,22 @@ def _lp_bases(cfg):
     return _lp_bases_cached(_n_cone_rows(cfg), _null_dim(cfg), cfg.k, cfg.objective == "max")
 
 
-def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
+def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config, kappa=None):
     """The exact preload LP (F3, F4) for a batch of grasps, batch-last internally.
 
     Args:
         contacts: a batch of grasps (leaves with one leading axis B).
+        kappa: the finite stiffness ratio as a (traced) scalar (:func:`kappa_data`); ignored
+            where ``cfg.finite`` is False.
 
     Returns:
         (value (B,), feasible (B,), forces (B, D), status (B,) int32, violation (B,) [N],
         tol_newton (B,) [N], safety_factor (B,)); see :class:`robustgrasp.PreloadResult`.
     """
     dtype = contacts.points.dtype
+    kappa = _kappa_of(cfg, kappa)
+    if cfg.finite:
+        kappa = jnp.asarray(kappa, dtype)
     G = jax.vmap(grasp_matrix)(contacts)  # (B, r, D)
     C, _ = jax.vmap(lambda c: _cone_rows(c, "pyramid", cfg.facets, cfg.normal_rows))(contacts)
     C = _unit_rows(C)  # unit rows: every slack is a distance in N (one force tolerance)
@@ -217,7 +244,7 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
     rank_ok = jnp.any(ok, axis=0)
 
     # --- robust right-hand sides c_l = max_n h_W(-A_n^T C_l) (F3, F4)
-    if math.isinf(cfg.stiffness_ratio):
+    if not cfg.finite:
         CS = C[:, S]  # (L, N, r, B): C[l, S[n, s]]
         # A_n = -scatter_S(inv_n) T  =>  -A_n^T C_l = T inv_n^T C_l[S_n]
         dirs = _esum("sqnb,lnsb->nlqb", inv, CS) * T[None, None]  # (N, L, r, B)
@@ -225,7 +252,7 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
         # bound coordinates: row i of A_n is -T inv_n[i]
         rows_A = jnp.transpose(inv, (2, 0, 1, 3)) * T[None, None]  # (N, r_i, r, B)
     else:
-        A = _corner_maps_soa(Gh, T, cfg.stiffness_ratio)  # (N, D, r, B)
+        A = _corner_maps_soa(Gh, T, kappa)  # (N, D, r, B)
         # G Sigma G^T is positive definite for every corner exactly when G-bar has full rank
         okc = jnp.broadcast_to(rank_ok[None], A.shape[:1] + rank_ok.shape)
         A = jnp.where(okc[:, None, None], A, 0.0)
@@ -301,7 +328,7 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
     f = _esum("dqb,qb->bd", E, xb)  # (B, D)
     viol = jnp.max(c - _esum("ldb,db->lb", C, f.T), axis=0)  # (B,) [N], unit rows
     # float32: a support near-singular beyond its resolution (robustgrasp._problem)
-    blind = precision_blind(had, stol, cfg.stiffness_ratio, axis=0)  # (B,)
+    blind = precision_blind(had, stol, kappa, axis=0)  # (B,)
     feasible = feasible & ~blind
     status = jnp.where(~rank_ok, PreloadStatus.RANK_DEFICIENT,
                        jnp.where(feasible, PreloadStatus.OPTIMAL,
@@ -313,11 +340,11 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
         # error scale max_n h_n / hadamard_n (kappa = inf) or load kappa / best^2 (finite)
         hn = jnp.max(hl, axis=1)  # (N, B)
         tiny = jnp.finfo(dtype).tiny
-        if math.isinf(cfg.stiffness_ratio):
+        if not cfg.finite:
             merr = jnp.max(jnp.where(valid, hn / jnp.maximum(had, tiny), 0.0), axis=0)
         else:
             best_h = jnp.maximum(jnp.max(had, axis=0), tiny)
-            merr = load * cfg.stiffness_ratio / (best_h * best_h)
+            merr = load * sg(kappa) / (best_h * best_h)
         factor = jax.vmap(lambda cc, ff, vv, mm: _float32_safety(cc, ff, vv, mm, dtype))(
             contacts, f, viol, merr)
     else:
@@ -327,20 +354,29 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
             jnp.where(feasible, viol, jnp.inf), atol, factor)
 
 
-def _preload_ipm(contacts: Contacts, wrenches, cfg):
-    """Engine fallback for problems with too many LP bases (qpax interior point + polish)."""
-    from ._robust import min_preload
+def _preload_ipm(contacts: Contacts, wrenches, cfg, kappa=None):
+    """Engine fallback for problems with too many LP bases (qpax interior point + polish).
+
+    The engine's jitted program of :func:`robustgrasp.min_preload` (validation done here, by
+    :func:`_make_config`), with the finite kappa as data as the engine takes it."""
+    from ._robust import _min_preload_jit
+
+    dtype = contacts.points.dtype
+    kd = jnp.asarray(kappa, dtype) if cfg.finite else jnp.ones((), dtype)
+    _kappa_of(cfg, kappa)  # a finite ratio without its value is an error
 
     def one(c):
-        res = min_preload(c, wrenches, cfg.stiffness_ratio, cfg.objective, cfg.include_unloaded,
-                          "pyramid", cfg.facets, method="ipm")
+        # min_preload(c, W, kappa, objective, include_unloaded, "pyramid", facets, method="ipm"),
+        # with the f^n >= 0 rows decided once on the concrete mu (cfg.normal_rows)
+        res = _min_preload_jit(c, wrenches, kd, cfg.finite, cfg.objective, cfg.include_unloaded,
+                               False, cfg.facets, "ipm", 40, cfg.normal_rows)
         return (res.value, res.feasible, res.forces, res.status, res.violation, res.tol_newton,
                 res.safety_factor)
 
     return jax.vmap(one)(contacts)
 
 
-def _preload_spatial(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
+def _preload_spatial(contacts: Contacts, wrenches: WrenchSet, cfg: _Config, kappa=None):
     """Spatial point contacts: the batch-last spatial kernel (:mod:`robustgrasp._soa_spatial`).
 
     Pyramid cones are one LP per grasp (dual simplex on the m = D - 6 null-space coordinates,
@@ -351,20 +387,35 @@ def _preload_spatial(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
     computed from a second pass of the offsets, which XLA drops when only ``value`` / ``feasible``
     are used (synthesis scoring).
     """
-    from ._soa_lp import lp_tolerances
-    from ._soa_spatial import _batch, _offsets_batch, _prepare, _pyramid_coeffs
+    from ._soa_spatial import _batch, _offsets_batch
 
-    dtype = contacts.points.dtype
+    pts, frm, mu_a, Wd, kcfg, pcfg = _spatial_inputs(contacts, wrenches, cfg, kappa)
+    value, feasible, forces, status = _batch(pts, frm, mu_a, Wd, kcfg)[:4]
+    c, _ = _offsets_batch(pts, frm, mu_a, Wd, pcfg)  # (B, L)
+    return _spatial_diagnostics(value, feasible, forces, status, c, mu_a, cfg)
+
+
+def _spatial_inputs(contacts, wrenches, cfg, kappa):
+    """The spatial kernel's inputs and options (kernel, and pyramid rows for diagnostics)."""
+    from ._soa_spatial import _prepare
+
     pts, frm, mu_a, Wd, kcfg = _prepare(
-        contacts.points, None, contacts.frames, contacts.mu, wrenches, cfg.stiffness_ratio,
+        contacts.points, None, contacts.frames, contacts.mu, wrenches, _kappa_of(cfg, kappa),
         cfg.objective, cfg.cone, cfg.facets, cfg.include_unloaded, None, None, None, 24)
     kcfg = dataclasses.replace(kcfg, normal_rows=cfg.normal_rows)
-    value, feasible, forces, status = _batch(pts, frm, mu_a, Wd, kcfg)[:4]
-    # diagnostics in newtons against the inscribed pyramid rows (unit rows)
+    return pts, frm, mu_a, Wd, kcfg, dataclasses.replace(kcfg, cone="pyramid")
+
+
+def _spatial_diagnostics(value, feasible, forces, status, c, mu_a, cfg):
+    """The tuple of :func:`evaluate_blocks` from the spatial kernel's answer and the pyramid
+    row offsets c (B, L): violation and tolerance in newtons against the inscribed pyramid rows
+    (unit rows)."""
+    from ._soa_lp import lp_tolerances
+    from ._soa_spatial import _pyramid_coeffs
+
+    dtype = forces.dtype
     inscribed = cfg.cone == "pyramid"
-    pcfg = dataclasses.replace(kcfg, cone="pyramid")
-    c, _ = _offsets_batch(pts, frm, mu_a, Wd, pcfg)  # (B, L)
-    owner, a1, a2, an = _pyramid_coeffs(pcfg, mu_a.T, inscribed)  # an (L, B)
+    owner, a1, a2, an = _pyramid_coeffs(cfg, mu_a.T, inscribed)  # an (L, B)
     an = an.T  # (B, L)
     fr = jnp.where(feasible[:, None], forces, 0.0).reshape(forces.shape[0], cfg.k, 3)
     ft1, ft2, fnn = fr[:, owner, 0], fr[:, owner, 1], fr[:, owner, 2]
@@ -380,21 +431,45 @@ def _preload_spatial(contacts: Contacts, wrenches: WrenchSet, cfg: _Config):
             jnp.where(feasible, viol, jnp.inf), atol, jnp.ones_like(value))
 
 
+_spatial_diagnostics_jit = soa_jit(_spatial_diagnostics, static_argnames=("cfg",))
+
+
+def _min_preload_spatial_parts(contacts, wrenches, kappa, cfg) -> PreloadResult:
+    """:func:`_min_preload_batch_jit` of the spatial kernel as three compiled programs (the
+    kernel, the row offsets, the diagnostics), each cached on its own. One program holding both
+    corner scans compiled several times longer than the parts at finite kappa (measured on a
+    shared 2-core machine, k = 3, kappa = 6: exact cones 150-165 s as one program against 37 s
+    for the parts; pyramid cones 64 s against 10 + 7 s). Concrete inputs only (under a caller's
+    jit everything is one program anyway)."""
+    from ._soa_spatial import _batch_jit, _offsets_jit
+
+    pts, frm, mu_a, Wd, kcfg, pcfg = _spatial_inputs(contacts, wrenches, cfg, kappa)
+    value, feasible, forces, status = _batch_jit(pts, frm, mu_a, Wd, kcfg)[:4]
+    c, _ = _offsets_jit(pts, frm, mu_a, Wd, pcfg)
+    value, feasible, forces, status, viol, tol, factor = _spatial_diagnostics_jit(
+        value, feasible, forces, status, c, mu_a, cfg)
+    return PreloadResult(forces=forces, value=value, feasible=feasible, status=status,
+                         violation=viol, tol_newton=tol, safety_factor=factor)
+
+
 _CHUNK = 256  # grasps per SoA block: intermediates stay in L2 (measured 3x over 8192)
 
 
-def evaluate_blocks(make_contacts, inputs, wrenches, cfg):
+def evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa=None):
     """(value, feasible, forces, status, violation, tol_newton, safety_factor) for a batch, in
     blocks of ``_CHUNK``.
 
     ``make_contacts`` maps a block of ``inputs`` (a pytree with leading batch axis B) to a
     :class:`Contacts` batch: synthesis passes contact parameters and builds the contacts from the
     shape inside each block (they then stay in cache), :func:`min_preload_batch` the identity.
+    ``kappa``: the stiffness ratio as data (:func:`kappa_data`, traced or not), required where
+    ``cfg.finite``; None is kappa = inf.
     """
+    _kappa_of(cfg, kappa)
     if cfg.method == "spatial":
         c_all = make_contacts(inputs)
         if np.dtype(c_all.points.dtype) == np.float64:  # the kernel blocks the batch itself
-            return _preload_spatial(c_all, wrenches, cfg)
+            return _preload_spatial(c_all, wrenches, cfg, kappa)
         # float32: the engine's paths carry the float32 safety factor
         fallback = "vertex" if _n_lp_bases(cfg) <= _MAX_BASES else "ipm"
         cfg = dataclasses.replace(cfg, method=fallback)
@@ -402,8 +477,8 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg):
     def run(block):
         c = make_contacts(block)
         if cfg.method == "ipm":
-            return _preload_ipm(c, wrenches, cfg)
-        return _preload_soa(c, wrenches, cfg)
+            return _preload_ipm(c, wrenches, cfg, kappa)
+        return _preload_soa(c, wrenches, cfg, kappa)
 
     B = jax.tree.leaves(inputs)[0].shape[0]
     if B <= _CHUNK:
@@ -423,9 +498,10 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg):
 
 
 @soa_jit(static_argnames=("cfg",))
-def _min_preload_batch_jit(contacts, wrenches, cfg):
+def _min_preload_batch_jit(contacts, wrenches, kappa, cfg):
+    # a finite kappa is data (one compilation for every finite value), inf is static (cfg)
     value, feasible, forces, status, viol, tol, factor = evaluate_blocks(
-        lambda c: c, contacts, wrenches, cfg)
+        lambda c: c, contacts, wrenches, cfg, kappa)
     return PreloadResult(forces=forces, value=value, feasible=feasible, status=status,
                          violation=viol, tol_newton=tol, safety_factor=factor)
 
@@ -450,7 +526,9 @@ def min_preload_batch(
         contacts: a batch of grasps: a :class:`Contacts` whose leaves have one leading axis B (as
             ``jax.vmap`` of a constructor returns), model ``"point"`` or ``"frictionless"``.
         wrenches: the wrench set W, shared by the batch.
-        stiffness_ratio: kappa (static); math.inf is the paper's bound.
+        stiffness_ratio: kappa >= 1; math.inf is the paper's bound. A finite value is data (one
+            compilation for every finite kappa: a sweep over kappa compiles once); only
+            whether it is finite is static.
         objective: ``"sum"`` or ``"max"`` of the normal preloads [N].
         include_unloaded: also require the preload alone in the cones.
         cone: spatial cones as the inscribed ``facets``-pyramid (``"pyramid"``, conservative);
@@ -503,4 +581,8 @@ def min_preload_batch(
             feasible=jnp.zeros((0,), bool), status=jnp.zeros((0,), jnp.int32),
             violation=jnp.zeros((0,), dt), tol_newton=jnp.zeros((0,), dt),
             safety_factor=jnp.zeros((0,), dt))
-    return _min_preload_batch_jit(contacts, wrenches, cfg)
+    kappa = kappa_data(stiffness_ratio, contacts.points.dtype)
+    if (cfg.method == "spatial" and np.dtype(contacts.points.dtype) == np.float64
+            and not is_traced(contacts, wrenches)):
+        return _min_preload_spatial_parts(contacts, wrenches, kappa, cfg)
+    return _min_preload_batch_jit(contacts, wrenches, kappa, cfg)

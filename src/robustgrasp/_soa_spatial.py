@@ -59,6 +59,7 @@ import dataclasses
 import functools
 import itertools
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -112,8 +113,16 @@ jax.tree_util.register_dataclass(
 # =============================================================================== configuration
 @dataclasses.dataclass(frozen=True)
 class _Cfg:
+    """The kernel's options: a pytree whose one leaf is ``kappa``, every other field static.
+
+    A finite stiffness ratio is data (a scalar of the working dtype, traced under jit: one
+    compilation for every finite kappa); only whether it is finite (``finite``) is static, with
+    the block sizes that depend on it. ``kappa`` is a placeholder 1 where ``finite`` is False.
+    """
+
     k: int
-    kappa: float
+    kappa: Any  # () array of the working dtype: kappa where finite, 1 (unused) where not
+    finite: bool
     objective: str
     cone: str
     facets: int
@@ -126,6 +135,11 @@ class _Cfg:
     max_rounds: int
     cuts: int = 3  # exact cones: cuts per violated contact per round
     sub_cuts: bool = True  # kappa = inf: cut offsets over the screened maps only
+
+
+jax.tree_util.register_dataclass(
+    _Cfg, data_fields=["kappa"],
+    meta_fields=[f.name for f in dataclasses.fields(_Cfg) if f.name != "kappa"])
 
 
 def _box_of(W: WrenchSet):
@@ -513,7 +527,8 @@ def _corner_maps(G, cfg):
     base = {t: sum(v) for t, v in gg.items()}
     Ia = [jnp.asarray(ia[:, d:d + 1], dtype) for d in range(inner)]  # (na, 1)
     Qa = {t: sum(Ia[d] * v[d] for d in range(inner)) for t, v in gg.items()}  # (na, B)
-    sig_in = [jnp.asarray(np.where(ia[:, d:d + 1] > 0, kappa, 1.0), dtype) for d in range(inner)]
+    sig_in = [jnp.where(jnp.asarray(ia[:, d:d + 1] > 0), kappa, 1.0).astype(dtype)
+              for d in range(inner)]
     obj = jnp.asarray(ob, dtype)
 
     def maps(step):
@@ -568,7 +583,8 @@ def _offsets_corners(G, mu, W, cfg, inscribed=True):
     """
     sg = jax.lax.stop_gradient
     G0, mu0 = sg(G), sg(mu)
-    maps_of, steps = _corner_maps(G0, cfg)
+    # kappa too: its derivative (if anyone takes one) comes from the re-read, as G's does
+    maps_of, steps = _corner_maps(G0, dataclasses.replace(cfg, kappa=sg(cfg.kappa)))
     k = cfg.k
     inner = min(cfg.chunk, G.shape[1] - 1)
 
@@ -667,7 +683,7 @@ def _lp_rows(E, cfg, owner, a1, a2, an, c):
 
 def _offsets(G, mu, W, cfg, inscribed=True):
     """(c (L, B) pyramid offsets, rank_ok (B,), maps or None) for the configured kappa."""
-    if math.isinf(cfg.kappa):
+    if not cfg.finite:
         c, rank_ok, maps = _offsets_inf(G, mu, W, cfg, inscribed)
     else:
         c, rank_ok, maps = _offsets_corners(G, mu, W, cfg, inscribed)
@@ -1182,9 +1198,10 @@ def _batch(points, frames, mu, W, cfg):
     return tuple(o.reshape((nb * cfg.block,) + o.shape[2:])[:B] for o in out)
 
 
-_batch_jit = soa_jit(_batch, static_argnames=("cfg",))
+# cfg is a pytree: its static fields are the cache key, a finite kappa is traced data
+_batch_jit = soa_jit(_batch)
 # inside a user's jit / grad the compiler options cannot be set (they are top-level only)
-_batch_nested = jax.jit(_batch, static_argnames=("cfg",))
+_batch_nested = jax.jit(_batch)
 
 
 # =============================================================================== entry point
@@ -1237,7 +1254,8 @@ def spatial_preload_batch(
         mu: friction coefficients, scalar, (k,) or (B, k), >= 0.
         wrenches: W, a 6-dimensional :class:`robustgrasp.WrenchSet` (a box given by
             ``WrenchSet.box`` is recognised and its support function used in closed form).
-        stiffness_ratio: kappa >= 1 (static); math.inf is the paper's bound.
+        stiffness_ratio: kappa >= 1; math.inf is the paper's bound. A finite value is data (one
+            compilation for every finite kappa); only whether it is finite is static.
         objective: ``"sum"`` or ``"max"`` of the normal preloads [N].
         cone: ``"pyramid"`` (inscribed ``facets``-pyramid, an LP) or ``"exact"`` (Coulomb cones by
             cutting planes until a feasible preload within the relative gap ``cut_tol`` of the
@@ -1262,7 +1280,7 @@ def spatial_preload_batch(
     pts, frm, mu_a, Wd, cfg = _prepare(points, normals, frames, mu, wrenches, stiffness_ratio,
                                        objective, cone, facets, include_unloaded, block, chunk,
                                        cut_tol, max_rounds, cuts)
-    fn = _batch_nested if is_traced(pts, frm, mu_a, Wd) else _batch_jit
+    fn = _batch_nested if is_traced(pts, frm, mu_a, Wd, cfg) else _batch_jit
     value, feasible, forces, status, viol, rounds, gap = fn(pts, frm, mu_a, Wd, cfg)
     return SpatialPreload(value=value, feasible=feasible, forces=forces, status=status,
                           violation=viol, rounds=rounds, gap=gap)
@@ -1338,14 +1356,23 @@ def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, 
         raise ValueError(f"cuts: expected an int from 1 to 5, got {cuts!r}")
     if not (isinstance(facets, int) and facets >= 3):
         raise ValueError(f"facets: expected an int >= 3, got {facets!r}")
-    try:
-        kappa = float(stiffness_ratio)
-    except (TypeError, jax.errors.ConcretizationTypeError) as e:
-        raise ValueError("stiffness_ratio: must be a concrete Python number (static)") from e
-    if not kappa >= 1.0:
-        raise ValueError(f"stiffness_ratio: must be >= 1 or math.inf, got {stiffness_ratio}")
+    if isinstance(stiffness_ratio, jax.Array) and is_traced(stiffness_ratio):
+        # a finite ratio already validated and passed as data (robustgrasp._batched)
+        if stiffness_ratio.shape != ():
+            raise ValueError(f"stiffness_ratio: expected a scalar, got shape "
+                             f"{stiffness_ratio.shape}")
+        kappa, finite = stiffness_ratio, True
+    else:
+        try:
+            kappa = float(stiffness_ratio)
+        except (TypeError, ValueError, jax.errors.ConcretizationTypeError) as e:
+            raise ValueError(f"stiffness_ratio: must be a number >= 1 or math.inf, got "
+                             f"{stiffness_ratio!r}") from e
+        if not kappa >= 1.0:
+            raise ValueError(f"stiffness_ratio: must be >= 1 or math.inf, got {stiffness_ratio}")
+        finite = not math.isinf(kappa)
     D = 3 * k
-    if not math.isinf(kappa) and D > 20:
+    if finite and D > 20:
         raise ValueError(f"stiffness_ratio: a finite ratio enumerates 2^D corners; D = {D} is "
                          "too many")
     if cone == "exact" and not wrenches.is_polytope:
@@ -1371,8 +1398,12 @@ def wrench_data(wrenches: WrenchSet, dtype):
 
 def kernel_config(k, kappa, objective, cone, facets, include_unloaded, normal_rows, wkind, B,
                   dtype, block=None, chunk=None, cut_tol=None, max_rounds=None, cuts=3) -> _Cfg:
-    """The static kernel options (hashable) for B grasps of k contacts, with the defaults of
-    :func:`spatial_preload_batch` (arguments already validated)."""
+    """The kernel options for B grasps of k contacts, with the defaults of
+    :func:`spatial_preload_batch` (arguments already validated). ``kappa``: a Python number
+    (math.inf or finite) or a JAX scalar (a finite ratio given as data, possibly traced); the
+    result carries it as the pytree leaf ``_Cfg.kappa`` of ``dtype``."""
+    finite = isinstance(kappa, jax.Array) or not math.isinf(float(kappa))
+    kappa = jnp.asarray(kappa if finite else 1.0).astype(dtype)
     D = 3 * k
     if facets is None:
         facets = 16 if cone == "exact" else 8
@@ -1383,15 +1414,17 @@ def kernel_config(k, kappa, objective, cone, facets, include_unloaded, normal_ro
         # 64 grasps x 2^chunk corners (finite)
         # finite kappa: 64 grasps x 64 corners per step for D < 12; for D >= 12, 32 x 128 (half
         # the scan steps: measured 1.5-2x faster for k = 4)
-        block = (int(np.clip(16384 // math.comb(D, 6), 16, 256)) if math.isinf(kappa)
+        block = (int(np.clip(16384 // math.comb(D, 6), 16, 256)) if not finite
                  else (32 if D >= 12 else 64))
     if chunk is None:
         chunk = 7 if D >= 12 else 6
     if cut_tol is None:
         cut_tol = 1e-6 if np.dtype(dtype) == np.float64 else 1e-3
-    return _Cfg(k, float(kappa), objective, cone, int(facets), bool(include_unloaded),
-                bool(normal_rows), wkind, int(min(block, max(B, 1)) if B < block else block),
-                int(chunk), float(cut_tol), int(max_rounds), int(cuts))
+    return _Cfg(k=k, kappa=kappa, finite=bool(finite), objective=objective, cone=cone,
+                facets=int(facets), include_unloaded=bool(include_unloaded),
+                normal_rows=bool(normal_rows), wkind=wkind,
+                block=int(min(block, max(B, 1)) if B < block else block), chunk=int(chunk),
+                cut_tol=float(cut_tol), max_rounds=int(max_rounds), cuts=int(cuts))
 
 
 def _offsets_batch(points, frames, mu, W, cfg):
@@ -1414,7 +1447,7 @@ def _offsets_batch(points, frames, mu, W, cfg):
     return c.reshape((nb * cfg.block,) + c.shape[2:])[:B], ok.reshape(-1)[:B]
 
 
-_offsets_jit = soa_jit(_offsets_batch, static_argnames=("cfg",))
+_offsets_jit = soa_jit(_offsets_batch)  # cfg: a pytree (kappa traced, the rest static)
 
 
 def spatial_row_offsets(points, frames, mu, wrenches, stiffness_ratio=math.inf, facets=8,
