@@ -184,6 +184,56 @@ def test_no_retracing_on_second_call():
     assert S._cache_size() == before
 
 
+def test_grasp_preload_finite_kappa_is_data(rng):
+    """A second finite stiffness ratio reuses grasp_preload's compiled program; both match the
+    independent HiGHS reference at their kappa."""
+    P = rng.uniform(size=(4, 3))
+    sizes = []
+    for kappa in (6.0, 30.0):
+        for u in P:
+            mine = rg.grasp_preload(u, ELLIPSE, W_BOX, 0.5, kappa)
+            want = highs_max_preload(ELLIPSE.contacts(jnp.asarray(u), 0.5), W_BOX, kappa)
+            assert bool(mine.feasible) == math.isfinite(want)
+            if math.isfinite(want):
+                assert float(mine.value) == pytest.approx(want, rel=1e-8)
+            v = rg.required_preload(u, ELLIPSE, W_BOX, 0.5, kappa)
+            assert float(v) == pytest.approx(want, rel=1e-8) if math.isfinite(want) else \
+                math.isinf(float(v))
+        sizes.append(S._grasp_preload_jit._cache_size())
+    assert sizes[1] == sizes[0]
+
+
+def test_synthesis_finite_kappa_is_data():
+    """Synthesis at a second finite kappa compiles nothing: the search objective (the static
+    key of the CEM / Adam / scoring programs) is the same object for every finite kappa, the
+    value is traced data; scores and designs match the HiGHS reference at their kappa."""
+    problems = [rg.GraspProblem(ELLIPSE, 3, W_BOX, mu=0.5, stiffness_ratio=kappa)
+                for kappa in (4.0, 50.0)]
+    (oa, da), (ob, db) = (S._search_objective(p, None) for p in problems)
+    assert oa == ob and hash(oa) == hash(ob)
+    assert oa != S._search_objective(problems[0].replace(stiffness_ratio=math.inf), None)[0]
+    z = jnp.asarray(np.random.default_rng(3).uniform(size=(16, 3)))
+    quick = rg.Hybrid(rg.CEM(n_samples=128, n_iters=2), rg.Adam(steps=6, n_starts=4, chunk=3))
+    sizes = []
+    for prob, obj, data in zip(problems, (oa, ob), (da, db)):
+        kappa = prob.stiffness_ratio
+        vals, ok = S._search._score_jit(z, data, obj)
+        refs = []
+        for zi in z:
+            c = S._final_jit(zi, data, obj)[2]
+            refs.append(highs_max_preload(c, W_BOX, kappa))
+        refs = np.array(refs)
+        fin = np.isfinite(refs)
+        assert fin.sum() >= 3
+        np.testing.assert_array_equal(np.asarray(ok), fin)
+        np.testing.assert_allclose(np.asarray(vals)[fin], refs[fin], rtol=1e-8)
+        d = rg.synthesize(prob, search=quick, seed=0)
+        assert d.certified
+        assert d.value == pytest.approx(highs_max_preload(d.contacts, W_BOX, kappa), rel=1e-7)
+        sizes.append((S._cache_size(), S._final_jit._cache_size()))
+    assert sizes[1] == sizes[0]
+
+
 @pytest.mark.slow
 def test_spatial_sphere_design_certified():
     sph = shapes.Sphere(0.04)

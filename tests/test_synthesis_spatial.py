@@ -32,7 +32,8 @@ def _reference(obj, data, z):
     """HiGHS preload (max objective) of the placement each latent row maps to."""
     _, _, c = S._final_jit(jnp.asarray(z), data, obj)
     p, F = np.asarray(c.points, float), np.asarray(c.frames, float)
-    return highs_preload(p, F, np.full(len(p), 0.5), W6, obj.cfg.stiffness_ratio, "max")[0]
+    kappa = float(data.kappa) if obj.cfg.finite else math.inf  # a finite kappa is data
+    return highs_preload(p, F, np.full(len(p), 0.5), W6, kappa, "max")[0]
 
 
 @pytest.mark.parametrize("shape,k,kappa", [(rg.shapes.Sphere(0.04), 3, 10.0),
@@ -55,6 +56,30 @@ def test_scores_match_highs(shape, k, kappa):
         else:  # the kernel may decline a grasp (not converged, singular): never a wrong number
             assert math.isinf(v[b])
     assert n_ok >= 3
+
+
+def test_finite_kappa_is_data_in_spatial_scoring():
+    """The spatial kernel's scores at a second finite kappa reuse the compiled scorer (same
+    static objective, kappa traced) and match the HiGHS reference at each kappa."""
+    shape = rg.shapes.Sphere(0.04)
+    (oa, da), (ob, db) = (_objective(shape, 3, kappa) for kappa in (5.0, 40.0))
+    assert oa == ob and oa.wkind == "box"
+    z = oa.sample(jax.random.PRNGKey(4), 12, da)
+    sizes, n_ok = [], 0
+    for data in (da, db):
+        v, ok = (np.asarray(x) for x in S._search._score_jit(z, data, oa))
+        sizes.append(S._search._score_jit._cache_size())
+        for b in range(len(v)):
+            ref = _reference(oa, data, z[b])
+            if math.isinf(ref):
+                assert not ok[b] and math.isinf(v[b]), (b, v[b])
+            elif ok[b]:
+                n_ok += 1
+                assert abs(v[b] - ref) <= 1e-7 * max(1.0, ref), (b, v[b], ref)
+            else:
+                assert math.isinf(v[b])
+    assert n_ok >= 4
+    assert sizes[1] == sizes[0]
 
 
 @pytest.mark.parametrize("kappa", [math.inf, 10.0])

@@ -26,10 +26,11 @@ certified by :func:`robustgrasp.certify`. A problem for which no feasible placem
 with status ``"infeasible"`` and no preload, never a fake design.
 
 Jit caches: the kernels are module-level jitted functions whose static argument is the
-(hashable) objective, i.e. the LP options and the search space; the shape, mu and W are traced
-pytrees. A second synthesis with the same shape type, k and options reuses the compiled code
-(``_cache_size()``); a shape of the same type whose table has another size or another number of
-wrench vertices compiles anew.
+(hashable) objective, i.e. the LP options and the search space; the shape, mu, W and a finite
+stiffness ratio are traced data (only whether kappa is finite is static: a sweep over finite
+kappas compiles once). A second synthesis with the same shape type, k and options reuses the
+compiled code (``_cache_size()``); a shape of the same type whose table has another size or
+another number of wrench vertices compiles anew.
 """
 
 from __future__ import annotations
@@ -47,10 +48,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _search
-from ._batched import _Config, _make_config, _min_preload_batch_jit, evaluate_blocks
+from ._batched import _Config, _make_config, _min_preload_batch_jit, evaluate_blocks, kappa_data
 from ._contacts import Contacts
 from ._design import Constraints, GraspDesign, GraspProblem
-from ._numerics import default_float, is_traced
+from ._numerics import default_float, is_traced, soa_jit
 from ._robust import PreloadResult
 from ._search import CEM, Adam, Hybrid
 from ._wrenches import WrenchSet
@@ -79,11 +80,12 @@ def _make_contacts(shape, params, angles, mu, model) -> Contacts:
     return c if angles is None else _rotate_frames(c, angles)
 
 
-def _evaluate(make_contacts, inputs, wrenches, cfg):
+def _evaluate(make_contacts, inputs, wrenches, cfg, kappa=None):
     """The one path from candidates to the preload engine: (value, feasible, forces, status,
     violation, tol_newton, safety_factor) for a batch ``inputs`` (leading axis B) whose
-    contacts ``make_contacts(block)`` builds."""
-    return evaluate_blocks(make_contacts, inputs, wrenches, cfg)
+    contacts ``make_contacts(block)`` builds. ``kappa``: the finite stiffness ratio as data
+    (:func:`robustgrasp._batched.kappa_data`; None for kappa = inf)."""
+    return evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa)
 
 
 def _check_params(params, shape, k=None):
@@ -119,7 +121,8 @@ def grasp_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objecti
         shape: a :mod:`robustgrasp.shapes` shape.
         wrenches: the wrench set W [N, N m; torque about the object origin].
         mu: friction coefficient, scalar or (k,).
-        stiffness_ratio: kappa (static); math.inf is the paper's bound.
+        stiffness_ratio: kappa >= 1; math.inf is the paper's bound. A finite value is data (one
+            compilation for every finite kappa); only whether it is finite is static.
         objective: ``"max"`` (largest normal preload) or ``"sum"`` [N] (static).
         model: ``"point"`` or ``"frictionless"`` (static).
         cone: spatial cones as the inscribed ``facets``-pyramid (``"pyramid"``, an LP).
@@ -153,7 +156,17 @@ def grasp_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objecti
                          f"{3 if shape.dim == 2 else 6} for this shape")
     cfg = _make_config(shape, p.shape[0], model, stiffness_ratio, objective, cone, facets,
                        include_unloaded, mu, _solver_method(solver))
-    out = _evaluate(lambda q: _make_contacts(shape, q, None, mu, model), p[None], wrenches, cfg)
+    mu = jnp.asarray(mu, p.dtype)
+    return _grasp_preload_jit(p, shape, wrenches, mu, kappa_data(stiffness_ratio, p.dtype),
+                              model, cfg)
+
+
+@functools.partial(soa_jit, static_argnames=("model", "cfg"))
+def _grasp_preload_jit(p, shape, wrenches, mu, kappa, model, cfg):
+    """:func:`grasp_preload` after validation: one compiled program per shape structure and
+    options; params, the shape's leaves, W, mu and a finite kappa are traced."""
+    out = _evaluate(lambda q: _make_contacts(shape, q, None, mu, model), p[None], wrenches, cfg,
+                    kappa)
     value, feasible, forces, status, viol, tol, factor = (o[0] for o in out)
     return PreloadResult(forces=forces, value=value, feasible=feasible, status=status,
                          violation=viol, tol_newton=tol, safety_factor=factor)
@@ -409,13 +422,15 @@ class _Data:
     wrenches: Any
     angles: Any  # (k,) fixed frame angles (zeros unless problem.frames gives them)
     kernel_w: Any = None  # W in the spatial kernel's form (box: center, radius), or None
+    kappa: Any = None  # () the stiffness ratio as data (kappa_data: 1 where kappa = inf)
 
 
 jax.tree_util.register_dataclass(
-    _Data, data_fields=["shape", "mu", "wrenches", "angles", "kernel_w"], meta_fields=[])
+    _Data, data_fields=["shape", "mu", "wrenches", "angles", "kernel_w", "kappa"],
+    meta_fields=[])
 
 
-def _spatial_scores(contacts: Contacts, kernel_w, cfg: _Config, wkind: str):
+def _spatial_scores(contacts: Contacts, kernel_w, cfg: _Config, wkind: str, kappa=None):
     """(value (B,), feasible (B,)) of a candidate batch by the batch-last spatial kernel.
 
     One dual-simplex LP per grasp (:mod:`robustgrasp._soa_spatial`, closed-form supports for a
@@ -423,15 +438,15 @@ def _spatial_scores(contacts: Contacts, kernel_w, cfg: _Config, wkind: str):
     basis, x* = A_B^{-1} b_B with the basis held fixed, so ``jax.grad`` of the value is the
     envelope-theorem derivative (optimal multipliers times the derivative of the LP data) and
     never differentiates the simplex iterations. Static shapes: one compile per (k, batch size,
-    kind and size of W, kappa, options).
+    kind and size of W, whether kappa is finite, options); a finite ``kappa`` is data.
     """
     from ._soa_spatial import _batch, kernel_config
 
     B, k = contacts.points.shape[:2]
     dtype = contacts.points.dtype
     mu = jnp.broadcast_to(jnp.asarray(contacts.mu, dtype), (B, k))
-    kcfg = kernel_config(k, cfg.stiffness_ratio, cfg.objective, cfg.cone, cfg.facets,
-                         cfg.include_unloaded, cfg.normal_rows, wkind, B, dtype)
+    kcfg = kernel_config(k, kappa if cfg.finite else math.inf, cfg.objective, cfg.cone,
+                         cfg.facets, cfg.include_unloaded, cfg.normal_rows, wkind, B, dtype)
     value, feasible = _batch(contacts.points, contacts.frames, mu, kernel_w, kcfg)[:2]
     return jnp.where(feasible, value, jnp.inf), feasible
 
@@ -460,9 +475,9 @@ class _Objective:
         def evaluate(p, a, shape=data.shape):
             if self.wkind is not None:
                 c = _make_contacts(shape, p, a, data.mu, model)
-                return _spatial_scores(c, data.kernel_w, self.cfg, self.wkind)
+                return _spatial_scores(c, data.kernel_w, self.cfg, self.wkind, data.kappa)
             return _evaluate(lambda q: _make_contacts(shape, q[0], q[1], data.mu, model),
-                             (p, a), data.wrenches, self.cfg)
+                             (p, a), data.wrenches, self.cfg, data.kappa)
 
         # a shape wrapped by robustgrasp._margins.PlacementSamples (synthesize(margins=...) with
         # a placement tolerance) scores the worst of its perturbed placements per candidate
@@ -724,7 +739,8 @@ def _search_objective(problem: GraspProblem, solver):
         from ._soa_spatial import wrench_data
 
         wkind, kernel_w = wrench_data(p.wrenches, dt)
-    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles, kernel_w)
+    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles, kernel_w,
+                 kappa_data(p.stiffness_ratio, dt))
     return _Objective(cfg, _build_space(p), wkind), data
 
 
@@ -787,7 +803,7 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
     from ._solvers import highs_preload
 
     W, p = problem.wrenches, problem
-    f0, value = highs_preload(contacts, W, stiffness_ratio=cfg.stiffness_ratio,
+    f0, value = highs_preload(contacts, W, stiffness_ratio=p.stiffness_ratio,
                               objective=cfg.objective, facets=cfg.facets,
                               include_unloaded=cfg.include_unloaded)
     if f0 is None:
@@ -798,7 +814,8 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
         # the engine's LP as one jitted program (run eagerly, each of its ~250 operations
         # would compile on its own: 45 s of a first design on a loaded machine)
         one = jax.tree.map(lambda x: np.asarray(x)[None], contacts)
-        res = _min_preload_batch_jit(one, W, cfg)
+        res = _min_preload_batch_jit(one, W, kappa_data(p.stiffness_ratio,
+                                                        one.points.dtype), cfg)
         if bool(np.asarray(res.feasible)[0]):
             f1 = np.asarray(res.forces, np.float64)[0]
             cert1 = certify(contacts, f1, W, stiffness_ratio=p.stiffness_ratio,
