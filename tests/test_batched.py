@@ -258,6 +258,11 @@ def test_bad_input():
         rg.min_preload_batch(batch, W_BOX, objective="mean")
     with pytest.raises(ValueError, match="stiffness_ratio"):
         rg.min_preload_batch(batch, W_BOX, 0.5, objective="sum")
+    for bad in (float("nan"), 0.99, "ten"):  # validated as a number before kappa becomes data
+        with pytest.raises(ValueError, match="stiffness_ratio"):
+            rg.min_preload_batch(batch, W_BOX, bad, objective="sum")
+    with pytest.raises(ValueError, match="stiffness_ratio"):  # a traced kappa is not a number
+        jax.jit(lambda kap: rg.min_preload_batch(batch, W_BOX, kap, objective="sum").value)(10.0)
     sp = jnp.array([[0.04, 0, 0], [-0.04, 0, 0], [0, 0.04, 0], [0, 0, 0.04]])
     pt = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5))(sp[None])
     with pytest.raises(ValueError, match="cone: .*polyhedral"):

@@ -278,13 +278,13 @@ def test_stiffness_ratio_inf_is_stated(grasp):
 
 
 # ---------------------------------------------------------------- placement
-def ref_capacity_at(params, f0, mu=0.5, W=W_BOX):
+def ref_capacity_at(params, f0, mu=0.5, W=W_BOX, kappa=math.inf):
     """lambda* of f0 projected onto the equilibria of the grasp at params (independent)."""
     cc = ELLIPSE.contacts(np.asarray(params, float), mu)
     pts_, nrm = np.asarray(cc.points, float), np.asarray(cc.normals, float)
     G = ref_G(pts_, nrm)
     f = f0 - np.linalg.pinv(G) @ (G @ f0)
-    pts = ref_points(G, np.asarray(W.vertices, float))
+    pts = ref_points(G, np.asarray(W.vertices, float), kappa)
     return lp_load_capacity(f, pts, planar_rows([mu] * 3, 3))
 
 
@@ -316,6 +316,33 @@ def test_placement_worst_and_first_order_vs_finite_differences(grasp):
     dm = m.placement_max
     assert min(ref_capacity_at(PARAMS + o * dm * (1 - 1e-3) / per, f) for o in offs) >= 1 - 1e-9
     assert min(ref_capacity_at(PARAMS + o * dm * 1.01 / per, f) for o in offs) < 1
+
+
+def test_finite_kappa_is_data_not_a_compile(grasp):
+    """margins at a second finite kappa reuse the compiled bound / path / placement programs
+    (kappa is traced data); load capacity and the sampled placement worst case match HiGHS on
+    the independent corner enumeration at each kappa."""
+    from robustgrasp import _margins as M
+
+    c, p, n, _ = grasp
+    G = ref_G(p, n)
+    offs = M.unit_offsets(3, 2, 4, 0)
+    per = float(ELLIPSE.perimeter)
+    delta = 2e-4
+    sizes = []
+    for kappa in (4.0, 20.0):
+        f0 = 1.3 * np.asarray(rg.min_preload(c, W_BOX, stiffness_ratio=kappa).forces, float)
+        pts = ref_points(G, np.asarray(W_BOX.vertices, float), kappa)
+        want = lp_load_capacity(f0, pts, planar_rows([0.5] * 3, 3))
+        m = rg.margins(c, f0, W_BOX, stiffness_ratio=kappa, shape=ELLIPSE, params=PARAMS,
+                       placement_tolerance=delta, placement_samples=4)
+        assert m.load_capacity == pytest.approx(want, rel=1e-7)
+        worst = min(ref_capacity_at(PARAMS + o * delta / per, f0, kappa=kappa) for o in offs)
+        assert m.placement_worst == pytest.approx(worst, rel=1e-6)
+        assert m.placement_first_order is not None and m.placement_first_order > 0
+        sizes.append((M._exact_jit._cache_size(), M._placement_capacity._cache_size(),
+                      M._capacity_jac._cache_size()))
+    assert sizes[1] == sizes[0]
 
 
 # ---------------------------------------------------------------- synthesis with margins

@@ -203,6 +203,17 @@ def test_grasp_preload_finite_kappa_is_data(rng):
     assert sizes[1] == sizes[0]
 
 
+def test_stiffness_ratio_validated_before_it_becomes_data():
+    u = [0.0, 1 / 3, 2 / 3]
+    for bad in (float("nan"), 0.5):
+        with pytest.raises(ValueError, match="stiffness_ratio"):
+            rg.grasp_preload(u, ELLIPSE, W_BOX, 0.5, bad)
+        with pytest.raises(ValueError, match="stiffness_ratio"):
+            rg.synthesize(ELLIPSE, 3, W_BOX, mu=0.5, stiffness_ratio=bad, search="cem")
+    with pytest.raises(ValueError, match="stiffness_ratio"):
+        jax.jit(lambda kap: rg.required_preload(u, ELLIPSE, W_BOX, 0.5, kap))(10.0)
+
+
 def test_synthesis_finite_kappa_is_data():
     """Synthesis at a second finite kappa compiles nothing: the search objective (the static
     key of the CEM / Adam / scoring programs) is the same object for every finite kappa, the

@@ -1277,6 +1277,7 @@ def spatial_preload_batch(
     Raises:
         ValueError: for shapes, options or a wrench set that do not fit.
     """
+    _check_concrete_ratio(stiffness_ratio)
     pts, frm, mu_a, Wd, cfg = _prepare(points, normals, frames, mu, wrenches, stiffness_ratio,
                                        objective, cone, facets, include_unloaded, block, chunk,
                                        cut_tol, max_rounds, cuts)
@@ -1284,6 +1285,14 @@ def spatial_preload_batch(
     value, feasible, forces, status, viol, rounds, gap = fn(pts, frm, mu_a, Wd, cfg)
     return SpatialPreload(value=value, feasible=feasible, forces=forces, status=status,
                           violation=viol, rounds=rounds, gap=gap)
+
+
+def _check_concrete_ratio(stiffness_ratio):
+    """The public entry points validate kappa as a number (>= 1, not NaN) before any trace; a
+    traced ratio is accepted only from the library's own batched paths, already validated."""
+    if is_traced(stiffness_ratio):
+        raise ValueError("stiffness_ratio: must be a concrete Python number >= 1 or math.inf "
+                         "(a finite value is passed to the compiled kernels as data)")
 
 
 def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, cone, facets,
@@ -1462,6 +1471,7 @@ def spatial_row_offsets(points, frames, mu, wrenches, stiffness_ratio=math.inf, 
     Returns:
         (c (B, L) [N], rank_ok (B,) bool).
     """
+    _check_concrete_ratio(stiffness_ratio)
     res = _prepare(points, None, frames, mu, wrenches, stiffness_ratio, "sum",
                    "pyramid" if inscribed else "exact", facets, include_unloaded, None, None,
                    None, 24)

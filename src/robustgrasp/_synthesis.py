@@ -587,7 +587,9 @@ def synthesize(
     Args:
         problem: a :class:`robustgrasp.GraspProblem`, or a shape (convenience form).
         n_contacts, wrenches, mu, stiffness_ratio: the convenience form's problem (mu default
-            0.5, stiffness_ratio default ``math.inf``).
+            0.5, stiffness_ratio default ``math.inf``). A finite stiffness ratio is data to
+            the search kernels (one compilation for every finite kappa: a sweep over kappa
+            compiles the finite-kappa kernels once); only kappa = inf versus finite is static.
         search: the strategy: :class:`robustgrasp.Hybrid` (default: CEM, then Adam from its
             best elites), :class:`robustgrasp.CEM`, :class:`robustgrasp.Adam`, or one of the
             names ``"hybrid"``, ``"cem"`` (alias ``"sampling"``), ``"adam"`` (alias

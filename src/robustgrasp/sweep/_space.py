@@ -36,7 +36,8 @@ PARAMETERS = {
     "objective": "max",
 }
 # Axes that leave the engine's compiled kernels valid: chunks span these first so that one task
-# compiles once. (A new planar shape size, kappa, k or objective compiles new kernels.)
+# compiles once. (A new planar shape size, k or objective compiles new kernels; so does the
+# first finite kappa after inf, while every other finite kappa reuses them: its value is data.)
 CHEAP_AXES = ("seed", "mu", "load_scale", "wrenches")
 # Vector-valued shape fields: fixed unless given as a list of vectors.
 _VECTOR_FIELDS = {"vertices", "radii", "half_extents", "coefficients", "knots", "coefs",
