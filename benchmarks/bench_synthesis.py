@@ -6,6 +6,9 @@ the same search (random search over contact parameters, one HiGHS LP per candida
 bound maps) for a fixed time budget, compared at equal design quality.
 
 Run: ``python -m benchmarks.bench_synthesis`` (``--budget`` seconds for the baseline).
+``--kappa-sweep`` prints only the stiffness-ratio sweep rows (seconds per synthesis at kappa =
+inf, then 100, 10, 3 and 10 again, in a fresh process each); ``--baseline-src DIR`` also runs it
+on another checkout's ``src`` (e.g. ``git archive main src``) in the same run, for a ratio.
 """
 
 from __future__ import annotations
@@ -101,11 +104,74 @@ def _fresh_process_rows(repeats=2):
             ("  of which: python + import robustgrasp", f"{min(imports):.2f} s", "")]
 
 
+#: one process: synthesize at kappa = inf, then at new finite kappas, then one of them again.
+#: A finite kappa is data on every batched path, so only the first finite value compiles the
+#: finite-kappa kernels; every later finite value reuses them.
+_KAPPA_SWEEP = """
+import json, sys, time
+import jax
+jax.config.update("jax_enable_x64", True)
+import robustgrasp as rg
+from robustgrasp import shapes
+W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+search = rg.Hybrid(rg.CEM(n_samples=256, n_iters=3), rg.Adam(steps=30))
+out = []
+for kappa in (float("inf"), 100.0, 10.0, 3.0, 10.0):
+    t = time.perf_counter()
+    d = rg.synthesize(shapes.Ellipse(0.05, 0.025), 3, W, mu=0.5, seed=0, stiffness_ratio=kappa,
+                      search=search)
+    out.append((kappa, time.perf_counter() - t, float(d.value), d.status))
+print(json.dumps(out))
+"""
+
+
+def _kappa_sweep(src):
+    """[(kappa, seconds, value, status)] of :data:`_KAPPA_SWEEP` in a fresh process on ``src``."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, PYTHONPATH=src, ROBUSTGRASP_JAX_CACHE=tmp)
+        out = subprocess.run([sys.executable, "-c", _KAPPA_SWEEP], env=env, check=True,
+                             capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _kappa_sweep_rows(baseline_src=None):
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
+    runs = [("this checkout", _kappa_sweep(here))]
+    if baseline_src:
+        runs.append(("baseline " + baseline_src, _kappa_sweep(baseline_src)))
+    rows, later = [], []
+    for name, res in runs:
+        first, rest = res[1][1], float(np.mean([t for _, t, _, _ in res[2:4]]))
+        later.append(rest)
+        cells = ", ".join(f"{k:g}: {t:.2f} s" for k, t, _, _ in res)
+        rows.append((f"kappa sweep ({name}): first finite kappa (100) after inf", f"{first:.2f} s",
+                     f"in order {cells}"))
+        rows.append((f"kappa sweep ({name}): each further new finite kappa (mean of 10, 3)",
+                     f"{rest:.2f} s", "values " + ", ".join(f"{v:.5g}" for _, _, v, _ in res)
+                     + " N"))
+    if baseline_src:
+        rows.append(("kappa sweep: further new finite kappa, baseline / this checkout",
+                     f"{later[1] / later[0]:,.0f}x", "same run, fresh process each"))
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--budget", type=float, default=40.0, help="scipy baseline time budget [s]")
     ap.add_argument("--batch", type=int, default=4096)
+    ap.add_argument("--kappa-sweep", action="store_true",
+                    help="only the stiffness-ratio sweep rows")
+    ap.add_argument("--baseline-src", default=None,
+                    help="another checkout's src directory for the kappa sweep's ratio")
     args = ap.parse_args(argv)
+    if args.kappa_sweep:
+        _print_rows(_kappa_sweep_rows(args.baseline_src))
+        return
     jax.config.update("jax_enable_x64", True)
 
     import robustgrasp as rg
@@ -199,6 +265,11 @@ def main(argv=None):
                  f"{ev} LP evaluations / {sp_rate:.0f} per s = {t_same / t_warm:,.0f}x our warm "
                  "time; target >= 100x"))
 
+    rows.extend(_kappa_sweep_rows())
+    _print_rows(rows)
+
+
+def _print_rows(rows):
     print("| quantity | value | notes |")
     print("|---|---|---|")
     for r in rows:
