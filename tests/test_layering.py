@@ -137,3 +137,15 @@ def test_version_is_written_once_and_types_are_shipped():
     assert meta["tool"]["hatch"]["version"]["path"] == "src/robustgrasp/__init__.py"
     assert importlib.metadata.version("robustgrasp") == rg.__version__
     assert (SRC / "py.typed").exists()
+
+
+def test_import_loads_neither_scipy_nor_the_optional_extras():
+    # start-up: `import robustgrasp` is jax and numpy; scipy (1-2 s with scipy.optimize), mujoco,
+    # trimesh and dask load only where a function needs them
+    import subprocess
+    import sys
+
+    code = ("import sys, robustgrasp; print(sorted(m for m in ('scipy', 'mujoco', 'trimesh', "
+            "'dask', 'cvxpy', 'matplotlib.pyplot') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

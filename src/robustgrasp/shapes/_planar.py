@@ -11,7 +11,6 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from .._contacts import Contacts
 from .._numerics import default_float
@@ -105,6 +104,8 @@ def _arc_table(native):
     per = float(L[-1])
     if not np.all(np.diff(L) > 0):
         raise ValueError("the curve is degenerate (arc length not increasing)")
+    from scipy.interpolate import CubicSpline  # lazy: 1 s of import time (scipy.optimize)
+
     inverse = CubicSpline(L / per, t2[::2])
     delta = 1e-6
     m = _M_MIN
@@ -479,6 +480,8 @@ def from_points(points) -> SplineCurve:
     knots = np.concatenate([[0.0], np.cumsum(np.sqrt(chord))])
     knots = knots / knots[-1]
     knots[-1] = 1.0
+    from scipy.interpolate import CubicSpline
+
     cs = CubicSpline(knots, np.concatenate([P, P[:1]]), bc_type="periodic")
     return SplineCurve(knots=knots, coefs=cs.c)
 
