@@ -1211,15 +1211,29 @@ def _unit_rows(X):
     return X / np.linalg.norm(X, axis=1, keepdims=True)
 
 
+def _unique_rows(U, tol):
+    """The rows of U with each cluster of rows closer than tol to an earlier one dropped."""
+    keep = []
+    for i in range(U.shape[0]):
+        if all(np.linalg.norm(U[i] - U[j]) > tol for j in keep):
+            keep.append(i)
+    return U[keep]
+
+
 def _same_directions(A, B, tol=1e-7):
+    """The library's directions A equal the reference's B as sets of unit vectors (to tol).
+
+    pycddlib's floating-point double description can list one extreme ray (or facet) twice, a
+    few 1e-8 apart, when facets are nearly parallel: the reference's directions are merged at
+    the comparison tolerance first (the library's are not: a duplicate there fails)."""
     A, B = _unit_rows(A), _unit_rows(B)
+    B = _unique_rows(B, tol)
     if A.shape[0] != B.shape[0]:
         return False
     return all(np.min(np.linalg.norm(B - a, axis=1)) <= tol for a in A)
 
 
 def run_cones(rng, n, m, kind, log_scale):
-    out = Disagreements()
     V = rng.normal(size=(m, n))
     if kind == "lineality":
         V = np.vstack([V, -V[:1]])
@@ -1229,7 +1243,13 @@ def run_cones(rng, n, m, kind, log_scale):
         V = np.vstack([V[: n - 1], -V[: n - 1], V[n - 1: n]])
     # per-generator scales (pos is invariant under them) and one global scale (overflow)
     scales = 10.0 ** rng.uniform(-3, 3, V.shape[0]) * 10.0 ** log_scale
-    Vs = V * scales[:, None]
+    return check_cone(V * scales[:, None])
+
+
+def check_cone(Vs):
+    """cones.pos(Vs) and its face form against pycddlib (on the generators' unit rows)."""
+    out = Disagreements()
+    n = Vs.shape[1]
     text = f"edges = np.array({Vs.tolist()!r})"
     try:
         C = rg.cones.pos(Vs)
@@ -1240,7 +1260,7 @@ def run_cones(rng, n, m, kind, log_scale):
     except (ArithmeticError, RuntimeWarning) as e:  # overflow warnings are errors in pytest
         out.add("cones.pos overflowed", f"{type(e).__name__}: {e}\n{text}")
         return out, text
-    ineq, eq = ref.cdd_faces(_unit_rows(V))
+    ineq, eq = ref.cdd_faces(_unit_rows(Vs))
     n_lin = n - np.linalg.matrix_rank(np.vstack([ineq, eq]), tol=1e-9) if len(
         ineq) + len(eq) else n
     n_span = n - (np.linalg.matrix_rank(eq, tol=1e-9) if len(eq) else 0)
@@ -1489,6 +1509,30 @@ def test_targeted_planar_epsilon_length_scale(L):
     case = _planar(_tri(), -_tri(), 0.5, label="triangle")
     out = run_closure(case, L, 8)
     report(out, case, f"length_scale={L}")
+
+
+def test_targeted_cone_whose_reference_lists_a_ray_twice():
+    # a pointed cone in R^5 (7 generators ~1e-150, three nearly parallel facets): pycddlib's
+    # float double description returned one extreme ray twice (1.9e-8 apart) from the library's
+    # 14 facets, and 7 rays from the same facets in another order; the library's 7 are right
+    E = np.array([
+        [-2.054355348108609e-151, 5.034204398697781e-152, 2.0724146374990746e-151,
+         6.181946152298172e-152, -5.339182271583797e-152],
+        [-3.0978611467666497e-153, -2.121816701142832e-152, 3.2191263503861488e-152,
+         4.518326857891145e-153, 7.990605645233013e-153],
+        [3.637160216149793e-152, -7.54640191140235e-152, 1.708319002948221e-152,
+         -4.168372192588217e-152, -1.0128565594474673e-151],
+        [1.1102500139479407e-150, 2.4602090292101612e-151, 1.5813926956272331e-150,
+         -4.265673297476176e-151, 1.2973088491662396e-150],
+        [3.414596031688473e-148, -1.2367815574440897e-148, 9.453233996722052e-149,
+         -5.965278281773634e-148, 5.617497952426057e-148],
+        [2.8432798306274168e-152, 4.892923933061307e-153, 5.220510384983892e-152,
+         2.4889194617144074e-152, -1.3866280689872176e-152],
+        [1.955719237060719e-148, -8.684703816207925e-149, 2.7287060783825327e-149,
+         1.1457725099132548e-148, -1.4415486461131873e-148]])
+    out, text = check_cone(E)
+    assert not out, "\n".join(f"{k}: {m}" for k, m in out)
+    assert rg.cones.pos(E).kind.n_edges == 7
 
 
 def test_targeted_spatial_epsilon_pyramid_convention():
