@@ -733,21 +733,40 @@ def primitive_wrenches(g: Grasp, facets: int = 8, length_scale: float = 1.0) -> 
     return np.array(out)
 
 
-def _hull_offset(P: np.ndarray) -> float:
+def _hull_offset(P: np.ndarray, support=None) -> float:
     """Distance from the origin to the nearest facet of conv(P), 0 if the origin is not inside
-    or the hull is flat."""
+    or the hull is flat.
+
+    Minkowski sums have many coplanar points; when qhull can triangulate them only by joggling
+    the input, the joggled facets can be ~1e-6 (relative) off. Then, given the set's exact
+    support function h, the distance is refined: min over the unit sphere of h, locally from the
+    normals of the joggled hull's nearest facets (every h(u), |u| = 1, bounds the distance from
+    above; at the nearest facet's normal it equals it)."""
     if np.linalg.matrix_rank(P - P.mean(0), tol=1e-10 * max(1.0, np.abs(P).max())) < P.shape[1]:
         return 0.0
     try:
         h = scipy.spatial.ConvexHull(P)
     except scipy.spatial.QhullError:
-        # Minkowski sums have many coplanar points; joggling the input (~1e-11 relative) lets
-        # qhull triangulate them, far below the comparison tolerances
         try:
             h = scipy.spatial.ConvexHull(P, qhull_options="QJ")
         except scipy.spatial.QhullError:
             return 0.0
+        if support is not None:
+            return _refined_offset(h.equations, support)
     return float(max(0.0, np.min(-h.equations[:, -1])))
+
+
+def _refined_offset(equations: np.ndarray, support, starts: int = 8) -> float:
+    """min over |u| = 1 of support(u), by Nelder-Mead from the ``starts`` nearest facets."""
+    if np.min(-equations[:, -1]) <= 0.0:  # the origin is not interior
+        return 0.0
+    best = math.inf
+    for u0 in equations[np.argsort(-equations[:, -1])[:starts], :-1]:
+        res = scipy.optimize.minimize(lambda x: support(x / np.linalg.norm(x)), u0,
+                                      method="Nelder-Mead",
+                                      options=dict(xatol=1e-12, fatol=1e-15, maxiter=40000))
+        best = min(best, float(res.fun), support(u0 / np.linalg.norm(u0)))
+    return max(0.0, best)
 
 
 def epsilon_l1(g: Grasp, facets=8, length_scale=1.0) -> float:
@@ -764,7 +783,7 @@ def epsilon_linf(g: Grasp, facets=8, length_scale=1.0) -> float:
     for o in opts:
         P = (P[:, None, :] + o[None]).reshape(-1, g.r)
         P = np.unique(np.round(P, 13), axis=0)
-    return _hull_offset(P)
+    return _hull_offset(P, lambda u: float(sum(max(0.0, np.max(wi @ u)) for wi in w)))
 
 
 def force_closure(g: Grasp, facets=8) -> str:

@@ -1511,6 +1511,27 @@ def test_targeted_planar_epsilon_length_scale(L):
     report(out, case, f"length_scale={L}")
 
 
+@pytest.mark.slow  # ~50 s: two 6-D hulls of 2237 and 6561 points
+def test_targeted_soft_linf_epsilon_where_the_reference_hull_joggles():
+    # soft fingers with torsion ~1e-3: the Minkowski sum's 6561 points are nearly flat along the
+    # torsions, qhull joggles them, and the joggled nearest facet sat 1.4e-6 (relative) above the
+    # exact minimum of the support function; the reference now refines on that function
+    P = np.array([[0.20201553482206563, 0.8378034121169541, 0.1400614881018487],
+                  [-0.6104696904775515, -0.6106951299852408, 0.009703663174967255],
+                  [-0.03747542511971204, -0.5163364138810181, 0.5366894077395216],
+                  [0.47317748551230493, 0.7234777240305741, -0.08465843480579381]])
+    N = np.array([[-0.190998737851642, -1.1696389658696273, -0.5693310210705845],
+                  [0.8713816226890078, 0.9961529448749569, -0.3724799886177288],
+                  [0.5488413746824858, 0.36351977809946723, -1.0508873949527757],
+                  [-0.9625976447892303, -1.0986459795444254, 0.3978593706453971]])
+    mu = [0.41807948130392736, 1.8818242395488536, 0.7799535516901078, 0.2948268829336397]
+    torsion = np.array([0.001770833225559254, 0.0012936382558379812, 0.08902013065294632,
+                        0.0012451698088094322])
+    case = _spatial(P, N, mu, model="soft", torsion=torsion, label="soft k=4, joggled hull")
+    out = run_closure(case, 1.0, 4)
+    report(out, case, "facets=4")
+
+
 def test_targeted_cone_whose_reference_lists_a_ray_twice():
     # a pointed cone in R^5 (7 generators ~1e-150, three nearly parallel facets): pycddlib's
     # float double description returned one extreme ray twice (1.9e-8 apart) from the library's
