@@ -164,9 +164,21 @@ def torque_scale(r: int, ell: float) -> np.ndarray:
     return s
 
 
-def rank_class(G: np.ndarray, ell: float) -> str:
+def coord_scale(g: Grasp, ell: float) -> np.ndarray:
+    """Column scaling (D,) that measures soft-finger torsional moments in units of ell N (their
+    columns (0, n) sit in the torque rows only): with the torque rows divided by ell, G-bar then
+    does not depend on the length unit at all."""
+    s = np.ones(g.D)
+    if g.model == "soft":
+        s[g.index("tau")] = ell
+    return s
+
+
+def rank_class(G: np.ndarray, ell: float, col: np.ndarray | None = None) -> str:
     """'full', 'deficient' or 'ambiguous' from the singular values of the scaled G-bar."""
-    s = np.linalg.svd(G * torque_scale(G.shape[0], ell)[:, None], compute_uv=False)
+    col = np.ones(G.shape[1]) if col is None else col
+    s = np.linalg.svd(G * torque_scale(G.shape[0], ell)[:, None] * col[None, :],
+                      compute_uv=False)
     if s[0] == 0:
         return "deficient"
     rel = s[-1] / s[0] if len(s) == G.shape[0] else 0.0
@@ -191,12 +203,16 @@ class BoundMaps:
     singular: list  # supports dropped as singular (kappa = inf)
 
 
-def bound_maps(G: np.ndarray, kappa: float, ell: float, cond_good: float = COND_GOOD) -> BoundMaps:
+def bound_maps(G: np.ndarray, kappa: float, ell: float, cond_good: float = COND_GOOD,
+               col: np.ndarray | None = None) -> BoundMaps:
+    """The bound's maps; supports classified on T G C (``torque_scale`` rows, ``col`` columns:
+    :func:`coord_scale`), the maps themselves exact in the user's units."""
     r, D = G.shape
+    col = np.ones(D) if col is None else col
     if math.isinf(kappa):
         S = np.array(list(itertools.combinations(range(D), r)), int)
         sc = torque_scale(r, ell)[:, None]
-        GS = np.transpose(G[:, S], (1, 0, 2)) * sc[None]  # (N, r, r), scaled rows
+        GS = np.transpose(G[:, S] * col[S][None], (1, 0, 2)) * sc[None]  # (N, r, r), scaled
         sv = np.linalg.svd(GS, compute_uv=False)
         with np.errstate(divide="ignore", invalid="ignore"):
             cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
@@ -324,13 +340,14 @@ class Problem:
     def __post_init__(self):
         self.G = grasp_matrix(self.grasp)
         self.ell = char_length(self.grasp)
-        self.rank = rank_class(self.G, self.ell)
+        self.col = coord_scale(self.grasp, self.ell)
+        self.rank = rank_class(self.G, self.ell, self.col)
         if self.rank == "deficient" and not math.isinf(self.kappa):
             r, D = self.G.shape  # G Sigma G^T is singular for every corner: no bound points
             self.maps = BoundMaps(np.zeros((0, D, r)), [], np.zeros(0), np.zeros(0, bool),
                                   np.zeros(0, bool), [])
         else:
-            self.maps = bound_maps(self.G, self.kappa, self.ell, self.cond_good)
+            self.maps = bound_maps(self.G, self.kappa, self.ell, self.cond_good, self.col)
 
     # ---------------------------------------------------------------- bound points
     def points(self, which="good"):

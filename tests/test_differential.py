@@ -1441,6 +1441,33 @@ def test_targeted_units_near_singular_triangle():
     report(run_units(case), case)
 
 
+@pytest.mark.slow  # ~70 s: 3 units x (8008 supports, library + HiGHS reference)
+def test_targeted_units_soft_fingers_reference_is_scale_free():
+    """Soft fingers (k = 4, D = 16): the reference classified supports on G-bar with the torque
+    rows divided by the characteristic length but the torsional-moment columns (0, n) left in
+    N m, so its condition numbers moved with the unit (max kept 7e4 in m, 1e8 in um) and in um it
+    dropped the support that decides the answer (3.2e4 N instead of 1.24e6 N). The library's
+    answer is the same in m, mm and um, and so is the reference's now."""
+    P = np.array([[0.3904024808249683, 0.5835801882388455, -0.503500046582415],
+                  [0.026757047393282198, -0.02583145305932692, 0.8456894629355396],
+                  [0.13004617692121787, -0.4177250472184793, 0.7493077864876438],
+                  [-0.5412411483068382, 0.35256189104602836, -0.4786864024882063]])
+    N = np.array([[-0.256982603755071, -0.6689795585582469, 0.46333079327587967],
+                  [0.052745954153777634, 0.20777399127948792, -1.2314043873634894],
+                  [-0.10280854889881634, 0.491214263133143, -1.4469280353155645],
+                  [0.8375620162634283, -0.464006087472003, 0.155635792541656]])
+    mu = [1.9186122400503929, 1.2996199789427667, 1.4175943879066482, 1.6786873768546593]
+    tor = np.array([0.002162460441377734, 0.05188093262169074, 0.08629288534712364,
+                    0.04800269560214049])
+    W = ("box", np.array([-0.46334373656696637, -0.40008309300580464, -0.7374052090172529,
+                          -0.05962551503332108, -0.06097357471208337, -0.12560120688917578]),
+         np.array([0.6324814881323519, 0.24354521882844465, 0.8719946514576922,
+                   0.13274114361480407, 0.11116346526495091, 0.14846107819510057]))
+    case = _spatial(P, N, mu, W=W, model="soft", torsion=tor, objective="sum", cone="pyramid",
+                    label="soft k=4 units")
+    report(run_units(case), case)
+
+
 @pytest.mark.slow
 def test_targeted_certify_unbalanced_huge_preload_is_a_documented_refusal():
     """A tetrahedral grasp nudged 1e-7 and a closure preload scaled to 1e3 x the load: its
