@@ -164,9 +164,21 @@ def torque_scale(r: int, ell: float) -> np.ndarray:
     return s
 
 
-def rank_class(G: np.ndarray, ell: float) -> str:
+def coord_scale(g: Grasp, ell: float) -> np.ndarray:
+    """Column scaling (D,) that measures soft-finger torsional moments in units of ell N (their
+    columns (0, n) sit in the torque rows only): with the torque rows divided by ell, G-bar then
+    does not depend on the length unit at all."""
+    s = np.ones(g.D)
+    if g.model == "soft":
+        s[g.index("tau")] = ell
+    return s
+
+
+def rank_class(G: np.ndarray, ell: float, col: np.ndarray | None = None) -> str:
     """'full', 'deficient' or 'ambiguous' from the singular values of the scaled G-bar."""
-    s = np.linalg.svd(G * torque_scale(G.shape[0], ell)[:, None], compute_uv=False)
+    col = np.ones(G.shape[1]) if col is None else col
+    s = np.linalg.svd(G * torque_scale(G.shape[0], ell)[:, None] * col[None, :],
+                      compute_uv=False)
     if s[0] == 0:
         return "deficient"
     rel = s[-1] / s[0] if len(s) == G.shape[0] else 0.0
@@ -191,12 +203,16 @@ class BoundMaps:
     singular: list  # supports dropped as singular (kappa = inf)
 
 
-def bound_maps(G: np.ndarray, kappa: float, ell: float, cond_good: float = COND_GOOD) -> BoundMaps:
+def bound_maps(G: np.ndarray, kappa: float, ell: float, cond_good: float = COND_GOOD,
+               col: np.ndarray | None = None) -> BoundMaps:
+    """The bound's maps; supports classified on T G C (``torque_scale`` rows, ``col`` columns:
+    :func:`coord_scale`), the maps themselves exact in the user's units."""
     r, D = G.shape
+    col = np.ones(D) if col is None else col
     if math.isinf(kappa):
         S = np.array(list(itertools.combinations(range(D), r)), int)
         sc = torque_scale(r, ell)[:, None]
-        GS = np.transpose(G[:, S], (1, 0, 2)) * sc[None]  # (N, r, r), scaled rows
+        GS = np.transpose(G[:, S] * col[S][None], (1, 0, 2)) * sc[None]  # (N, r, r), scaled
         sv = np.linalg.svd(GS, compute_uv=False)
         with np.errstate(divide="ignore", invalid="ignore"):
             cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
@@ -324,13 +340,14 @@ class Problem:
     def __post_init__(self):
         self.G = grasp_matrix(self.grasp)
         self.ell = char_length(self.grasp)
-        self.rank = rank_class(self.G, self.ell)
+        self.col = coord_scale(self.grasp, self.ell)
+        self.rank = rank_class(self.G, self.ell, self.col)
         if self.rank == "deficient" and not math.isinf(self.kappa):
             r, D = self.G.shape  # G Sigma G^T is singular for every corner: no bound points
             self.maps = BoundMaps(np.zeros((0, D, r)), [], np.zeros(0), np.zeros(0, bool),
                                   np.zeros(0, bool), [])
         else:
-            self.maps = bound_maps(self.G, self.kappa, self.ell, self.cond_good)
+            self.maps = bound_maps(self.G, self.kappa, self.ell, self.cond_good, self.col)
 
     # ---------------------------------------------------------------- bound points
     def points(self, which="good"):
@@ -733,21 +750,40 @@ def primitive_wrenches(g: Grasp, facets: int = 8, length_scale: float = 1.0) -> 
     return np.array(out)
 
 
-def _hull_offset(P: np.ndarray) -> float:
+def _hull_offset(P: np.ndarray, support=None) -> float:
     """Distance from the origin to the nearest facet of conv(P), 0 if the origin is not inside
-    or the hull is flat."""
+    or the hull is flat.
+
+    Minkowski sums have many coplanar points; when qhull can triangulate them only by joggling
+    the input, the joggled facets can be ~1e-6 (relative) off. Then, given the set's exact
+    support function h, the distance is refined: min over the unit sphere of h, locally from the
+    normals of the joggled hull's nearest facets (every h(u), |u| = 1, bounds the distance from
+    above; at the nearest facet's normal it equals it)."""
     if np.linalg.matrix_rank(P - P.mean(0), tol=1e-10 * max(1.0, np.abs(P).max())) < P.shape[1]:
         return 0.0
     try:
         h = scipy.spatial.ConvexHull(P)
     except scipy.spatial.QhullError:
-        # Minkowski sums have many coplanar points; joggling the input (~1e-11 relative) lets
-        # qhull triangulate them, far below the comparison tolerances
         try:
             h = scipy.spatial.ConvexHull(P, qhull_options="QJ")
         except scipy.spatial.QhullError:
             return 0.0
+        if support is not None:
+            return _refined_offset(h.equations, support)
     return float(max(0.0, np.min(-h.equations[:, -1])))
+
+
+def _refined_offset(equations: np.ndarray, support, starts: int = 8) -> float:
+    """min over |u| = 1 of support(u), by Nelder-Mead from the ``starts`` nearest facets."""
+    if np.min(-equations[:, -1]) <= 0.0:  # the origin is not interior
+        return 0.0
+    best = math.inf
+    for u0 in equations[np.argsort(-equations[:, -1])[:starts], :-1]:
+        res = scipy.optimize.minimize(lambda x: support(x / np.linalg.norm(x)), u0,
+                                      method="Nelder-Mead",
+                                      options=dict(xatol=1e-12, fatol=1e-15, maxiter=40000))
+        best = min(best, float(res.fun), support(u0 / np.linalg.norm(u0)))
+    return max(0.0, best)
 
 
 def epsilon_l1(g: Grasp, facets=8, length_scale=1.0) -> float:
@@ -764,7 +800,7 @@ def epsilon_linf(g: Grasp, facets=8, length_scale=1.0) -> float:
     for o in opts:
         P = (P[:, None, :] + o[None]).reshape(-1, g.r)
         P = np.unique(np.round(P, 13), axis=0)
-    return _hull_offset(P)
+    return _hull_offset(P, lambda u: float(sum(max(0.0, np.max(wi @ u)) for wi in w)))
 
 
 def force_closure(g: Grasp, facets=8) -> str:

@@ -1211,15 +1211,29 @@ def _unit_rows(X):
     return X / np.linalg.norm(X, axis=1, keepdims=True)
 
 
+def _unique_rows(U, tol):
+    """The rows of U with each cluster of rows closer than tol to an earlier one dropped."""
+    keep = []
+    for i in range(U.shape[0]):
+        if all(np.linalg.norm(U[i] - U[j]) > tol for j in keep):
+            keep.append(i)
+    return U[keep]
+
+
 def _same_directions(A, B, tol=1e-7):
+    """The library's directions A equal the reference's B as sets of unit vectors (to tol).
+
+    pycddlib's floating-point double description can list one extreme ray (or facet) twice, a
+    few 1e-8 apart, when facets are nearly parallel: the reference's directions are merged at
+    the comparison tolerance first (the library's are not: a duplicate there fails)."""
     A, B = _unit_rows(A), _unit_rows(B)
+    B = _unique_rows(B, tol)
     if A.shape[0] != B.shape[0]:
         return False
     return all(np.min(np.linalg.norm(B - a, axis=1)) <= tol for a in A)
 
 
 def run_cones(rng, n, m, kind, log_scale):
-    out = Disagreements()
     V = rng.normal(size=(m, n))
     if kind == "lineality":
         V = np.vstack([V, -V[:1]])
@@ -1229,7 +1243,13 @@ def run_cones(rng, n, m, kind, log_scale):
         V = np.vstack([V[: n - 1], -V[: n - 1], V[n - 1: n]])
     # per-generator scales (pos is invariant under them) and one global scale (overflow)
     scales = 10.0 ** rng.uniform(-3, 3, V.shape[0]) * 10.0 ** log_scale
-    Vs = V * scales[:, None]
+    return check_cone(V * scales[:, None])
+
+
+def check_cone(Vs):
+    """cones.pos(Vs) and its face form against pycddlib (on the generators' unit rows)."""
+    out = Disagreements()
+    n = Vs.shape[1]
     text = f"edges = np.array({Vs.tolist()!r})"
     try:
         C = rg.cones.pos(Vs)
@@ -1240,7 +1260,7 @@ def run_cones(rng, n, m, kind, log_scale):
     except (ArithmeticError, RuntimeWarning) as e:  # overflow warnings are errors in pytest
         out.add("cones.pos overflowed", f"{type(e).__name__}: {e}\n{text}")
         return out, text
-    ineq, eq = ref.cdd_faces(_unit_rows(V))
+    ineq, eq = ref.cdd_faces(_unit_rows(Vs))
     n_lin = n - np.linalg.matrix_rank(np.vstack([ineq, eq]), tol=1e-9) if len(
         ineq) + len(eq) else n
     n_span = n - (np.linalg.matrix_rank(eq, tol=1e-9) if len(eq) else 0)
@@ -1421,6 +1441,33 @@ def test_targeted_units_near_singular_triangle():
     report(run_units(case), case)
 
 
+@pytest.mark.slow  # ~70 s: 3 units x (8008 supports, library + HiGHS reference)
+def test_targeted_units_soft_fingers_reference_is_scale_free():
+    """Soft fingers (k = 4, D = 16): the reference classified supports on G-bar with the torque
+    rows divided by the characteristic length but the torsional-moment columns (0, n) left in
+    N m, so its condition numbers moved with the unit (max kept 7e4 in m, 1e8 in um) and in um it
+    dropped the support that decides the answer (3.2e4 N instead of 1.24e6 N). The library's
+    answer is the same in m, mm and um, and so is the reference's now."""
+    P = np.array([[0.3904024808249683, 0.5835801882388455, -0.503500046582415],
+                  [0.026757047393282198, -0.02583145305932692, 0.8456894629355396],
+                  [0.13004617692121787, -0.4177250472184793, 0.7493077864876438],
+                  [-0.5412411483068382, 0.35256189104602836, -0.4786864024882063]])
+    N = np.array([[-0.256982603755071, -0.6689795585582469, 0.46333079327587967],
+                  [0.052745954153777634, 0.20777399127948792, -1.2314043873634894],
+                  [-0.10280854889881634, 0.491214263133143, -1.4469280353155645],
+                  [0.8375620162634283, -0.464006087472003, 0.155635792541656]])
+    mu = [1.9186122400503929, 1.2996199789427667, 1.4175943879066482, 1.6786873768546593]
+    tor = np.array([0.002162460441377734, 0.05188093262169074, 0.08629288534712364,
+                    0.04800269560214049])
+    W = ("box", np.array([-0.46334373656696637, -0.40008309300580464, -0.7374052090172529,
+                          -0.05962551503332108, -0.06097357471208337, -0.12560120688917578]),
+         np.array([0.6324814881323519, 0.24354521882844465, 0.8719946514576922,
+                   0.13274114361480407, 0.11116346526495091, 0.14846107819510057]))
+    case = _spatial(P, N, mu, W=W, model="soft", torsion=tor, objective="sum", cone="pyramid",
+                    label="soft k=4 units")
+    report(run_units(case), case)
+
+
 @pytest.mark.slow
 def test_targeted_certify_unbalanced_huge_preload_is_a_documented_refusal():
     """A tetrahedral grasp nudged 1e-7 and a closure preload scaled to 1e3 x the load: its
@@ -1489,6 +1536,51 @@ def test_targeted_planar_epsilon_length_scale(L):
     case = _planar(_tri(), -_tri(), 0.5, label="triangle")
     out = run_closure(case, L, 8)
     report(out, case, f"length_scale={L}")
+
+
+@pytest.mark.slow  # ~50 s: two 6-D hulls of 2237 and 6561 points
+def test_targeted_soft_linf_epsilon_where_the_reference_hull_joggles():
+    # soft fingers with torsion ~1e-3: the Minkowski sum's 6561 points are nearly flat along the
+    # torsions, qhull joggles them, and the joggled nearest facet sat 1.4e-6 (relative) above the
+    # exact minimum of the support function; the reference now refines on that function
+    P = np.array([[0.20201553482206563, 0.8378034121169541, 0.1400614881018487],
+                  [-0.6104696904775515, -0.6106951299852408, 0.009703663174967255],
+                  [-0.03747542511971204, -0.5163364138810181, 0.5366894077395216],
+                  [0.47317748551230493, 0.7234777240305741, -0.08465843480579381]])
+    N = np.array([[-0.190998737851642, -1.1696389658696273, -0.5693310210705845],
+                  [0.8713816226890078, 0.9961529448749569, -0.3724799886177288],
+                  [0.5488413746824858, 0.36351977809946723, -1.0508873949527757],
+                  [-0.9625976447892303, -1.0986459795444254, 0.3978593706453971]])
+    mu = [0.41807948130392736, 1.8818242395488536, 0.7799535516901078, 0.2948268829336397]
+    torsion = np.array([0.001770833225559254, 0.0012936382558379812, 0.08902013065294632,
+                        0.0012451698088094322])
+    case = _spatial(P, N, mu, model="soft", torsion=torsion, label="soft k=4, joggled hull")
+    out = run_closure(case, 1.0, 4)
+    report(out, case, "facets=4")
+
+
+def test_targeted_cone_whose_reference_lists_a_ray_twice():
+    # a pointed cone in R^5 (7 generators ~1e-150, three nearly parallel facets): pycddlib's
+    # float double description returned one extreme ray twice (1.9e-8 apart) from the library's
+    # 14 facets, and 7 rays from the same facets in another order; the library's 7 are right
+    E = np.array([
+        [-2.054355348108609e-151, 5.034204398697781e-152, 2.0724146374990746e-151,
+         6.181946152298172e-152, -5.339182271583797e-152],
+        [-3.0978611467666497e-153, -2.121816701142832e-152, 3.2191263503861488e-152,
+         4.518326857891145e-153, 7.990605645233013e-153],
+        [3.637160216149793e-152, -7.54640191140235e-152, 1.708319002948221e-152,
+         -4.168372192588217e-152, -1.0128565594474673e-151],
+        [1.1102500139479407e-150, 2.4602090292101612e-151, 1.5813926956272331e-150,
+         -4.265673297476176e-151, 1.2973088491662396e-150],
+        [3.414596031688473e-148, -1.2367815574440897e-148, 9.453233996722052e-149,
+         -5.965278281773634e-148, 5.617497952426057e-148],
+        [2.8432798306274168e-152, 4.892923933061307e-153, 5.220510384983892e-152,
+         2.4889194617144074e-152, -1.3866280689872176e-152],
+        [1.955719237060719e-148, -8.684703816207925e-149, 2.7287060783825327e-149,
+         1.1457725099132548e-148, -1.4415486461131873e-148]])
+    out, text = check_cone(E)
+    assert not out, "\n".join(f"{k}: {m}" for k, m in out)
+    assert rg.cones.pos(E).kind.n_edges == 7
 
 
 def test_targeted_spatial_epsilon_pyramid_convention():
