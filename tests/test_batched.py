@@ -114,7 +114,7 @@ def test_matches_vmapped_engine_planar_k4_and_frictionless(rng):
     np.testing.assert_allclose(np.asarray(mine.value)[fin], np.asarray(ref.value)[fin], rtol=1e-8)
 
 
-def test_spatial_pyramid_matches_engine(rng):
+def test_spatial_pyramid_matches_highs(rng):
     B = 12
     u = rng.normal(size=(B, 4, 3))
     p = 0.04 * u / np.linalg.norm(u, axis=-1, keepdims=True)
@@ -122,11 +122,21 @@ def test_spatial_pyramid_matches_engine(rng):
     C = jax.vmap(lambda a, b: rg.Contacts.spatial(a, b, mu=0.8))(jnp.asarray(p), jnp.asarray(n))
     W = rg.WrenchSet.box([-1, -1, -1, -0.01, -0.01, -0.01], [1, 1, 1, 0.01, 0.01, 0.01])
     mine = rg.min_preload_batch(C, W, cone="pyramid", facets=4, objective="sum")
-    ref = jax.vmap(lambda c: rg.min_preload(c, W, cone="pyramid", facets=4, objective="sum"))(C)
-    np.testing.assert_array_equal(np.asarray(mine.feasible), np.asarray(ref.feasible))
-    fin = np.asarray(ref.feasible)
-    assert fin.sum() >= 3
-    np.testing.assert_allclose(np.asarray(mine.value)[fin], np.asarray(ref.value)[fin], rtol=1e-7)
+    # the independent float64 reference LP by HiGHS, grasp by grasp (it replaces a vmapped
+    # engine whose compile cost five times the whole reference)
+    fin = np.asarray(mine.feasible)
+    assert fin.sum() >= 3 and (~fin).sum() >= 1  # both outcomes exercised
+    Wr = reference.Wrenches.from_wrenchset(W)
+    for i in range(B):
+        prob = reference.Problem(reference.Grasp.from_contacts(
+            rg.Contacts.spatial(p[i], n[i], mu=0.8)), Wr, cone="pyramid", facets=4)
+        assert not prob.maps.ambiguous.any(), "a near-singular support: the reference is ambiguous"
+        ref = reference.preload_lp(prob, "sum")
+        assert ref.status == ("optimal" if fin[i] else "infeasible"), (i, ref.status)
+        assert int(mine.status[i]) == (rg.PreloadStatus.OPTIMAL if fin[i]
+                                       else rg.PreloadStatus.INFEASIBLE)
+        if fin[i]:
+            assert abs(float(mine.value[i]) - ref.value) <= 1e-7 * ref.value, (i, ref.value)
 
 
 def test_singular_and_unresistible_grasps_have_their_status():
