@@ -5,6 +5,7 @@ of G-bar, or every stiffness corner sigma in {1, kappa}^D, times every vertex of
 LP is solved by scipy HiGHS and the exact-cone SOCP by cvxpy + Clarabel.
 """
 
+import dataclasses
 import itertools
 import math
 import os
@@ -114,6 +115,23 @@ def highs_preload(p, F, mu, W, kappa, objective, facets=8, include_unloaded=True
     return (res.fun if res.status == 0 else math.inf), res.status
 
 
+def hull_vertices(P):
+    """The extreme points of conv(P) (3-D; every distinct point when qhull refuses a flat set).
+
+    f + b lies in a convex cone for every b in P iff it does for every b in conv(P), i.e. for
+    its vertices: the SOCP keeps only those (it is the same problem, with far fewer cones).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    P = np.unique(P, axis=0)
+    if len(P) <= 8:
+        return P
+    try:
+        return P[ConvexHull(P).vertices]
+    except QhullError:
+        return P
+
+
 def clarabel_exact(p, F, mu, W, kappa, objective):
     """The exact Coulomb-cone SOCP over every bound point, by cvxpy + Clarabel."""
     import cvxpy as cp
@@ -125,7 +143,7 @@ def clarabel_exact(p, F, mu, W, kappa, objective):
     f = cp.Variable(3 * k)
     cons = [G @ f == 0]
     for i in range(k):
-        X = f[3 * i: 3 * i + 3][None, :] + pts[:, 3 * i: 3 * i + 3]
+        X = f[3 * i: 3 * i + 3][None, :] + hull_vertices(pts[:, 3 * i: 3 * i + 3])
         cons.append(cp.norm(X[:, :2], axis=1) <= mu[i] * X[:, 2])
         cons.append(cp.norm(f[3 * i: 3 * i + 2]) <= mu[i] * f[3 * i + 2])
     obj = cp.max(f[2::3]) if objective == "max" else cp.sum(f[2::3])
@@ -311,14 +329,20 @@ def test_exact_cones_more_match_clarabel(rng, k, kappa):
     p, n, F = grasps(rng, B, k, spread=0.1)
     mu = np.full((B, k), 0.8 if k == 4 else 1.0)
     pyr = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="pyramid")
-    if k == 3:  # Clarabel is slow here: two grasps the inscribed pyramid holds, one it does not
+    if k == 3:  # two grasps the inscribed pyramid holds, one it does not
         ok = np.asarray(pyr.feasible)
         keep = list(np.flatnonzero(ok)[:2]) + list(np.flatnonzero(~ok)[:1])
-        assert len(keep) >= 2
+        assert len(keep) == 3
         p, n, F, mu = p[keep], n[keep], F[keep], mu[keep]
-        pyr = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="pyramid")
+        # the kernel solves each grasp (batch column) on its own: the subset's pyramid results
+        # are the batch's, without compiling the pyramid kernel a second time for 3 grasps
+        pyr = dataclasses.replace(pyr, feasible=pyr.feasible[np.asarray(keep)],
+                                  value=pyr.value[np.asarray(keep)])
     res = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="exact")
-    assert check_exact(p, n, F, mu, kappa, res, pyr, 1e-5) >= 1
+    n_ok = check_exact(p, n, F, mu, kappa, res, pyr, 1e-5)
+    assert n_ok >= 1
+    if k == 3:  # the grasp the pyramid does not hold is infeasible for the exact cones too
+        assert n_ok < len(p)
 
 
 # ----------------------------------------------------------------------------- gradients
