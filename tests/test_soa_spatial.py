@@ -352,17 +352,23 @@ def test_gradient_matches_finite_differences(rng, kappa):
     k = 3
     p, n, F = grasps(rng, 12, k, spread=0.1)
     mu = np.full((1, k), 0.8)
-    res = spatial_preload_batch(p, n, F, np.full((12, k), 0.8), W6, kappa, "sum")
-    assert np.any(np.asarray(res.feasible))
-    b = int(np.flatnonzero(np.asarray(res.feasible))[0])
+    # the first grasp HiGHS finds feasible (choosing it with the kernel would compile a 12-grasp
+    # program besides the one-grasp programs differentiated below)
+    ref = [highs_preload(p[i], F[i], mu[0], W6, kappa, "sum")[0] for i in range(len(p))]
+    assert np.any(np.isfinite(ref))
+    b = int(np.flatnonzero(np.isfinite(ref))[0])
 
     def value(x):
         pts = jnp.reshape(x, (1, k, 3))
         return spatial_preload_batch(pts, None, jnp.asarray(F[b:b + 1]), mu, W6, kappa,
                                      "sum").value[0]
 
+    # one compiled program gives the value and the gradient, the differences below reuse it
+    vg = jax.jit(jax.value_and_grad(value))
     x0 = p[b].reshape(-1)
-    g = np.asarray(jax.grad(value)(jnp.asarray(x0)))
+    v0, g = vg(jnp.asarray(x0))
+    v0, g = float(v0), np.asarray(g)
+    assert abs(v0 - ref[b]) <= 1e-7 * ref[b]
     assert np.all(np.isfinite(g))
     # kappa = inf is steep in the geometry (1 / det of near-singular supports): a small step and
     # a tolerance for the central difference's truncation error
@@ -370,9 +376,8 @@ def test_gradient_matches_finite_differences(rng, kappa):
     for j in range(len(x0)):
         e = np.zeros_like(x0)
         e[j] = h
-        fd = (float(value(jnp.asarray(x0 + e))) - float(value(jnp.asarray(x0 - e)))) / (2 * h)
-        assert abs(g[j] - fd) <= 1e-3 * (abs(fd) + float(value(jnp.asarray(x0))) / 0.04), (
-            j, g[j], fd)
+        fd = (float(vg(jnp.asarray(x0 + e))[0]) - float(vg(jnp.asarray(x0 - e))[0])) / (2 * h)
+        assert abs(g[j] - fd) <= 1e-3 * (abs(fd) + v0 / 0.04), (j, g[j], fd)
 
 
 # ----------------------------------------------------------------------------- bad input
