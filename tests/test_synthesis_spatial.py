@@ -90,18 +90,23 @@ def test_gradient_matches_highs_differences(kappa):
     corner only; both must agree with differences of the reference LP at a generic point."""
     obj, data = _objective(rg.shapes.Sphere(0.04), 3, kappa)
     z = np.asarray(obj.sample(jax.random.PRNGKey(2), 64, data))
-    v, ok = (np.asarray(x) for x in jax.jit(obj.score)(jnp.asarray(z), data))
-    order = np.argsort(np.where(ok, v, np.inf))
+    # ranked by the HiGHS reference (ranking by the kernel would compile a 64-row scoring program
+    # besides the one-row gradient program below)
+    v = np.array([_reference(obj, data, zi) for zi in z])
+    order = np.argsort(v)
     z0 = z[order[len(order) // 8]][None]  # a good, feasible placement (not the extreme one)
+    assert np.isfinite(v[order[len(order) // 8]])
 
     def total(zz):
         vals, okk = obj.score(zz, data)
         return jnp.sum(jnp.where(okk, vals, 0.0))
 
-    g = np.asarray(jax.jit(jax.grad(total))(jnp.asarray(z0)))[0]
+    val, g = jax.jit(jax.value_and_grad(total))(jnp.asarray(z0))
+    g = np.asarray(g)[0]
     assert np.all(np.isfinite(g)) and np.any(g != 0)
     h = 1e-7
     scale = abs(_reference(obj, data, z0[0]))
+    assert abs(float(val) - scale) <= 1e-6 * scale  # the kernel's score is the HiGHS value
     for idx in np.ndindex(g.shape):
         e = np.zeros_like(z0)
         e[(0,) + idx] = h
