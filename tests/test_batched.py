@@ -280,8 +280,13 @@ def test_bad_input():
                              method="vertex", objective="sum")
     soft = jax.vmap(lambda a: rg.Contacts.spatial(a, -a / 0.04, mu=0.5, model="soft",
                                                   torsion=0.01))(sp[None])
-    # soft fingers: solved one grasp at a time (no batch-last kernel), same answer as one grasp
+    # soft fingers: solved one grasp at a time (no batch-last kernel), the answer of the HiGHS
+    # reference LP (pyramid and torsion rows; cheaper than compiling the one-grasp engine too)
     Wb = rg.WrenchSet.box(-np.ones(6), np.ones(6))
     rs = rg.min_preload_batch(soft, Wb, cone="pyramid", objective="sum")
-    r1 = rg.min_preload(jax.tree.map(lambda x: x[0], soft), Wb, cone="pyramid", objective="sum")
-    assert int(rs.status[0]) == int(r1.status)
+    prob = reference.Problem(reference.Grasp.from_contacts(jax.tree.map(lambda x: x[0], soft)),
+                             reference.Wrenches.from_wrenchset(Wb), cone="pyramid", facets=8)
+    assert not prob.maps.ambiguous.any()
+    r1 = reference.preload_lp(prob, "sum")
+    assert r1.status == "optimal" and int(rs.status[0]) == rg.PreloadStatus.OPTIMAL
+    assert abs(float(rs.value[0]) - r1.value) <= 1e-7 * r1.value
