@@ -83,35 +83,47 @@ def test_planar_matches_highs(rng, objective, kappa):
         assert chk.slack >= -reference.tolerance_newtons(prob, f), chk
 
 
-def test_matches_vmapped_engine_planar_k4_and_frictionless(rng):
-    # k = 4: the engine's vmapped LP (mu traced, so explicit f^n >= 0 rows) has 792 bases for
-    # "sum" (vertex enumeration) and 8008 for "max" (interior point); the batch kernel 56 / 266
+def _reference_lp(contacts, W, objective):
+    """The independent float64 reference LP (``tests/reference.py``) of one grasp, by HiGHS."""
+    prob = reference.Problem(reference.Grasp.from_contacts(contacts),
+                             reference.Wrenches.from_wrenchset(W))
+    assert not prob.maps.ambiguous.any(), "a near-singular support: the reference is ambiguous"
+    r = reference.preload_lp(prob, objective)
+    assert r.status in ("optimal", "infeasible"), r
+    return r.value if r.status == "optimal" else math.inf
+
+
+def _check_batch(res, ref, rtol=1e-8):
+    fin = np.isfinite(ref)
+    np.testing.assert_array_equal(np.asarray(res.feasible), fin)
+    S = rg.PreloadStatus
+    np.testing.assert_array_equal(np.asarray(res.status),
+                                  np.where(fin, int(S.OPTIMAL), int(S.INFEASIBLE)))
+    np.testing.assert_allclose(np.asarray(res.value)[fin], ref[fin], rtol=rtol)
+    return fin
+
+
+def test_planar_k4_and_frictionless_match_highs(rng):
+    # k = 4: the batch kernel's 56 ("sum") / 266 ("max") candidate bases, against HiGHS grasp by
+    # grasp (cheaper than compiling the vmapped per-grasp engine, whose LP has 792 / 8008 bases)
     p, n, C = _planar_batch(rng, 64, 4, 0.4)
-    for obj in ("sum", "max"):
-        mine = rg.min_preload_batch(C, W_BOX, objective=obj)
-        ref = jax.vmap(lambda c, obj=obj: rg.min_preload(c, W_BOX, objective=obj))(C)
-        fin = np.asarray(ref.feasible)
-        assert fin.sum() >= 10
-        np.testing.assert_array_equal(np.asarray(mine.feasible), fin)
-        np.testing.assert_array_equal(np.asarray(mine.status)[fin], np.asarray(ref.status)[fin])
-        np.testing.assert_allclose(np.asarray(mine.value)[fin], np.asarray(ref.value)[fin],
-                                   rtol=1e-8)
-    # and against HiGHS (before its LP was scaled, the engine's interior point reported two of
-    # these 64 feasible grasps infeasible)
+    one = [rg.Contacts.planar(p[i], n[i], mu=0.4) for i in range(64)]
+    mine = rg.min_preload_batch(C, W_BOX, objective="sum")
+    fin = _check_batch(mine, np.array([_reference_lp(c, W_BOX, "sum") for c in one]))
+    assert fin.sum() >= 10 and (~fin).sum() >= 3
+    mine = rg.min_preload_batch(C, W_BOX, objective="max")
+    # the max LP written row by row in this file, and the reference module's
     ref = np.array([highs_preload(p[i], n[i], 0.4, W_BOX, "max") for i in range(64)])
-    v = np.asarray(mine.value)
-    np.testing.assert_array_equal(np.isfinite(v), np.isfinite(ref))
-    np.testing.assert_allclose(v[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-8)
+    _check_batch(mine, ref)
+    _check_batch(mine, np.array([_reference_lp(c, W_BOX, "max") for c in one]))
     # frictionless k = 5: m = 2, the cone rows are f^n >= offsets
     _, _, C5 = _planar_batch(rng, 32, 5, 0.0)
     C5 = C5.replace(model="frictionless")
     Wf = rg.WrenchSet.box([-0.1, -0.1, -0.001], [0.1, 0.1, 0.001])
     mine = rg.min_preload_batch(C5, Wf, objective="sum")
-    ref = jax.vmap(lambda c: rg.min_preload(c, Wf, objective="sum"))(C5)
-    np.testing.assert_array_equal(np.asarray(mine.feasible), np.asarray(ref.feasible))
-    fin = np.asarray(ref.feasible)
-    assert fin.sum() >= 5
-    np.testing.assert_allclose(np.asarray(mine.value)[fin], np.asarray(ref.value)[fin], rtol=1e-8)
+    ref = np.array([_reference_lp(jax.tree.map(lambda x, i=i: x[i], C5), Wf, "sum")
+                    for i in range(32)])
+    assert _check_batch(mine, ref).sum() >= 5
 
 
 def test_spatial_pyramid_matches_highs(rng):
