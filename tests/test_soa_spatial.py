@@ -5,6 +5,7 @@ of G-bar, or every stiffness corner sigma in {1, kappa}^D, times every vertex of
 LP is solved by scipy HiGHS and the exact-cone SOCP by cvxpy + Clarabel.
 """
 
+import dataclasses
 import itertools
 import math
 import os
@@ -114,6 +115,23 @@ def highs_preload(p, F, mu, W, kappa, objective, facets=8, include_unloaded=True
     return (res.fun if res.status == 0 else math.inf), res.status
 
 
+def hull_vertices(P):
+    """The extreme points of conv(P) (3-D; every distinct point when qhull refuses a flat set).
+
+    f + b lies in a convex cone for every b in P iff it does for every b in conv(P), i.e. for
+    its vertices: the SOCP keeps only those (it is the same problem, with far fewer cones).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    P = np.unique(P, axis=0)
+    if len(P) <= 8:
+        return P
+    try:
+        return P[ConvexHull(P).vertices]
+    except QhullError:
+        return P
+
+
 def clarabel_exact(p, F, mu, W, kappa, objective):
     """The exact Coulomb-cone SOCP over every bound point, by cvxpy + Clarabel."""
     import cvxpy as cp
@@ -125,7 +143,7 @@ def clarabel_exact(p, F, mu, W, kappa, objective):
     f = cp.Variable(3 * k)
     cons = [G @ f == 0]
     for i in range(k):
-        X = f[3 * i: 3 * i + 3][None, :] + pts[:, 3 * i: 3 * i + 3]
+        X = f[3 * i: 3 * i + 3][None, :] + hull_vertices(pts[:, 3 * i: 3 * i + 3])
         cons.append(cp.norm(X[:, :2], axis=1) <= mu[i] * X[:, 2])
         cons.append(cp.norm(f[3 * i: 3 * i + 2]) <= mu[i] * f[3 * i + 2])
     obj = cp.max(f[2::3]) if objective == "max" else cp.sum(f[2::3])
@@ -311,14 +329,20 @@ def test_exact_cones_more_match_clarabel(rng, k, kappa):
     p, n, F = grasps(rng, B, k, spread=0.1)
     mu = np.full((B, k), 0.8 if k == 4 else 1.0)
     pyr = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="pyramid")
-    if k == 3:  # Clarabel is slow here: two grasps the inscribed pyramid holds, one it does not
+    if k == 3:  # two grasps the inscribed pyramid holds, one it does not
         ok = np.asarray(pyr.feasible)
         keep = list(np.flatnonzero(ok)[:2]) + list(np.flatnonzero(~ok)[:1])
-        assert len(keep) >= 2
+        assert len(keep) == 3
         p, n, F, mu = p[keep], n[keep], F[keep], mu[keep]
-        pyr = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="pyramid")
+        # the kernel solves each grasp (batch column) on its own: the subset's pyramid results
+        # are the batch's, without compiling the pyramid kernel a second time for 3 grasps
+        pyr = dataclasses.replace(pyr, feasible=pyr.feasible[np.asarray(keep)],
+                                  value=pyr.value[np.asarray(keep)])
     res = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="exact")
-    assert check_exact(p, n, F, mu, kappa, res, pyr, 1e-5) >= 1
+    n_ok = check_exact(p, n, F, mu, kappa, res, pyr, 1e-5)
+    assert n_ok >= 1
+    if k == 3:  # the grasp the pyramid does not hold is infeasible for the exact cones too
+        assert n_ok < len(p)
 
 
 # ----------------------------------------------------------------------------- gradients
@@ -328,17 +352,23 @@ def test_gradient_matches_finite_differences(rng, kappa):
     k = 3
     p, n, F = grasps(rng, 12, k, spread=0.1)
     mu = np.full((1, k), 0.8)
-    res = spatial_preload_batch(p, n, F, np.full((12, k), 0.8), W6, kappa, "sum")
-    assert np.any(np.asarray(res.feasible))
-    b = int(np.flatnonzero(np.asarray(res.feasible))[0])
+    # the first grasp HiGHS finds feasible (choosing it with the kernel would compile a 12-grasp
+    # program besides the one-grasp programs differentiated below)
+    ref = [highs_preload(p[i], F[i], mu[0], W6, kappa, "sum")[0] for i in range(len(p))]
+    assert np.any(np.isfinite(ref))
+    b = int(np.flatnonzero(np.isfinite(ref))[0])
 
     def value(x):
         pts = jnp.reshape(x, (1, k, 3))
         return spatial_preload_batch(pts, None, jnp.asarray(F[b:b + 1]), mu, W6, kappa,
                                      "sum").value[0]
 
+    # one compiled program gives the value and the gradient, the differences below reuse it
+    vg = jax.jit(jax.value_and_grad(value))
     x0 = p[b].reshape(-1)
-    g = np.asarray(jax.grad(value)(jnp.asarray(x0)))
+    v0, g = vg(jnp.asarray(x0))
+    v0, g = float(v0), np.asarray(g)
+    assert abs(v0 - ref[b]) <= 1e-7 * ref[b]
     assert np.all(np.isfinite(g))
     # kappa = inf is steep in the geometry (1 / det of near-singular supports): a small step and
     # a tolerance for the central difference's truncation error
@@ -346,9 +376,8 @@ def test_gradient_matches_finite_differences(rng, kappa):
     for j in range(len(x0)):
         e = np.zeros_like(x0)
         e[j] = h
-        fd = (float(value(jnp.asarray(x0 + e))) - float(value(jnp.asarray(x0 - e)))) / (2 * h)
-        assert abs(g[j] - fd) <= 1e-3 * (abs(fd) + float(value(jnp.asarray(x0))) / 0.04), (
-            j, g[j], fd)
+        fd = (float(vg(jnp.asarray(x0 + e))[0]) - float(vg(jnp.asarray(x0 - e))[0])) / (2 * h)
+        assert abs(g[j] - fd) <= 1e-3 * (abs(fd) + v0 / 0.04), (j, g[j], fd)
 
 
 # ----------------------------------------------------------------------------- bad input
