@@ -278,6 +278,25 @@ def test_spatial_finite_kappa_is_feasible_and_never_harder_than_kappa_inf(cone):
 
 
 # ============================================================================ 4: interior point
+def test_vmapped_engine_with_traced_mu_matches_highs_planar_k4_max():
+    """min_preload under jax.vmap with mu a batched (traced) array keeps the f^n >= 0 rows and
+    solves the larger LP (planar k = 4, max): before its rows were scaled, this path's interior
+    point called feasible grasps infeasible (2 of 64). Each grasp against HiGHS."""
+    rng = np.random.default_rng(4)
+    draws = [random_planar(rng, 4) for _ in range(16)]
+    P, N, MU = (jnp.asarray(np.stack(x)) for x in zip(*draws))
+    r = jax.vmap(lambda p, n, m: rg.min_preload(rg.Contacts.planar(p, n, mu=m), W3,
+                                                objective="max"))(P, N, MU)
+    feasible, value = np.asarray(r.feasible), np.asarray(r.value)
+    for i, (p, n, mu) in enumerate(draws):
+        G = ref_gbar(p, n)
+        status, want = highs_planar(G, ref_points(G, np.asarray(W3.vertices)), mu, "max")
+        assert feasible[i] == (status == 0), (i, status, value[i])
+        if status == 0:
+            assert value[i] == pytest.approx(want, rel=1e-7), i
+    assert 0 < feasible.sum() < len(draws)  # both outcomes are checked
+
+
 def test_interior_point_solves_degenerate_feasible_planar_k5():
     """Item 4: qpax's Cholesky broke down (NaN) on a degenerate k = 5 max-objective LP."""
     p = [[-.9, -.4], [-.4, .4], [-.1, -.9], [1, .8], [.8, -.5]]
