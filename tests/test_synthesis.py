@@ -356,6 +356,45 @@ def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
         _numerics.soa_compiler_options.cache_clear()
 
 
+def test_float32_final_solve_repairs_round_off_by_the_scaling_rule(float32):
+    # the demo's problem, float32 (JAX's default): the placement a default float32 search finds
+    # at seed 0. Its contacts carry float32 coordinates, so HiGHS's optimal preload, projected
+    # onto ker G-bar, misses the cones by ~2e-7 N (more than the certificate's 8e-8 N): the
+    # design used to come out "uncertified". The float64 re-solve now applies the scaling rule.
+    e32 = shapes.Ellipse(0.05, 0.025)
+    w32 = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+    p = jnp.asarray(np.array([0.632570028, 0.374594331, 0.993148327]), jnp.float32)
+    c32 = e32.contacts(p, 0.5)
+    assert c32.points.dtype == jnp.float32
+    problem = rg.GraspProblem(e32, 3, w32, mu=0.5)
+    cfg = S._search_objective(problem, None)[0].cfg
+    f0, value, cert, margin = S._final_solve(c32, problem, cfg)
+    assert cert.robust, cert.message
+    # independent float64 references: the preload resists every bound point (tests/reference.py)
+    # and is the HiGHS minimum to round-off
+    ref = reference.Problem(reference.Grasp.from_contacts(c32),
+                            reference.Wrenches.from_wrenchset(w32))
+    chk = reference.worst_slack(ref, f0)
+    assert chk.slack >= -reference.tolerance_newtons(ref, f0)
+    best = highs_max_preload(c32, w32)
+    assert best <= value <= best * (1 + 1e-6)
+    assert value == pytest.approx(float(np.max(f0[1::2])), rel=1e-12)
+    # the rule is applied only within the equilibrium tolerance: a preload short by 1e-6 is
+    # scaled up (and its scaled value is the HiGHS minimum to 1e-6), one short by 1 % is not
+    full = np.asarray(cert.preload)
+    for short, repaired in ((1e-6, True), (1e-2, False)):
+        f = (1 - short) * full
+        bad = rg.certify(c32, f, w32)
+        assert not bad.robust
+        f1, v1, c1 = S._scaled_to_robust(c32, f, float(np.max(f[1::2])), bad, problem)
+        assert c1.robust is repaired
+        if repaired:
+            assert reference.worst_slack(ref, f1).slack >= -reference.tolerance_newtons(ref, f1)
+            assert best <= v1 <= best * (1 + 2e-6)
+        else:
+            assert v1 == float(np.max(f[1::2])) and np.array_equal(f1, f)
+
+
 @pytest.mark.slow
 def test_float32_synthesis_is_certified_in_float64(float32):
     # the search runs in float32 (JAX's default dtype); the design's preload is re-solved by

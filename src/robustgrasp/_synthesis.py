@@ -826,9 +826,36 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
                 fn = f1[contacts.normal_index]
                 f0, cert = f1, cert1
                 value = float(np.max(fn) if p.objective == "max" else np.sum(fn))
+    if not cert.robust:
+        f0, value, cert = _scaled_to_robust(contacts, f0, value, cert, problem)
     # the float64 certificate's margin: worst exact-cone slack over the bound / max normal preload
     # (what robust_margin computes in the JAX dtype; no extra compile)
     return f0, value, cert, float(cert.margin)
+
+
+def _scaled_to_robust(contacts: Contacts, f0, value, cert, problem: GraspProblem):
+    """The certificate's scaling rule applied to a preload that misses by round-off.
+
+    A float32 design's contacts carry float32 coordinates, so HiGHS's optimum (exact to its 1e-10
+    tolerance) leaves G-bar f0 = 0 only to float32 round-off; its projection onto ker G-bar, which
+    is what the certificate checks, can then cross a cone boundary by a few 1e-7 N. s f0 with the
+    certificate's ``safety_factor`` s is robust (s f0 + b = s (f0 + b / s); the cone distance is
+    concave and homogeneous). It is applied only when s - 1 is within the certificate's
+    equilibrium tolerance (sqrt(eps) of the contacts' precision: the size of the perturbation the
+    projection itself is allowed to make) and the scaled preload is certified again.
+    """
+    from ._certify import certify
+
+    s = float(cert.safety_factor)
+    if not (math.isfinite(s) and 1.0 < s <= 1.0 + float(cert.equilibrium_tol)):
+        return f0, value, cert
+    f1 = s * np.asarray(cert.preload, np.float64)
+    cert1 = certify(contacts, f1, problem.wrenches, stiffness_ratio=problem.stiffness_ratio,
+                    include_unloaded=problem.include_unloaded)
+    if not cert1.robust:
+        return f0, value, cert
+    fn = f1[np.asarray(contacts.normal_index)]
+    return f1, float(np.max(fn) if problem.objective == "max" else np.sum(fn)), cert1
 
 
 def _message(status, value, problem: GraspProblem, cert) -> str:
