@@ -798,8 +798,9 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
     """(f0, value, certificate, margin) of the float64 re-solve at the chosen contacts, or None.
 
     HiGHS stops within its feasibility tolerance (1e-10 absolute) while the JAX optimum is the
-    exact vertex A_B^-1 b_B: if the float64 check rejects HiGHS's preload, the engine's is kept
-    when the check accepts it.
+    exact vertex A_B^-1 b_B: if the float64 check rejects HiGHS's preload by round-off, it is
+    scaled by the certificate's safety factor (:func:`_scaled_to_robust`, no compile); failing
+    that, the engine's preload is kept when the check accepts it.
     """
     from ._certify import certify
     from ._solvers import highs_preload
@@ -812,6 +813,8 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
         return None
     cert = certify(contacts, f0, W, stiffness_ratio=p.stiffness_ratio,
                    include_unloaded=p.include_unloaded)
+    if not cert.robust:
+        f0, value, cert = _scaled_to_robust(contacts, f0, value, cert, problem)
     if not cert.robust:
         # the engine's LP as one jitted program (run eagerly, each of its ~250 operations
         # would compile on its own: 45 s of a first design on a loaded machine)
@@ -826,8 +829,6 @@ def _final_solve(contacts: Contacts, problem: GraspProblem, cfg: _Config):
                 fn = f1[contacts.normal_index]
                 f0, cert = f1, cert1
                 value = float(np.max(fn) if p.objective == "max" else np.sum(fn))
-    if not cert.robust:
-        f0, value, cert = _scaled_to_robust(contacts, f0, value, cert, problem)
     # the float64 certificate's margin: worst exact-cone slack over the bound / max normal preload
     # (what robust_margin computes in the JAX dtype; no extra compile)
     return f0, value, cert, float(cert.margin)
