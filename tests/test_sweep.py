@@ -50,6 +50,16 @@ def test_space_axes_cells_and_chunks_tile_the_grid():
         assert len({json.dumps(x["shape"]) for x in c.cells}) == 1  # ...never on two shapes
     assert np.all(count == 1)
     assert len({c.key for c in chunks}) == len(chunks)
+    # a finite stiffness ratio is data in the compiled kernels: chunks span kappa values too
+    # (before the shape's size, which compiles new kernels)
+    sk = sweep.Space(stiffness_ratio=[10.0, 30.0, 100.0], wrenches=W1,
+                     shape={"type": "Ellipse", "a": 0.05, "b": [0.02, 0.03]}, seed=range(2))
+    assert sk.dims == ("stiffness_ratio", "b", "seed")
+    chunks_k = sweep.plan(sk, sweep.Synthesize(**TINY), chunk=6)[3]
+    assert len(chunks_k) == 2
+    for c in chunks_k:
+        assert sorted({x["stiffness_ratio"] for x in c.cells}) == [10.0, 30.0, 100.0]
+        assert len({json.dumps(x["shape"]) for x in c.cells}) == 1
     keys = [k for c in chunks for k in c.cell_keys]
     assert len(set(keys)) == sp.size  # distinct cells, distinct keys
     # a list of shapes is an axis "shape"; a vector field is swept by a list of vectors only

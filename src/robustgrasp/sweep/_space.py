@@ -36,9 +36,10 @@ PARAMETERS = {
     "objective": "max",
 }
 # Axes that leave the engine's compiled kernels valid: chunks span these first so that one task
-# compiles once. (A new planar shape size, k or objective compiles new kernels; so does the
-# first finite kappa after inf, while every other finite kappa reuses them: its value is data.)
-CHEAP_AXES = ("seed", "mu", "load_scale", "wrenches")
+# compiles once. (A new planar shape size, k or objective compiles new kernels; a stiffness ratio
+# compiles the finite-kappa kernels once, at its first finite value, and every other finite value
+# reuses them: its value is data. W of another vertex count compiles again.)
+CHEAP_AXES = ("seed", "mu", "load_scale", "wrenches", "stiffness_ratio")
 # Vector-valued shape fields: fixed unless given as a list of vectors.
 _VECTOR_FIELDS = {"vertices", "radii", "half_extents", "coefficients", "knots", "coefs",
                   "exponents"}

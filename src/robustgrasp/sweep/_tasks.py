@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from . import _engine
-from ._space import Space, canonical
+from ._space import CHEAP_AXES, Space, canonical
 
 __all__ = ["Task", "Synthesize", "Preload", "Var", "Chunk", "execute"]
 
@@ -92,8 +92,7 @@ class Task:
 
     def priority(self, space: Space) -> tuple:
         """Dims the chunk's budget is spent on first (cells that share compiled kernels)."""
-        return tuple(d for d in reversed(space.dims) if d in ("seed", "mu", "load_scale",
-                                                             "wrenches"))
+        return tuple(d for d in reversed(space.dims) if d in CHEAP_AXES)
 
     defaults: dict = {}
 
