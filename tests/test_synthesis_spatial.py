@@ -146,23 +146,43 @@ def test_synthesize_certifies_with_the_kernel():
     assert abs(d.value - ref) <= 1e-6 * ref
 
 
-@pytest.mark.parametrize("kappa,objective", [(math.inf, "max"), (10.0, "sum")])
-def test_final_resolve_matches_the_reference_lp(kappa, objective):
-    """The float64 re-solve synthesis certifies (``_solvers.highs_preload``) against the LP
-    rebuilt here from enumerated bound maps, for spatial placements."""
+def _rotated_box():
+    """W6 turned about the force and torque z axes: a polytope that is not an axis-aligned box
+    (the re-solve then enumerates its 64 vertices instead of using the box support function)."""
+    a = 0.3
+    R = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0],
+                  [0.0, 0.0, 1.0]])
+    V = np.asarray(W6.vertices, float)
+    return rg.WrenchSet.from_vertices(np.concatenate([V[:, :3] @ R.T, V[:, 3:] @ R.T], axis=1))
+
+
+@pytest.mark.parametrize("shape,k,kappa,objective,W", [
+    (rg.shapes.Sphere(0.04), 3, math.inf, "max", "box"),
+    (rg.shapes.Sphere(0.04), 3, 10.0, "sum", "box"),
+    (rg.shapes.Box([0.04, 0.03, 0.02]), 4, 10.0, "max", "box"),
+    (rg.shapes.Sphere(0.04), 3, 10.0, "max", "rotated")])
+def test_final_resolve_matches_the_reference_lp(shape, k, kappa, objective, W):
+    """The float64 re-solve synthesis certifies (``_solvers.highs_preload``: closed-form box
+    offsets for an axis-aligned box W, vertex enumeration otherwise) against the LP rebuilt
+    here from enumerated bound maps and every vertex of W, for spatial placements."""
+    from robustgrasp._soa_spatial import _box_of
     from robustgrasp._solvers import highs_preload as engine_highs
 
-    obj, data = _objective(rg.shapes.Sphere(0.04), 3, kappa)
+    Wx = W6 if W == "box" else _rotated_box()
+    assert (_box_of(Wx) is not None) == (W == "box")  # which LP builder the re-solve takes
+    obj, data = _objective(shape, k, kappa)
     z = obj.sample(jax.random.PRNGKey(3), 6, data)
     n_ok = 0
     for b in range(z.shape[0]):
         _, _, c = S._final_jit(z[b], data, obj)
-        f0, val = engine_highs(c, W6, stiffness_ratio=kappa, objective=objective)
+        f0, val = engine_highs(c, Wx, stiffness_ratio=kappa, objective=objective)
         ref = highs_preload(np.asarray(c.points, float), np.asarray(c.frames, float),
-                            np.full(3, 0.5), W6, kappa, objective)[0]
+                            np.full(k, 0.5), Wx, kappa, objective)[0]
         if math.isinf(ref):
             assert f0 is None
         else:
             n_ok += 1
             assert abs(val - ref) <= 1e-7 * max(1.0, ref), (b, val, ref)
+            cert = rg.certify(c, f0, Wx, stiffness_ratio=kappa)
+            assert cert.robust, cert.message
     assert n_ok >= 1

@@ -203,12 +203,13 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
             dropped.append(S)
             continue
         full = True
-        if math.isinf(stiffness_ratio):
-            A = np.zeros((D, r))
-            A[list(S)] = -np.linalg.inv(M) * T[None, :]  # G_S^-1 = G-hat_S^-1 T
-            maps.append(A)
-            keys.append(S)
-            conds.append(np.linalg.cond(M))
+        if not math.isinf(stiffness_ratio):
+            break  # a finite ratio needs only one nonsingular support (G-bar has full rank)
+        A = np.zeros((D, r))
+        A[list(S)] = -np.linalg.inv(M) * T[None, :]  # G_S^-1 = G-hat_S^-1 T
+        maps.append(A)
+        keys.append(S)
+        conds.append(np.linalg.cond(M))
     if not math.isinf(stiffness_ratio):
         dropped = []
         if full:
@@ -219,10 +220,10 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
             sroot = np.where(bits, math.sqrt(stiffness_ratio), 1.0)[:, :, None]  # (N, D, 1)
             Q, R = np.linalg.qr(sroot * Ghat.T[None])
             RT = np.swapaxes(R, 1, 2)
-            maps = list(-(sroot * Q) @ np.linalg.solve(RT, np.broadcast_to(np.diag(T), RT.shape)))
-            keys = [tuple(int(b) for b in row) for row in bits]
-            conds = list(np.linalg.cond(R))
-    A = np.array(maps) if maps else np.zeros((0, D, r))
+            maps = -(sroot * Q) @ np.linalg.solve(RT, np.broadcast_to(np.diag(T), RT.shape))
+            keys = list(map(tuple, bits.astype(int).tolist()))
+            conds = np.linalg.cond(R)
+    A = np.asarray(maps, np.float64) if len(maps) else np.zeros((0, D, r))
     if with_cond:
         return A, keys, dropped, np.asarray(conds, np.float64).reshape(-1)
     return A, keys, dropped
