@@ -15,7 +15,9 @@ Exact cones: the value is a feasible preload within the relative gap 1e-6 of the
 (cut_tol); the reference loop is cvxpy + Clarabel on every bound point.
 Run: ``python benchmarks/bench_spatial.py [--quick] [--exact]`` (``--exact``: only the exact-cone
 rows, box k = 4 at kappa = inf and kappa = 10); ``--synthesis [--no-designs]``: the synthesis
-rows (search scoring on the batch kernel vs the engine's path, warm design time).
+rows (search scoring on the batch kernel vs the engine's path, warm design time);
+``--designs [--baseline PATH] [--cases sphere_inf,box_10] [--rounds N]``: warm certified designs
+with default settings and their time split, this tree vs a baseline tree in the same run.
 """
 
 from __future__ import annotations
@@ -251,7 +253,7 @@ def main(argv=None):
     return rows
 
 
-if __name__ == "__main__" and "--synthesis" not in sys.argv:
+if __name__ == "__main__" and "--synthesis" not in sys.argv and "--designs" not in sys.argv:
     print("\n".join(main()))
 
 
@@ -326,6 +328,97 @@ def synthesis_rows(quick=False, designs=True):
                     f"{value:.4g} | {status} |")
         print(rows[-1], flush=True)
     return rows
+
+
+# ----------------------------------------------------------------------------- warm designs
+_DESIGN_SNIPPET = r"""
+import collections, json, math, os, time
+import jax
+jax.config.update("jax_enable_x64", True)
+import robustgrasp as rg
+from robustgrasp import _certify, _search, _solvers, shapes
+from robustgrasp import _synthesis as S
+
+T = collections.defaultdict(float)
+
+def timed(mod, name):
+    f = getattr(mod, name)
+    def g(*a, **k):
+        t = time.perf_counter()
+        out = f(*a, **k)
+        try:
+            jax.block_until_ready(out)
+        except Exception:
+            pass
+        T[name] += time.perf_counter() - t
+        return out
+    for attr in ("lower", "_cache_size"):
+        if hasattr(f, attr):
+            setattr(g, attr, getattr(f, attr))
+    setattr(mod, name, g)
+
+for mod, name in ((_search, "_cem_step"), (_search, "_adam_chunk"), (S, "_final_jit"),
+                  (_solvers, "highs_preload"), (_certify, "certify")):
+    timed(mod, name)
+W = rg.WrenchSet.box(%(lo)r, %(hi)r)
+shape = {"sphere": shapes.Sphere(0.04), "box": shapes.Box([0.04, 0.03, 0.02])}[%(shape)r]
+problem = rg.GraspProblem(shape, %(k)d, W, mu=0.5, stiffness_ratio=%(kappa)r)
+t = time.perf_counter()
+rg.synthesize(problem, seed=0)
+first = time.perf_counter() - t
+T.clear()
+t = time.perf_counter()
+d = rg.synthesize(problem, seed=0)
+total = time.perf_counter() - t
+out = dict(first=first, total=total, value=d.value, status=d.status, evals=d.evaluations,
+           load=os.getloadavg()[0], **T)
+out["other"] = total - sum(T.values())
+print(json.dumps(out))
+"""
+
+
+def design_rows(argv):
+    """Warm certified designs with default settings, this tree vs a baseline tree in the same
+    run (alternating fresh processes, each side's best round; ``benchmarks/_ab.py``), with the
+    warm design's time split: CEM steps (sampling + scoring), Adam chunks (gradient steps), the
+    best latent's contacts (``_final_jit``), the float64 HiGHS re-solve, ``certify``, the rest.
+    ``--cases sphere_inf,box_10`` (default: both), ``--rounds N`` (default 1)."""
+    import json
+
+    from _ab import ab, baseline_src, load_average
+
+    base = baseline_src(argv)
+    cases = {"sphere_inf": ("sphere", 3, math.inf), "sphere_10": ("sphere", 3, 10.0),
+             "box_inf": ("box", 4, math.inf), "box_10": ("box", 4, 10.0)}
+    names = (argv[argv.index("--cases") + 1].split(",") if "--cases" in argv
+             else ["sphere_inf", "box_10"])
+    rounds = int(argv[argv.index("--rounds") + 1]) if "--rounds" in argv else 1
+    rows = [f"load average at start: {load_average()}",
+            "| case | tree | warm design s | CEM s | Adam s | final contacts s | HiGHS re-solve s "
+            "| certify s | rest s | value N | status | load (1 min) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name in names:
+        shape, k, kappa = cases[name]
+        code = _DESIGN_SNIPPET % dict(lo=LO, hi=HI, shape=shape, k=k,
+                                      kappa=kappa if math.isfinite(kappa) else float("inf"))
+        code = code.replace("stiffness_ratio=inf", "stiffness_ratio=math.inf")
+        res = ab(code, base, rounds, "total")
+        for side in ("base", "new"):
+            r = res[side]
+            if r is None:
+                continue
+            rows.append(
+                f"| {name} | {'baseline' if side == 'base' else 'this tree'} | {r['total']:.2f} | "
+                f"{r['_cem_step']:.2f} | {r['_adam_chunk']:.2f} | {r['_final_jit']:.2f} | "
+                f"{r['highs_preload']:.2f} | {r['certify']:.2f} | {r['other']:.2f} | "
+                f"{r['value']:.6g} | {r['status']} | {r['load']:.1f} |")
+            print(rows[-1], flush=True)
+        print(json.dumps(res["runs"]), file=sys.stderr)
+    return rows
+
+
+if __name__ == "__main__" and "--designs" in sys.argv:
+    print("\n".join(design_rows(sys.argv[1:])))
 
 
 if __name__ == "__main__" and "--synthesis" in sys.argv:

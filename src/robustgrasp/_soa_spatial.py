@@ -1419,12 +1419,16 @@ def kernel_config(k, kappa, objective, cone, facets, include_unloaded, normal_ro
     if max_rounds is None:
         max_rounds = 12
     if block is None:
-        # keep a block's (maps x grasps) arrays in cache: ~16k support-grasps (kappa = inf),
+        # keep a block's (maps x grasps) arrays in cache: ~12k support-grasps (kappa = inf;
+        # k = 3: 128 grasps, measured 1.3-1.45x the rate of 195 on 1024 grasps),
         # 64 grasps x 2^chunk corners (finite)
         # finite kappa: 64 grasps x 64 corners per step for D < 12; for D >= 12, 32 x 128 (half
         # the scan steps: measured 1.5-2x faster for k = 4)
-        block = (int(np.clip(16384 // math.comb(D, 6), 16, 256)) if not finite
+        block = (int(np.clip(12288 // math.comb(D, 6), 16, 256)) if not finite
                  else (32 if D >= 12 else 64))
+        # balanced blocks: B grasps in ceil(B / block) equal blocks (no block of padding)
+        nb = -(-max(B, 1) // block)
+        block = -(-max(B, 1) // nb)
     if chunk is None:
         chunk = 7 if D >= 12 else 6
     if cut_tol is None:
