@@ -570,50 +570,85 @@ def _rank_ok_gram(G):
     return (~clamped) & (jnp.sqrt(jnp.where(pos, had, 0.0)) > singular_tol(G.dtype))
 
 
-def _offsets_corners(G, mu, W, cfg, inscribed=True):
-    """Pyramid offsets c (L, B) over every stiffness corner, the corner validity and None.
-
-    c_l = max_n h_l(n) over the 2^D corners n. The maximum is found by a scan over the corners
-    with the data held constant (``stop_gradient``), which also records each row's arg-max corner
-    n*(l); the value is then re-read at n*(l) alone, differentiably (one r x r Gram solve per row
-    and grasp, :func:`_corner_rows_at`). By the envelope (Danskin) theorem d c_l / d theta =
-    d h_l(n*) / d theta wherever the maximiser is unique (elsewhere it is one subgradient), so the
-    reverse pass stores nothing per corner: differentiating the scan itself compiled for ~200 s
-    (k = 4) and kept every step's residuals.
-    """
-    sg = jax.lax.stop_gradient
-    G0, mu0 = sg(G), sg(mu)
-    # kappa too: its derivative (if anyone takes one) comes from the re-read, as G's does
-    maps_of, steps = _corner_maps(G0, dataclasses.replace(cfg, kappa=sg(cfg.kappa)))
+def _corner_scan(G, mu, W, cfg, inscribed, with_arg):
+    """(c (L, B) = max over the 2^D corners of every pyramid row's h_W, arg (L, B) int32 each
+    row's maximising corner pattern or None, allok (B,)): the scan of :func:`_offsets_corners`
+    (no derivative: the caller differentiates the arg-max corner's re-read)."""
+    maps_of, steps = _corner_maps(G, cfg)
     k = cfg.k
     inner = min(cfg.chunk, G.shape[1] - 1)
+    na = 2 ** inner
+    iota = jnp.arange(na, dtype=jnp.int32)[:, None]
 
     def body(carry, step):
         cmax, arg, allok = carry
         P, ok = maps_of(step)
         cols, args = [], []
         for i in range(k):
-            maps = [_prep_maps(P[3 * i + c], W0, cfg.wkind) for c in range(3)]
-            for h in _h_pyramid(maps, mu0[i][None], cfg, inscribed):
+            maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]
+            for h in _h_pyramid(maps, mu[i][None], cfg, inscribed):
                 hm = jnp.where(ok, h, -jnp.inf)
-                cols.append(jnp.max(hm, axis=0))
-                args.append(jnp.argmax(hm, axis=0).astype(jnp.int32))
-        cols, args = jnp.stack(cols), jnp.stack(args) + step * (2 ** inner)
+                mx = jnp.max(hm, axis=0)
+                cols.append(mx)
+                if with_arg:  # the first maximiser by two plain reductions: XLA:CPU ran the
+                    # variadic (value, index) reduction of jnp.argmax several times slower
+                    args.append(jnp.min(jnp.where(hm == mx[None], iota, na), axis=0))
+        cols = jnp.stack(cols)
         better = cols > cmax
-        return (jnp.where(better, cols, cmax), jnp.where(better, args, arg),
-                allok & jnp.all(ok, axis=0)), None
+        if with_arg:
+            arg = jnp.where(better, jnp.stack(args) + step * (2 ** inner), arg)
+        return (jnp.where(better, cols, cmax), arg, allok & jnp.all(ok, axis=0)), None
 
-    W0 = jax.tree.map(sg, W)
     L = k * (cfg.facets + (1 if cfg.normal_rows else 0))
     Bsz = G.shape[-1]
-    init = (jnp.full((L, Bsz), -jnp.inf, G.dtype), jnp.zeros((L, Bsz), jnp.int32),
-            jnp.ones(Bsz, bool))
+    init = (jnp.full((L, Bsz), -jnp.inf, G.dtype),
+            jnp.zeros((L, Bsz) if with_arg else (), jnp.int32), jnp.ones(Bsz, bool))
     (c, arg, allok), _ = jax.lax.scan(body, init, jnp.arange(steps, dtype=jnp.int32))
-    c_at = _corner_rows_at(G, mu, W, cfg, arg, inscribed)
-    # the scan's value, with the derivative of the arg-max corner's re-read value
-    fin = jnp.isfinite(c)
-    c = jnp.where(fin, c + (c_at - sg(c_at)), c)
-    return c, allok & _rank_ok_gram(G0), None
+    return c, (arg if with_arg else None), allok
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5))
+def _corner_max(G, mu, W, kappa, scfg, inscribed):
+    """(c (L, B), allok (B,)) of :func:`_corner_scan`; ``scfg``: the static config (kappa None).
+
+    The plain evaluation scans for the maxima only; the JVP rule (any derivative) scans again
+    recording each row's arg-max corner and differentiates the re-read at it
+    (:func:`_corner_rows_at`): by the envelope (Danskin) theorem d c_l = d h_l(n*) wherever the
+    maximiser n* is unique (elsewhere one subgradient). So a forward-only score (the sampling
+    phase of a search) runs neither the arg-max bookkeeping nor the re-read.
+    """
+    c, _, allok = _corner_scan(G, mu, W, dataclasses.replace(scfg, kappa=kappa), inscribed,
+                               False)
+    return c, allok
+
+
+@_corner_max.defjvp
+def _corner_max_jvp(scfg, inscribed, primals, tangents):
+    G, mu, W, kappa = primals
+    c, arg, allok = _corner_scan(G, mu, W, dataclasses.replace(scfg, kappa=kappa), inscribed,
+                                 True)
+
+    def reread(G, mu, W, kappa):
+        return _corner_rows_at(G, mu, W, dataclasses.replace(scfg, kappa=kappa), arg, inscribed)
+
+    _, dc = jax.jvp(reread, primals, tangents)
+    dc = jnp.where(jnp.isfinite(c), dc, 0.0)
+    return (c, allok), (dc, np.zeros(allok.shape, jax.dtypes.float0))
+
+
+def _offsets_corners(G, mu, W, cfg, inscribed=True):
+    """Pyramid offsets c (L, B) over every stiffness corner, the corner validity and None.
+
+    c_l = max_n h_l(n) over the 2^D corners n, by a scan over the corners (:func:`_corner_max`).
+    Derivatives: each offset is differentiated at its arg-max corner n*(l) alone (a second scan
+    records n*(l), and the value is re-read there differentiably, one r x r Gram solve per row
+    and grasp, :func:`_corner_rows_at`); by the envelope (Danskin) theorem d c_l / d theta =
+    d h_l(n*) / d theta wherever the maximiser is unique (elsewhere it is one subgradient), so
+    the reverse pass stores nothing per corner: differentiating the scan itself compiled for
+    ~200 s (k = 4) and kept every step's residuals.
+    """
+    c, allok = _corner_max(G, mu, W, cfg.kappa, dataclasses.replace(cfg, kappa=None), inscribed)
+    return c, allok & _rank_ok_gram(jax.lax.stop_gradient(G)), None
 
 
 def _corner_rows_at(G, mu, W, cfg, arg, inscribed=True):
