@@ -186,3 +186,30 @@ def test_final_resolve_matches_the_reference_lp(shape, k, kappa, objective, W):
             cert = rg.certify(c, f0, Wx, stiffness_ratio=kappa)
             assert cert.robust, cert.message
     assert n_ok >= 1
+
+
+def test_certify_chunked_slacks_are_the_one_pass_numbers(monkeypatch):
+    """The certificate's cone slacks in row chunks (a finite kappa has 511 x 64 bound points for
+    k = 3) are the numbers of one pass over every row: same verdict, worst point and slacks."""
+    from robustgrasp import _certify
+
+    obj, data = _objective(rg.shapes.Sphere(0.04), 3, 10.0)
+    z = obj.sample(jax.random.PRNGKey(5), 8, data)
+    n_ok = 0
+    for b in range(z.shape[0]):
+        _, _, c = S._final_jit(z[b], data, obj)
+        res = rg.min_preload(c, W6, stiffness_ratio=10.0, objective="max")
+        if not bool(res.feasible):
+            continue
+        n_ok += 1
+        f0 = np.asarray(res.forces, float)
+        for scale in (1.0, 0.9):  # robust, and a rejected preload with a witness
+            monkeypatch.setattr(_certify, "_ROWS", 1000)
+            a = rg.certify(c, scale * f0, W6, stiffness_ratio=10.0)
+            monkeypatch.setattr(_certify, "_ROWS", 10**9)
+            ref = rg.certify(c, scale * f0, W6, stiffness_ratio=10.0)
+            assert (a.robust, a.worst_contact, a.worst_vertex, a.worst_support) == (
+                ref.robust, ref.worst_contact, ref.worst_vertex, ref.worst_support)
+            assert a.slack_newton == ref.slack_newton and a.margin == ref.margin
+            assert a.safety_factor == ref.safety_factor
+    assert n_ok >= 1

@@ -506,11 +506,23 @@ class _Check:
                 and self.rank_ok)
 
 
+_ROWS = 16384  # force rows per chunk of the cone slacks (temporaries stay in cache)
+
+
 def _cone_slacks(contacts, polytope: bool, F, f0):
     """(S, S0, raw): unit-distance cone slacks of F (P, D) and f0, and raw slacks of F (exact
-    cones; a spatial ellipsoid W: the inscribed 64-facet pyramid)."""
+    cones; a spatial ellipsoid W: the inscribed 64-facet pyramid). Row by row, in chunks of
+    ``_ROWS`` rows (the same numbers; a finite stiffness ratio has ~2.6e5 rows for k = 4)."""
     if polytope or contacts.dim == 2 or contacts.model == "frictionless":
-        return _cone_distance(contacts, F), _cone_distance(contacts, f0[None]), _slack(contacts, F)
+        if F.shape[0] <= _ROWS:
+            return (_cone_distance(contacts, F), _cone_distance(contacts, f0[None]),
+                    _slack(contacts, F))
+        S = np.empty((F.shape[0], contacts.k))
+        raw = np.empty_like(S)
+        for a in range(0, F.shape[0], _ROWS):
+            S[a:a + _ROWS] = _cone_distance(contacts, F[a:a + _ROWS])
+            raw[a:a + _ROWS] = _slack(contacts, F[a:a + _ROWS])
+        return S, _cone_distance(contacts, f0[None]), raw
     return (_pyramid_slack(contacts, F, 64), _pyramid_slack(contacts, f0[None], 64),
             _pyramid_slack(contacts, F, 64, unit=False))
 
