@@ -39,16 +39,16 @@ tight loops and ran the latter 30-40x slower (benchmarks/README.md).
   corner bits; an unrolled LDL^T per corner. Gradients: each offset c_l = max over corners is
   differentiated at its arg-max corner only (envelope theorem, a ``jax.custom_jvp``: the JVP
   rule's scan records the arg-max, one 6 x 6 solve per row re-reads it; a plain evaluation scans
-  for the maxima only), so the reverse pass stores nothing per corner. Accuracy degrades like kappa cond(G)^2 eps (the
-  Gram matrix); kappa = 1e6 still matches HiGHS to 1e-6 in the tests.
+  for the maxima only), so the reverse pass stores nothing per corner. Accuracy degrades like
+  kappa cond(G)^2 eps (the Gram matrix); kappa = 1e6 still matches HiGHS to 1e-6 in the tests.
 
 Measured (benchmarks/bench_spatial.py, float64, shared 2-core machine): box k = 4, 8-facet pyramid,
 box W: 2.8e3 grasps/s at kappa = inf and ~4-5e2 at kappa = 10 (33x and 24x today's path); sphere
 k = 3: 2.1e4 and 5.4e3 (before the forward-only corner scan, which scored 1024 box k = 4
-candidates at kappa = 10 2.8x faster in the same run: benchmarks/README.md). Exact cones k = 4 (machine heavily shared, load 11-15): 34 grasps/s at
-kappa = inf (43x today's path in the same run), 15 at kappa = 10 (6x); both below the 1e3 target
-(benchmarks/README.md gives the ceiling: latency of the rounds, and every corner per round at
-finite kappa).
+candidates at kappa = 10 2.8x faster in the same run: benchmarks/README.md). Exact cones k = 4
+(machine heavily shared, load 11-15): 34 grasps/s at kappa = inf (43x today's path in the same
+run), 15 at kappa = 10 (6x); both below the 1e3 target (benchmarks/README.md gives the ceiling:
+latency of the rounds, and every corner per round at finite kappa).
 
 Entry points: :func:`spatial_preload_batch` (B grasps, leading axis) and, for a block already
 batch-last, ``_solve_block`` / ``_solve_block_exact`` (P (k, 3, B), F (k, 3, 3, B), mu (k, B)).
