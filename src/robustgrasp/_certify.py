@@ -203,12 +203,13 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
             dropped.append(S)
             continue
         full = True
-        if math.isinf(stiffness_ratio):
-            A = np.zeros((D, r))
-            A[list(S)] = -np.linalg.inv(M) * T[None, :]  # G_S^-1 = G-hat_S^-1 T
-            maps.append(A)
-            keys.append(S)
-            conds.append(np.linalg.cond(M))
+        if not math.isinf(stiffness_ratio):
+            break  # a finite ratio needs only one nonsingular support (G-bar has full rank)
+        A = np.zeros((D, r))
+        A[list(S)] = -np.linalg.inv(M) * T[None, :]  # G_S^-1 = G-hat_S^-1 T
+        maps.append(A)
+        keys.append(S)
+        conds.append(np.linalg.cond(M))
     if not math.isinf(stiffness_ratio):
         dropped = []
         if full:
@@ -219,10 +220,10 @@ def numpy_bound_maps(G: np.ndarray, stiffness_ratio=math.inf, tol=None, length_s
             sroot = np.where(bits, math.sqrt(stiffness_ratio), 1.0)[:, :, None]  # (N, D, 1)
             Q, R = np.linalg.qr(sroot * Ghat.T[None])
             RT = np.swapaxes(R, 1, 2)
-            maps = list(-(sroot * Q) @ np.linalg.solve(RT, np.broadcast_to(np.diag(T), RT.shape)))
-            keys = [tuple(int(b) for b in row) for row in bits]
-            conds = list(np.linalg.cond(R))
-    A = np.array(maps) if maps else np.zeros((0, D, r))
+            maps = -(sroot * Q) @ np.linalg.solve(RT, np.broadcast_to(np.diag(T), RT.shape))
+            keys = list(map(tuple, bits.astype(int).tolist()))
+            conds = np.linalg.cond(R)
+    A = np.asarray(maps, np.float64) if len(maps) else np.zeros((0, D, r))
     if with_cond:
         return A, keys, dropped, np.asarray(conds, np.float64).reshape(-1)
     return A, keys, dropped
@@ -505,11 +506,23 @@ class _Check:
                 and self.rank_ok)
 
 
+_ROWS = 16384  # force rows per chunk of the cone slacks (temporaries stay in cache)
+
+
 def _cone_slacks(contacts, polytope: bool, F, f0):
     """(S, S0, raw): unit-distance cone slacks of F (P, D) and f0, and raw slacks of F (exact
-    cones; a spatial ellipsoid W: the inscribed 64-facet pyramid)."""
+    cones; a spatial ellipsoid W: the inscribed 64-facet pyramid). Row by row, in chunks of
+    ``_ROWS`` rows (the same numbers; a finite stiffness ratio has ~2.6e5 rows for k = 4)."""
     if polytope or contacts.dim == 2 or contacts.model == "frictionless":
-        return _cone_distance(contacts, F), _cone_distance(contacts, f0[None]), _slack(contacts, F)
+        if F.shape[0] <= _ROWS:
+            return (_cone_distance(contacts, F), _cone_distance(contacts, f0[None]),
+                    _slack(contacts, F))
+        S = np.empty((F.shape[0], contacts.k))
+        raw = np.empty_like(S)
+        for a in range(0, F.shape[0], _ROWS):
+            S[a:a + _ROWS] = _cone_distance(contacts, F[a:a + _ROWS])
+            raw[a:a + _ROWS] = _slack(contacts, F[a:a + _ROWS])
+        return S, _cone_distance(contacts, f0[None]), raw
     return (_pyramid_slack(contacts, F, 64), _pyramid_slack(contacts, f0[None], 64),
             _pyramid_slack(contacts, F, 64, unit=False))
 
