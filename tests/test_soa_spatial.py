@@ -277,6 +277,10 @@ def test_float32(rng, float32):
             n_ok += 1
             assert abs(float(res.value[b]) - ref) <= 2e-3 * ref
     assert n_ok >= 2
+    # kappa = inf is float64-only: float32 blocks were OPTIMAL and far below the float64 optimum
+    with pytest.raises(ValueError, match="^points: the kappa = inf kernel needs float64"):
+        spatial_preload_batch(p.astype(np.float32), n.astype(np.float32), F.astype(np.float32),
+                              mu, W6, math.inf, "max")
 
 
 # ----------------------------------------------------------------------------- exact cones

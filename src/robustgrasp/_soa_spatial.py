@@ -1416,6 +1416,12 @@ def _prepare(points, normals, frames, mu, wrenches, stiffness_ratio, objective, 
         if not kappa >= 1.0:
             raise ValueError(f"stiffness_ratio: must be >= 1 or math.inf, got {stiffness_ratio}")
         finite = not math.isinf(kappa)
+    if not finite and np.dtype(dtype) != np.float64:
+        # measured: float32 kappa = inf blocks came out OPTIMAL up to 98 % below the float64
+        # optimum of the same (float32-rounded) grasps; finite kappa stays within ~3e-5
+        raise ValueError("points: the kappa = inf kernel needs float64 (jax_enable_x64): in "
+                         "float32 its bound maps are not accurate enough for an exact LP; "
+                         "robustgrasp.min_preload_batch solves float32 grasps with the engine")
     D = 3 * k
     if finite and D > 20:
         raise ValueError(f"stiffness_ratio: a finite ratio enumerates 2^D corners; D = {D} is "
