@@ -165,11 +165,11 @@ def test_final_resolve_matches_the_reference_lp(shape, k, kappa, objective, W):
     """The float64 re-solve synthesis certifies (``_solvers.highs_preload``: closed-form box
     offsets for an axis-aligned box W, vertex enumeration otherwise) against the LP rebuilt
     here from enumerated bound maps and every vertex of W, for spatial placements."""
-    from robustgrasp._soa_spatial import _box_of
     from robustgrasp._solvers import highs_preload as engine_highs
+    from robustgrasp._wrenches import box_of
 
     Wx = W6 if W == "box" else _rotated_box()
-    assert (_box_of(Wx) is not None) == (W == "box")  # which LP builder the re-solve takes
+    assert (box_of(Wx) is not None) == (W == "box")  # which LP builder the re-solve takes
     obj, data = _objective(shape, k, kappa)
     z = obj.sample(jax.random.PRNGKey(3), 6, data)
     n_ok = 0

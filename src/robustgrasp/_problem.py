@@ -41,7 +41,7 @@ from ._numerics import (
     safe_normalize,
     singular_tol,
 )
-from ._wrenches import WrenchSet
+from ._wrenches import WrenchSet, box_of
 
 __all__ = ["PreloadProblem", "LPData", "lp_data", "highs_lp"]
 
@@ -132,7 +132,16 @@ def highs_lp(contacts: Contacts, wrenches: WrenchSet, problem: PreloadProblem, n
     C, _ = cone_rows(contacts, "pyramid", problem.facets, normal_rows, xp=np)
     nrm = np.linalg.norm(C, axis=1, keepdims=True)
     C = C / np.where(nrm > 0, nrm, 1.0)
-    if wrenches.is_polytope:
+    box = box_of(wrenches)
+    if box is not None:
+        # h_W(d) = c . d + sum_q r_q |d_q| on -A_n^T C_l: the maximum over the 2^r vertices
+        # without the (supports x 2^r x D) bound-point array (at a finite stiffness ratio,
+        # 4095 corner maps x 64 vertices x 12 coordinates for a spatial k = 4 grasp: ~1 s)
+        cen, rad = box
+        dirs = -np.einsum("ndr,ld->nlr", A, C)
+        off = np.max(dirs @ cen + np.abs(dirs) @ rad, axis=0)
+        load = float(np.max(np.abs(A @ cen) + np.abs(A) @ rad))
+    elif wrenches.is_polytope:
         V = np.asarray(wrenches.vertices, np.float64)
         pts = np.einsum("ndr,jr->njd", A, V).reshape(-1, D)
         off = np.max(-(pts @ C.T), axis=0)

@@ -68,7 +68,7 @@ import numpy as np
 
 from ._numerics import is_traced, singular_tol, soa_jit
 from ._soa_lp import INFEASIBLE, NOT_CONVERGED, OPTIMAL, _solve_lp, solve_lp_soa  # noqa: F401
-from ._wrenches import WrenchSet
+from ._wrenches import WrenchSet, box_of
 
 __all__ = ["SpatialPreload", "spatial_preload_batch", "spatial_row_offsets"]
 
@@ -141,26 +141,6 @@ class _Cfg:
 jax.tree_util.register_dataclass(
     _Cfg, data_fields=["kappa"],
     meta_fields=[f.name for f in dataclasses.fields(_Cfg) if f.name != "kappa"])
-
-
-def _box_of(W: WrenchSet):
-    """(center, radius) numpy if W's vertices are exactly an axis-aligned box, else None."""
-    try:
-        V = np.asarray(W.vertices, np.float64)
-    except (TypeError, jax.errors.TracerArrayConversionError,
-            jax.errors.ConcretizationTypeError):
-        return None
-    lo, hi = V.min(axis=0), V.max(axis=0)
-    free = np.flatnonzero(hi > lo)
-    if V.shape[0] != 2 ** len(free):
-        return None
-    on = np.isclose(V, lo[None]) | np.isclose(V, hi[None])
-    if not on.all():
-        return None
-    keys = {tuple((np.isclose(v[free], hi[free])).tolist()) for v in V}
-    if len(keys) != V.shape[0]:
-        return None
-    return (lo + hi) / 2, (hi - lo) / 2
 
 
 # =============================================================================== geometry
@@ -1439,7 +1419,7 @@ def wrench_data(wrenches: WrenchSet, dtype):
     """(wkind, data) of W for the kernels: ``"box"`` (center, radius) when W's vertices are
     exactly an axis-aligned box (closed-form support function), else ``"polytope"`` (vertices)
     or ``"ellipsoid"`` (center, L). Needs a concrete W (a traced one counts as a polytope)."""
-    box = _box_of(wrenches) if wrenches.is_polytope else None
+    box = box_of(wrenches)
     if box is not None:
         return "box", (jnp.asarray(box[0], dtype), jnp.asarray(box[1], dtype))
     if wrenches.is_polytope:

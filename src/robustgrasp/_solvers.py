@@ -251,9 +251,8 @@ class Auto(_Solver):
         return _batch(contacts, wrenches, problem, "auto")
 
 
-def _highs_one(contacts, wrenches, problem, tol, lp=None):
-    """One grasp with HiGHS: a :class:`robustgrasp.PreloadResult` in float64. ``lp(contacts,
-    problem, normal_rows)`` builds the LP data (default :func:`robustgrasp._problem.highs_lp`)."""
+def _highs_one(contacts, wrenches, problem, tol):
+    """One grasp with HiGHS: a :class:`robustgrasp.PreloadResult` in float64."""
     from scipy.optimize import linprog
 
     from ._numerics import default_float
@@ -262,8 +261,7 @@ def _highs_one(contacts, wrenches, problem, tol, lp=None):
     D = contacts.n_coords
     dt = default_float()  # float64 when jax_enable_x64 is on
     normal_rows = _needs_normal_rows(contacts)
-    data = (highs_lp(contacts, wrenches, problem, normal_rows) if lp is None
-            else lp(contacts, problem, normal_rows))
+    data = highs_lp(contacts, wrenches, problem, normal_rows)
 
     def result(status, f=None, value=math.inf, viol=math.inf, tol_n=math.nan):
         f = np.full(D, np.nan) if f is None else f
@@ -291,71 +289,17 @@ def _highs_one(contacts, wrenches, problem, tol, lp=None):
     return result(PreloadStatus.OPTIMAL, f, value, viol, tol_n)
 
 
-def _box_lp(contacts: Contacts, box, problem: PreloadProblem, normal_rows):
-    """:func:`robustgrasp._problem.highs_lp` for an axis-aligned box W = c + [-r, r], with the
-    offsets from the box's support function instead of the 2^r vertices.
-
-    off_l = max_n h_W(-A_n^T C_l^T) with h_W(d) = c . d + sum_q r_q |d_q| (the maximum of a
-    linear function over the box), equal to the maximum over the bound points A_n v at every
-    vertex v; the load scale max |A_n w| over W is max_{n,d} |A_n[d] . c| + sum_q r_q |A_n[d, q]|.
-    At a finite stiffness ratio this avoids the (2^D - 1) x 2^r x D bound-point array (262k
-    points x 12 for k = 4: ~1 s of the float64 re-solve). Same dict as ``highs_lp``, or None.
-    """
-    from ._certify import numpy_bound_maps, numpy_grasp_matrix
-    from ._friction import cone_rows
-    from ._numerics import contact_length, lower_precision, singular_tol
-
-    cen, rad = box
-    G = numpy_grasp_matrix(contacts)
-    r, D = G.shape
-    Lc = float(contact_length(np.asarray(contacts.points, np.float64), np))
-    stol = singular_tol(lower_precision(contacts.precision, contacts.points.dtype))
-    A, _, _ = numpy_bound_maps(G, problem.stiffness_ratio, stol, Lc)
-    if A.shape[0] == 0:
-        return None
-    C, _ = cone_rows(contacts, "pyramid", problem.facets, normal_rows, xp=np)
-    nrm = np.linalg.norm(C, axis=1, keepdims=True)
-    C = C / np.where(nrm > 0, nrm, 1.0)
-    dirs = -np.einsum("ndr,ld->nlr", A, C)  # (N, L, r): -A_n^T C_l^T
-    off = np.max(dirs @ cen + np.abs(dirs) @ rad, axis=0)
-    load = float(np.max(np.abs(A @ cen) + np.abs(A) @ rad))
-    if problem.include_unloaded:
-        off = np.maximum(off, 0.0)
-    ni = np.asarray(contacts.normal_index)
-    k, L = contacts.k, C.shape[0]
-    if problem.objective == "max":
-        c = np.zeros(D + 1)
-        c[D] = 1.0
-        A_ub = np.zeros((L + k, D + 1))
-        A_ub[:L, :D] = -C
-        A_ub[L + np.arange(k), ni] = 1.0
-        A_ub[L:, D] = -1.0
-        b_ub = np.concatenate([-off, np.zeros(k)])
-        A_eq = np.concatenate([G, np.zeros((r, 1))], axis=1)
-    else:
-        c = np.zeros(D)
-        c[ni] = 1.0
-        A_ub, b_ub, A_eq = -C, -off, G
-    return dict(c=c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.zeros(r), C=C, off=off,
-                load=load if load > 0 else 1.0, ni=ni, D=D)
-
-
 def highs_preload(contacts: Contacts, wrenches: WrenchSet, *, stiffness_ratio=math.inf,
                   objective="max", facets=8, include_unloaded=True):
     """Float64 HiGHS re-solve of one grasp's preload LP: (f0 (D,) numpy, value) or (None, inf).
 
     The replacement of the synthesis module's private re-solve (spatial cones as the inscribed
     ``facets``-pyramid). An axis-aligned box W (e.g. ``WrenchSet.box``) gets its row offsets
-    from the box's support function (:func:`_box_lp`); any other W enumerates its vertices.
+    from the box's support function (:func:`robustgrasp._problem.highs_lp`); any other W
+    enumerates its vertices.
     """
     prob = PreloadProblem(stiffness_ratio, objective, "pyramid", facets, include_unloaded)
-    box = None
-    if contacts.dim == 3 and contacts.model == "point" and wrenches.is_polytope:
-        from ._soa_spatial import _box_of
-
-        box = _box_of(wrenches)
-    lp = None if box is None else (lambda c, pr, nr: _box_lp(c, box, pr, nr))
-    r = _highs_one(contacts, wrenches, prob, tolerances(np.float64).highs, lp=lp)
+    r = _highs_one(contacts, wrenches, prob, tolerances(np.float64).highs)
     if not bool(r.feasible):
         return None, math.inf
     return np.asarray(r.forces), float(r.value)

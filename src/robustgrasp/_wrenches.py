@@ -459,3 +459,28 @@ def _safe_norm(x):
 jax.tree_util.register_dataclass(
     WrenchSet, data_fields=["vertices", "center", "factor"], meta_fields=["kind"]
 )
+
+
+def box_of(W: WrenchSet):
+    """(center, radius) as float64 numpy when W's vertices are exactly an axis-aligned box
+    (e.g. :meth:`WrenchSet.box`), else None (also for an ellipsoid or a traced W). A box's support
+    function is closed-form, h_W(d) = c . d + sum_q r_q |d_q|: the solvers use it instead of the
+    2^r vertices."""
+    if not W.is_polytope:
+        return None
+    try:
+        V = np.asarray(W.vertices, np.float64)
+    except (TypeError, jax.errors.TracerArrayConversionError,
+            jax.errors.ConcretizationTypeError):
+        return None
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    free = np.flatnonzero(hi > lo)
+    if V.shape[0] != 2 ** len(free):
+        return None
+    on = np.isclose(V, lo[None]) | np.isclose(V, hi[None])
+    if not on.all():
+        return None
+    keys = {tuple((np.isclose(v[free], hi[free])).tolist()) for v in V}
+    if len(keys) != V.shape[0]:
+        return None
+    return (lo + hi) / 2, (hi - lo) / 2
