@@ -260,7 +260,8 @@ def _highs_one(contacts, wrenches, problem, tol):
 
     D = contacts.n_coords
     dt = default_float()  # float64 when jax_enable_x64 is on
-    data = highs_lp(contacts, wrenches, problem, _needs_normal_rows(contacts))
+    normal_rows = _needs_normal_rows(contacts)
+    data = highs_lp(contacts, wrenches, problem, normal_rows)
 
     def result(status, f=None, value=math.inf, viol=math.inf, tol_n=math.nan):
         f = np.full(D, np.nan) if f is None else f
@@ -293,7 +294,9 @@ def highs_preload(contacts: Contacts, wrenches: WrenchSet, *, stiffness_ratio=ma
     """Float64 HiGHS re-solve of one grasp's preload LP: (f0 (D,) numpy, value) or (None, inf).
 
     The replacement of the synthesis module's private re-solve (spatial cones as the inscribed
-    ``facets``-pyramid).
+    ``facets``-pyramid). An axis-aligned box W (e.g. ``WrenchSet.box``) gets its row offsets
+    from the box's support function (:func:`robustgrasp._problem.highs_lp`); any other W
+    enumerates its vertices.
     """
     prob = PreloadProblem(stiffness_ratio, objective, "pyramid", facets, include_unloaded)
     r = _highs_one(contacts, wrenches, prob, tolerances(np.float64).highs)
