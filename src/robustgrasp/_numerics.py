@@ -38,8 +38,9 @@ __all__ = [
 
 
 def default_float():
-    """The floating dtype JAX uses now (float32 unless ``jax_enable_x64``)."""
-    return jnp.zeros(()).dtype
+    """The floating dtype JAX uses now (float32 unless ``jax_enable_x64``), read from the
+    configuration (creating an array to ask would compile a program of its own)."""
+    return np.dtype(jax.dtypes.canonicalize_dtype(np.float64))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -334,44 +335,55 @@ def is_traced(*xs) -> bool:
 # XLA:CPU (jaxlib >= 0.10) hands reductions to YNNPACK ("__ynn_fusion"). For the batch-last
 # (structure-of-arrays) kernels of synthesis, whose reductions run over small *major* axes, that
 # inserts a transpose around every reduce and ran 3-4x slower than XLA's own loop emitter
-# (benchmarks/bench_synthesis.py: 4e4 -> 1.6e5 candidates/s). The option below turns the YNNPACK
-# fusions off for those executables only; nothing else in the process is touched.
-_SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+# (benchmarks/bench_synthesis.py: 4e4 -> 1.6e5 candidates/s). XLA:CPU's newer MLIR "fusion
+# emitters" are turned off too: for these kernels the classic LLVM loop emitters compile in about
+# two thirds of the CPU time and the sampling kernel runs ~1.2x faster (benchmarks/README.md,
+# start-up and sampling), with bitwise identical values. Both options apply to these
+# executables only; nothing else in the process is touched.
+_SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "", "xla_cpu_use_fusion_emitters": False}
+# programs compiled once per process and run for a fraction of a second (the search's CEM step and
+# Adam chunk): LLVM's optimisation level 1 halves their compile time (the first design in a fresh
+# process is mostly compile time), and they run within a few per cent of level 2
+_FAST_COMPILE = {"xla_backend_optimization_level": 1}
 
 
 @functools.cache
-def soa_compiler_options() -> dict | None:
+def soa_compiler_options(fast_compile: bool = False) -> dict | None:
     """XLA compiler options for the batch-last kernels, or None where they do not apply.
 
-    Probed once per process by compiling a trivial function: a jaxlib that does not know the
-    option (older, or a future rename) or a non-CPU backend gets None, i.e. default compilation.
+    ``fast_compile``: also LLVM optimisation level 1 (programs whose compile time exceeds their
+    run time in a typical process). Probed once per process and variant by compiling a trivial
+    function: a jaxlib that does not know an option (older, or a future rename) or a non-CPU
+    backend gets None, i.e. default compilation.
     """
     if jax.default_backend() != "cpu":
         return None
+    opts = dict(_SOA_OPTIONS, **(_FAST_COMPILE if fast_compile else {}))
     try:
-        jax.jit(lambda x: x + 1, compiler_options=_SOA_OPTIONS).lower(np.float32(0)).compile()
+        jax.jit(lambda x: x + 1, compiler_options=opts).lower(np.float32(0)).compile()
     except Exception:  # noqa: BLE001 -- any refusal means: compile with the defaults
         return None
-    return dict(_SOA_OPTIONS)
+    return opts
 
 
-def soa_jit(fun=None, **jit_kwargs):
+def soa_jit(fun=None, *, fast_compile: bool = False, **jit_kwargs):
     """``jax.jit`` with :func:`soa_compiler_options`, built at the first call.
 
     The probe needs a JAX backend, which must not start at import (a user may still set
     ``jax_enable_x64`` or the device count), hence the lazy construction. The wrapper exposes
-    ``_cache_size()`` like a jitted function. Called inside another transformation (an outer
-    ``jax.jit``, ``jax.grad``, ``jax.vmap``: any argument is a tracer) it uses a plain
+    ``_cache_size()`` and ``lower`` like a jitted function. Called inside another transformation
+    (an outer ``jax.jit``, ``jax.grad``, ``jax.vmap``: any argument is a tracer) it uses a plain
     ``jax.jit``, since XLA accepts compiler options only on a top-level jit; the outer
-    computation's options then apply.
+    computation's options then apply. ``fast_compile``: see :func:`soa_compiler_options`.
     """
     if fun is None:
-        return functools.partial(soa_jit, **jit_kwargs)
+        return functools.partial(soa_jit, fast_compile=fast_compile, **jit_kwargs)
     cell: dict = {}
 
     def jitted():
         if "soa" not in cell:
-            cell["soa"] = jax.jit(fun, compiler_options=soa_compiler_options(), **jit_kwargs)
+            cell["soa"] = jax.jit(fun, compiler_options=soa_compiler_options(fast_compile),
+                                  **jit_kwargs)
         return cell["soa"]
 
     def nested():

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import soa_jit
+from ._numerics import default_float, soa_jit
 
 __all__ = ["CEM", "Adam", "Hybrid", "SearchResult", "resolve_search", "search_to_dict",
            "search_from_dict"]
@@ -130,7 +130,7 @@ class CEM:
         n_elite = n_elite or self.n_elite(n_first)
         n_iters = self.n_iters if n_iters is None else n_iters
         # host-side state is numpy: an eager jnp operation compiles a kernel of its own
-        dt = jnp.zeros(()).dtype
+        dt = default_float()
         mean = np.zeros(objective.latent_shape, dt)
         std = np.ones(objective.latent_shape, dt)
         best_z, best_v, evals = None, math.inf, 0
@@ -152,7 +152,7 @@ class CEM:
         return SearchResult(best_z, best_v, el, ev, _history(hist), evals)
 
 
-@soa_jit(static_argnames=("objective", "n", "n_elite"))
+@soa_jit(fast_compile=True, static_argnames=("objective", "n", "n_elite"))
 def _cem_step(key, it, mean, std, min_std, data, objective, n, n_elite):
     """CEM batch ``it``: sample n points, score them, refit the Gaussian to the n_elite best.
 
@@ -246,7 +246,7 @@ class Adam:
             hist["evaluations"] += (evals + B * (1 + np.arange(n))).tolist()
             done, evals = done + n, evals + n * B
             if report is not None:
-                report("adam", done, self.steps, min(float(np.min(hb)), best0))
+                report("adam", done, self.steps, min(float(np.min(np.asarray(hb))), best0))
         # every start's best scored point (the last step, at the decayed step size, is not
         # scored: scoring it would compile the scorer once more for this batch size)
         best_z, best_v = np.asarray(state[1]), np.asarray(state[2])

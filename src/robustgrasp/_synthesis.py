@@ -734,14 +734,15 @@ def _search_objective(problem: GraspProblem, solver):
     cfg = _make_config(p.shape, p.n_contacts, p.model, p.stiffness_ratio, p.objective, p.cone,
                        p.facets, p.include_unloaded, p.mu, _solver_method(solver))
     dt = default_float()
-    angles = jnp.zeros(p.n_contacts, dt) if p.frames is None or p.optimize_frames else \
-        jnp.asarray(p.frames, dt)
+    # host arrays (numpy): an eager jnp conversion would compile a program of its own
+    angles = np.zeros(p.n_contacts, dt) if p.frames is None or p.optimize_frames else \
+        np.asarray(p.frames, dt)
     wkind = kernel_w = None
     if _spatial_kernel_applies(p, solver):
         from ._soa_spatial import wrench_data
 
         wkind, kernel_w = wrench_data(p.wrenches, dt)
-    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles, kernel_w,
+    data = _Data(p.shape, np.asarray(p.mu, dt), p.wrenches, angles, kernel_w,
                  kappa_data(p.stiffness_ratio, dt))
     return _Objective(cfg, _build_space(p), wkind), data
 
