@@ -348,12 +348,85 @@ def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
     np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
     np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-12)
 
+    # the fast-compile variant (LLVM level 1, the search's CEM step): the same options plus the
+    # level, and the same values as the default compilation
+    fast = _numerics.soa_compiler_options(fast_compile=True)
+    assert fast == dict(opts, xla_backend_optimization_level=1)
+    c = np.asarray(soa_jit(kernel, fast_compile=True)(P))
+    np.testing.assert_array_equal(np.isfinite(c), np.isfinite(b))
+    np.testing.assert_allclose(c[np.isfinite(c)], b[np.isfinite(b)], rtol=1e-12)
+
     monkeypatch.setattr(_numerics, "_SOA_OPTIONS", {"xla_cpu_no_such_option_exists": ""})
-    _numerics.soa_compiler_options.cache_clear()
+    _numerics._options_accepted.cache_clear()
     try:
         assert _numerics.soa_compiler_options() is None
+        assert _numerics.soa_compiler_options(fast_compile=True) is None
     finally:
-        _numerics.soa_compiler_options.cache_clear()
+        _numerics._options_accepted.cache_clear()
+
+
+_FRESH_DEFAULT_FLOAT = r"""
+import logging, jax
+compiled = []
+class Count(logging.Handler):
+    def emit(self, record):
+        if record.getMessage().startswith("Finished XLA compilation"):
+            compiled.append(record.getMessage())
+for n in ("jax._src.dispatch", "jax._src.interpreters.pxla"):
+    logging.getLogger(n).addHandler(Count())
+jax.config.update("jax_log_compiles", True)
+logging.getLogger("jax").setLevel(logging.WARNING)
+from robustgrasp._numerics import default_float
+d = default_float()
+n = len(compiled)
+import jax.numpy as jnp
+jnp.zeros(()).dtype  # the old way: an eager program (the counter sees it)
+print(d, n, len(compiled) - n)
+"""
+
+
+def test_default_float_follows_the_configuration_without_compiling(float32):
+    """The default dtype is read from the configuration: in a fresh process asking it compiles
+    nothing (an eager ``jnp.zeros(())`` compiles a program there), and it follows x64 and the
+    thread's ``enable_x64`` context."""
+    import os
+    import subprocess
+    import sys
+
+    from robustgrasp._numerics import default_float
+
+    src = os.path.join(os.path.dirname(__file__), os.pardir, "src")
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(src), JAX_ENABLE_X64="0")
+    out = subprocess.run([sys.executable, "-c", _FRESH_DEFAULT_FLOAT], env=env, check=True,
+                         capture_output=True, text=True).stdout.split()
+    assert out == ["float32", "0", "1"]
+    assert default_float() == np.float32
+    with jax.enable_x64(True):
+        assert default_float() == np.float64
+
+
+def test_search_scores_match_highs_and_the_full_engine(rng):
+    """The search's scores (the engine's value and feasibility only, its diagnostics not traced)
+    against the independent HiGHS reference at kappa = inf, and equal to the full engine's."""
+    problem = rg.GraspProblem(ELLIPSE, 3, W_BOX, mu=0.5)
+    obj, data = S._search_objective(problem, None)
+    z = jnp.asarray(rng.uniform(size=(24, 3)))
+    vals, ok = S._search._score_jit(z, data, obj)
+    params, _ = obj.params(z, data)
+    full = rg.grasp_preload  # the full engine path, one grasp at a time
+    refs = []
+    for zi, pi in zip(z, params):
+        refs.append(highs_max_preload(S._final_jit(zi, data, obj)[2], W_BOX))
+        r = full(pi, ELLIPSE, W_BOX, 0.5)
+        i = len(refs) - 1
+        assert bool(r.feasible) == bool(ok[i])
+        if bool(ok[i]):
+            assert float(vals[i]) == float(r.value)
+    refs = np.array(refs)
+    fin = np.isfinite(refs)
+    assert 3 <= fin.sum() < len(refs)  # both feasible and infeasible placements are checked
+    np.testing.assert_array_equal(np.asarray(ok), fin)
+    np.testing.assert_allclose(np.asarray(vals)[fin], refs[fin], rtol=1e-8)
 
 
 def test_float32_final_solve_repairs_round_off_by_the_scaling_rule(float32):

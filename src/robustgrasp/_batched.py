@@ -202,13 +202,16 @@ def _lp_bases(cfg):
     return _lp_bases_cached(_n_cone_rows(cfg), _null_dim(cfg), cfg.k, cfg.objective == "max")
 
 
-def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config, kappa=None):
+def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config, kappa=None,
+                 scores_only=False):
     """The exact preload LP (F3, F4) for a batch of grasps, batch-last internally.
 
     Args:
         contacts: a batch of grasps (leaves with one leading axis B).
         kappa: the finite stiffness ratio as a (traced) scalar (:func:`kappa_data`); ignored
             where ``cfg.finite`` is False.
+        scores_only: return (value, feasible) only (synthesis' scoring): the diagnostics
+            (forces, status, violation, safety factor) are then not even traced.
 
     Returns:
         (value (B,), feasible (B,), forces (B, D), status (B,) int32, violation (B,) [N],
@@ -312,23 +315,27 @@ def _preload_soa(contacts: Contacts, wrenches: WrenchSet, cfg: _Config, kappa=No
     # feasible: every residual within atol newtons (never relative to x: that accepts any point
     # far enough out along a direction of near-feasibility); "near": relative to x only
     feas = okb & jnp.all(res <= atol[None, None], axis=0)  # (NB, B)
-    xnorm = jnp.sqrt(jnp.sum(sg(x) ** 2, axis=0))  # (NB, B)
-    anorm = jnp.sqrt(jnp.sum(sg(CE) ** 2, axis=1))  # (L, B)
-    scale = jnp.abs(c)[:, None] + anorm[:, None] * xnorm[None] + jnp.finfo(dtype).tiny
-    near = okb & jnp.all(res <= singular_tol(dtype) * sg(scale), axis=0)
     fn = _esum("iqb,qnb->inb", Fn, x)  # (k, NB, B)
     obj = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
     vals = jnp.where(feas, obj, jnp.inf)
     ib = jnp.argmin(vals, axis=0)  # (B,)
     xb = jnp.take_along_axis(x, ib[None, None], axis=1)[:, 0]  # (m, B)
     feasible = jnp.any(feas, axis=0) & rank_ok
-    large = ~jnp.any(feas, axis=0) & jnp.any(near, axis=0) & rank_ok
     fnb = _esum("iqb,qb->ib", Fn, xb)
     value = jnp.max(fnb, axis=0) if cfg.objective == "max" else jnp.sum(fnb, axis=0)
-    f = _esum("dqb,qb->bd", E, xb)  # (B, D)
-    viol = jnp.max(c - _esum("ldb,db->lb", C, f.T), axis=0)  # (B,) [N], unit rows
     # float32: a support near-singular beyond its resolution (robustgrasp._problem)
     blind = precision_blind(had, stol, kappa, axis=0)  # (B,)
+    if scores_only:
+        feasible = feasible & ~blind
+        return jnp.where(feasible, value, jnp.inf), feasible
+    # "near": within round-off relative to x only (an LP whose optimum is too large to resolve)
+    xnorm = jnp.sqrt(jnp.sum(sg(x) ** 2, axis=0))  # (NB, B)
+    anorm = jnp.sqrt(jnp.sum(sg(CE) ** 2, axis=1))  # (L, B)
+    scale = jnp.abs(c)[:, None] + anorm[:, None] * xnorm[None] + jnp.finfo(dtype).tiny
+    near = okb & jnp.all(res <= singular_tol(dtype) * sg(scale), axis=0)
+    large = ~jnp.any(feas, axis=0) & jnp.any(near, axis=0) & rank_ok
+    f = _esum("dqb,qb->bd", E, xb)  # (B, D)
+    viol = jnp.max(c - _esum("ldb,db->lb", C, f.T), axis=0)  # (B,) [N], unit rows
     feasible = feasible & ~blind
     status = jnp.where(~rank_ok, PreloadStatus.RANK_DEFICIENT,
                        jnp.where(feasible, PreloadStatus.OPTIMAL,
@@ -455,9 +462,9 @@ def _min_preload_spatial_parts(contacts, wrenches, kappa, cfg) -> PreloadResult:
 _CHUNK = 256  # grasps per SoA block: intermediates stay in L2 (measured 3x over 8192)
 
 
-def evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa=None):
+def evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa=None, scores_only=False):
     """(value, feasible, forces, status, violation, tol_newton, safety_factor) for a batch, in
-    blocks of ``_CHUNK``.
+    blocks of ``_CHUNK`` (``scores_only``: (value, feasible) only).
 
     ``make_contacts`` maps a block of ``inputs`` (a pytree with leading batch axis B) to a
     :class:`Contacts` batch: synthesis passes contact parameters and builds the contacts from the
@@ -469,7 +476,8 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa=None):
     if cfg.method == "spatial":
         c_all = make_contacts(inputs)
         if np.dtype(c_all.points.dtype) == np.float64:  # the kernel blocks the batch itself
-            return _preload_spatial(c_all, wrenches, cfg, kappa)
+            out = _preload_spatial(c_all, wrenches, cfg, kappa)
+            return out[:2] if scores_only else out
         # float32: the engine's paths carry the float32 safety factor
         fallback = "vertex" if _n_lp_bases(cfg) <= _MAX_BASES else "ipm"
         cfg = dataclasses.replace(cfg, method=fallback)
@@ -477,8 +485,9 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa=None):
     def run(block):
         c = make_contacts(block)
         if cfg.method == "ipm":
-            return _preload_ipm(c, wrenches, cfg, kappa)
-        return _preload_soa(c, wrenches, cfg, kappa)
+            out = _preload_ipm(c, wrenches, cfg, kappa)
+            return out[:2] if scores_only else out
+        return _preload_soa(c, wrenches, cfg, kappa, scores_only)
 
     B = jax.tree.leaves(inputs)[0].shape[0]
     if B <= _CHUNK:

@@ -348,22 +348,30 @@ _FAST_COMPILE = {"xla_backend_optimization_level": 1}
 
 
 @functools.cache
+def _options_accepted() -> bool:
+    """One probe per process: this backend is XLA:CPU and accepts every option (a trivial
+    function compiled with them)."""
+    if jax.default_backend() != "cpu":
+        return False
+    opts = dict(_SOA_OPTIONS, **_FAST_COMPILE)
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=opts).lower(np.float32(0)).compile()
+    except Exception:  # noqa: BLE001 -- any refusal means: compile with the defaults
+        return False
+    return True
+
+
 def soa_compiler_options(fast_compile: bool = False) -> dict | None:
     """XLA compiler options for the batch-last kernels, or None where they do not apply.
 
     ``fast_compile``: also LLVM optimisation level 1 (programs whose compile time exceeds their
-    run time in a typical process). Probed once per process and variant by compiling a trivial
-    function: a jaxlib that does not know an option (older, or a future rename) or a non-CPU
-    backend gets None, i.e. default compilation.
+    run time in a typical process). A jaxlib that does not know an option (older, or a future
+    rename) or a non-CPU backend gets None, i.e. default compilation (probed once per process
+    by compiling a trivial function with every option).
     """
-    if jax.default_backend() != "cpu":
+    if not _options_accepted():
         return None
-    opts = dict(_SOA_OPTIONS, **(_FAST_COMPILE if fast_compile else {}))
-    try:
-        jax.jit(lambda x: x + 1, compiler_options=opts).lower(np.float32(0)).compile()
-    except Exception:  # noqa: BLE001 -- any refusal means: compile with the defaults
-        return None
-    return opts
+    return dict(_SOA_OPTIONS, **(_FAST_COMPILE if fast_compile else {}))
 
 
 def soa_jit(fun=None, *, fast_compile: bool = False, **jit_kwargs):

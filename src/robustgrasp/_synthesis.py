@@ -80,12 +80,13 @@ def _make_contacts(shape, params, angles, mu, model) -> Contacts:
     return c if angles is None else _rotate_frames(c, angles)
 
 
-def _evaluate(make_contacts, inputs, wrenches, cfg, kappa=None):
+def _evaluate(make_contacts, inputs, wrenches, cfg, kappa=None, scores_only=False):
     """The one path from candidates to the preload engine: (value, feasible, forces, status,
     violation, tol_newton, safety_factor) for a batch ``inputs`` (leading axis B) whose
-    contacts ``make_contacts(block)`` builds. ``kappa``: the finite stiffness ratio as data
+    contacts ``make_contacts(block)`` builds (``scores_only``: (value, feasible) only, the
+    search's scores). ``kappa``: the finite stiffness ratio as data
     (:func:`robustgrasp._batched.kappa_data`; None for kappa = inf)."""
-    return evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa)
+    return evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa, scores_only)
 
 
 def _check_params(params, shape, k=None):
@@ -477,7 +478,7 @@ class _Objective:
                 c = _make_contacts(shape, p, a, data.mu, model)
                 return _spatial_scores(c, data.kernel_w, self.cfg, self.wkind, data.kappa)
             return _evaluate(lambda q: _make_contacts(shape, q[0], q[1], data.mu, model),
-                             (p, a), data.wrenches, self.cfg, data.kappa)
+                             (p, a), data.wrenches, self.cfg, data.kappa, scores_only=True)
 
         # a shape wrapped by robustgrasp._margins.PlacementSamples (synthesize(margins=...) with
         # a placement tolerance) scores the worst of its perturbed placements per candidate
