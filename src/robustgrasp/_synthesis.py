@@ -535,7 +535,7 @@ class _Objective:
                                    axis=1)[:, 0]
 
 
-@functools.partial(jax.jit, static_argnames=("objective",))
+@functools.partial(soa_jit, fast_compile=True, static_argnames=("objective",))
 def _final_jit(z, data, objective: _Objective):
     """The best latent's parameters, frame angles and contacts (one compile)."""
     params, angles = objective.params(z[None], data)
