@@ -348,8 +348,8 @@ def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
     np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
     np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-12)
 
-    # the fast-compile variant (LLVM level 1, the search's CEM step): the same options plus the
-    # level, and the same values as the default compilation
+    # the fast-compile variant (LLVM level 1, synthesis' final placement): the same options plus
+    # the level, and the same values as the default compilation
     fast = _numerics.soa_compiler_options(fast_compile=True)
     assert fast == dict(opts, xla_backend_optimization_level=1)
     c = np.asarray(soa_jit(kernel, fast_compile=True)(P))

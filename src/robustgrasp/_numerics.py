@@ -341,9 +341,9 @@ def is_traced(*xs) -> bool:
 # start-up and sampling), with bitwise identical values. Both options apply to these
 # executables only; nothing else in the process is touched.
 _SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "", "xla_cpu_use_fusion_emitters": False}
-# programs compiled once per process and run for a fraction of a second (the search's CEM step and
-# Adam chunk): LLVM's optimisation level 1 halves their compile time (the first design in a fresh
-# process is mostly compile time), and they run within a few per cent of level 2
+# small programs run once per call (synthesis' final placement): LLVM's optimisation level 1
+# compiles them in about two thirds of the time. Not for the search kernels: the CEM step at
+# level 1 compiled in half the time but made every warm design ~13 % slower
 _FAST_COMPILE = {"xla_backend_optimization_level": 1}
 
 

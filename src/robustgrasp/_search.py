@@ -152,7 +152,7 @@ class CEM:
         return SearchResult(best_z, best_v, el, ev, _history(hist), evals)
 
 
-@soa_jit(fast_compile=True, static_argnames=("objective", "n", "n_elite"))
+@soa_jit(static_argnames=("objective", "n", "n_elite"))
 def _cem_step(key, it, mean, std, min_std, data, objective, n, n_elite):
     """CEM batch ``it``: sample n points, score them, refit the Gaussian to the n_elite best.
 
