@@ -19,12 +19,14 @@ placement is scored by it) and of :func:`min_preload_batch`.
 * Blocks of 256 grasps (``lax.map``) keep every (bases x block) intermediate in cache: 3x faster
   than one block of 8192.
 * Compilation (:func:`robustgrasp._numerics.soa_jit`): XLA:CPU's YNNPACK fusions are turned off
-  for these executables; YNNPACK transposes around every reduction over a small major axis and
-  ran these kernels 3-4x slower.
+  for these executables (YNNPACK transposes around every reduction over a small major axis and
+  ran these kernels 3-4x slower), and so are its MLIR fusion emitters (the classic loop emitters
+  compile them with ~2/3 of the CPU time and run them 1.2-1.4x faster, same values).
 
-Measured (benchmarks/bench_synthesis.py and bench_preload.py, 2 shared CPU cores, float64, planar
-k = 3, |W| = 8): 1.6-1.9e5 placements/s for the max objective including the contacts from the
-shape; see benchmarks/README.md for the latest table. Problems with more than ``_MAX_BASES``
+Measured (benchmarks/bench_synthesis.py, bench_startup.py and bench_preload.py, 2 shared CPU
+cores, float64, planar k = 3, |W| = 8): 1.5-1.8e5 placements/s at load ~3 for the max objective
+including the contacts from the shape (1.4x the fusion emitters' rate in the same run); see
+benchmarks/README.md for the latest table. Problems with more than ``_MAX_BASES``
 candidate bases fall back to the engine's interior point (``method="ipm"``).
 """
 

@@ -344,7 +344,9 @@ class Hybrid:
     def run(self, objective, data, key, *, report: Report | None = None) -> SearchResult:
         # no warm-up of Adam's kernel on a second thread: two XLA:CPU executions from two Python
         # threads deadlocked (a 4-contact kappa = 10 mesh fixture hung in the CEM step, every
-        # XLA thread waiting); the real call compiles by itself
+        # XLA thread waiting), and compiling it there (Lowered.compile only) during the CEM
+        # step's compile did not overlap (the two compiles took as long as in sequence); the
+        # real call compiles by itself
         first = self.cem.run(objective, data, key, report=report)
         if not math.isfinite(first.value) or self.adam.steps == 0:
             return first
