@@ -10,7 +10,8 @@
   Then the whole ``robustgrasp demo`` (both designs and the margins tables) as a separate fresh
   process.
 * **sampling**: candidates per second of the planar screening kernel (the score of one CEM batch:
-  contacts from the shape, bound, exact max-objective LP), batch 4096, best of repeats.
+  contacts from the shape, bound, exact max-objective LP, compiled with the search kernels'
+  options), batch 4096, best of repeats.
 
 Baseline: ``--baseline PATH`` (another checkout's ``src``) or ``ROBUSTGRASP_BASELINE_SRC``. Each
 measurement is a fresh interpreter; rounds alternate between the trees.
@@ -77,8 +78,12 @@ shape = rg.shapes.Ellipse(0.05, 0.025)
 W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
 cfg = S._make_config(shape, 3, "point", math.inf, "max", "pyramid", 8, True, 0.5)
 mu = jnp.full(3, 0.5)
-f = soa_jit(lambda p: S._evaluate(lambda q: S._make_contacts(shape, q, None, mu, "point"), p, W,
-                                  cfg)[0])
+kernel = lambda p: S._evaluate(lambda q: S._make_contacts(shape, q, None, mu, "point"), p, W,
+                               cfg)[0]
+try:  # the compiler options of the search's vertex-enumeration kernels
+    f = soa_jit(kernel, loop_emitters=True)
+except TypeError:  # a tree without the option
+    f = soa_jit(kernel)
 B = {B}
 P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
 v = f(P).block_until_ready()

@@ -218,7 +218,11 @@ def main(argv=None):
                            cfg)[0]
 
     soa_rates = []
-    for label, f in (("", soa_jit(kernel)), (", XLA default options", jax.jit(kernel))):
+    try:  # the options of the search's vertex-enumeration kernels (loop emitters)
+        ours = soa_jit(kernel, loop_emitters=True)
+    except TypeError:  # a baseline tree without the option
+        ours = soa_jit(kernel)
+    for label, f in (("", ours), (", XLA default options", jax.jit(kernel))):
         for B in (1024, args.batch):
             P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
             f(P).block_until_ready()

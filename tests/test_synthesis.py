@@ -356,11 +356,20 @@ def test_soa_kernels_compile_without_ynnpack_fusions(monkeypatch):
     np.testing.assert_array_equal(np.isfinite(c), np.isfinite(b))
     np.testing.assert_allclose(c[np.isfinite(c)], b[np.isfinite(b)], rtol=1e-12)
 
+    # the loop emitters (the vertex-enumeration kernels): the same options plus the emitter
+    # choice, the same values
+    loop = _numerics.soa_compiler_options(loop_emitters=True)
+    assert loop == dict(opts, xla_cpu_use_fusion_emitters=False)
+    e = np.asarray(soa_jit(kernel, loop_emitters=True)(P))
+    np.testing.assert_array_equal(np.isfinite(e), np.isfinite(b))
+    np.testing.assert_allclose(e[np.isfinite(e)], b[np.isfinite(b)], rtol=1e-12)
+
     monkeypatch.setattr(_numerics, "_SOA_OPTIONS", {"xla_cpu_no_such_option_exists": ""})
     _numerics._options_accepted.cache_clear()
     try:
         assert _numerics.soa_compiler_options() is None
         assert _numerics.soa_compiler_options(fast_compile=True) is None
+        assert _numerics.soa_compiler_options(loop_emitters=True) is None
     finally:
         _numerics._options_accepted.cache_clear()
 
@@ -403,6 +412,22 @@ def test_default_float_follows_the_configuration_without_compiling(float32):
     assert default_float() == np.float32
     with jax.enable_x64(True):
         assert default_float() == np.float64
+
+
+def test_loop_emitters_for_the_vertex_kernel_only():
+    """The search kernels choose their compiler options per call from the objective: the loop
+    emitters for the engine's vertex enumeration (planar), not for the spatial dual simplex."""
+    from robustgrasp import _search
+
+    planar, pdata = S._search_objective(rg.GraspProblem(ELLIPSE, 3, W_BOX, mu=0.5), None)
+    W6 = rg.WrenchSet.box([-1.0] * 3 + [-0.02] * 3, [1.0] * 3 + [0.02] * 3)
+    spatial, sdata = S._search_objective(rg.GraspProblem(shapes.Sphere(0.04), 3, W6, mu=0.5),
+                                         None)
+    assert planar.loop_emitters and spatial.wkind is not None and not spatial.loop_emitters
+    choose = _search._loop_emitters(2)  # _score_jit(z, data, objective)
+    assert choose((None, pdata, planar), {}) and not choose((None, sdata, spatial), {})
+    assert choose((None, pdata), {"objective": planar})
+    assert not choose((None, pdata), {})  # a strategy without an objective attribute: default
 
 
 def test_search_scores_match_highs_and_the_full_engine(rng):

@@ -48,7 +48,7 @@ from ._grasp import grasp_matrix
 from ._linalg import esum as _esum
 from ._linalg import safe_inverse_last as _safe_inverse
 from ._linalg import safe_solve_last as _safe_solve
-from ._numerics import contact_length, is_traced, lp_rtol, singular_tol, soa_jit
+from ._numerics import contact_length, is_traced, lp_rtol, singular_tol, soa_jit, static_arg
 from ._problem import _singular_tol, _unit_rows, precision_blind
 from ._robust import (
     PreloadResult,
@@ -508,7 +508,8 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa=None, scores_onl
     return tuple(o.reshape((nc * _CHUNK,) + o.shape[2:])[:B] for o in out)
 
 
-@soa_jit(static_argnames=("cfg",))
+@soa_jit(static_argnames=("cfg",),
+         loop_emitters=lambda a, k: static_arg("cfg", 3)(a, k).method == "vertex")
 def _min_preload_batch_jit(contacts, wrenches, kappa, cfg):
     # a finite kappa is data (one compilation for every finite value), inf is static (cfg)
     value, feasible, forces, status, viol, tol, factor = evaluate_blocks(

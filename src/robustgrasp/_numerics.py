@@ -335,12 +335,14 @@ def is_traced(*xs) -> bool:
 # XLA:CPU (jaxlib >= 0.10) hands reductions to YNNPACK ("__ynn_fusion"). For the batch-last
 # (structure-of-arrays) kernels of synthesis, whose reductions run over small *major* axes, that
 # inserts a transpose around every reduce and ran 3-4x slower than XLA's own loop emitter
-# (benchmarks/bench_synthesis.py: 4e4 -> 1.6e5 candidates/s). XLA:CPU's newer MLIR "fusion
-# emitters" are turned off too: for these kernels the classic LLVM loop emitters compile in about
-# two thirds of the CPU time and the sampling kernel runs ~1.2x faster (benchmarks/README.md,
-# start-up and sampling), with bitwise identical values. Both options apply to these
-# executables only; nothing else in the process is touched.
-_SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "", "xla_cpu_use_fusion_emitters": False}
+# (benchmarks/bench_synthesis.py: 4e4 -> 1.6e5 candidates/s). The option below turns the YNNPACK
+# fusions off for those executables only; nothing else in the process is touched.
+_SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+# the vertex-enumeration kernel (planar synthesis and min_preload_batch) also compiles with the
+# classic LLVM loop emitters instead of XLA:CPU's MLIR fusion emitters: ~2/3 of the compile CPU
+# and 1.2-1.4x the sampling rate, bitwise equal values (benchmarks/README.md, start-up and
+# sampling). Not for the spatial dual-simplex kernel, which ran slower with them.
+_LOOP_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 # small programs run once per call (synthesis' final placement): LLVM's optimisation level 1
 # compiles them in about two thirds of the time. Not for the search kernels: the CEM step at
 # level 1 compiled in half the time but made every warm design ~13 % slower
@@ -353,7 +355,7 @@ def _options_accepted() -> bool:
     function compiled with them)."""
     if jax.default_backend() != "cpu":
         return False
-    opts = dict(_SOA_OPTIONS, **_FAST_COMPILE)
+    opts = dict(_SOA_OPTIONS, **_LOOP_EMITTERS, **_FAST_COMPILE)
     try:
         jax.jit(lambda x: x + 1, compiler_options=opts).lower(np.float32(0)).compile()
     except Exception:  # noqa: BLE001 -- any refusal means: compile with the defaults
@@ -361,9 +363,10 @@ def _options_accepted() -> bool:
     return True
 
 
-def soa_compiler_options(fast_compile: bool = False) -> dict | None:
+def soa_compiler_options(fast_compile: bool = False, loop_emitters: bool = False) -> dict | None:
     """XLA compiler options for the batch-last kernels, or None where they do not apply.
 
+    ``loop_emitters``: also the classic LLVM loop emitters (the vertex-enumeration kernel).
     ``fast_compile``: also LLVM optimisation level 1 (programs whose compile time exceeds their
     run time in a typical process). A jaxlib that does not know an option (older, or a future
     rename) or a non-CPU backend gets None, i.e. default compilation (probed once per process
@@ -371,10 +374,11 @@ def soa_compiler_options(fast_compile: bool = False) -> dict | None:
     """
     if not _options_accepted():
         return None
-    return dict(_SOA_OPTIONS, **(_FAST_COMPILE if fast_compile else {}))
+    return dict(_SOA_OPTIONS, **(_LOOP_EMITTERS if loop_emitters else {}),
+                **(_FAST_COMPILE if fast_compile else {}))
 
 
-def soa_jit(fun=None, *, fast_compile: bool = False, **jit_kwargs):
+def soa_jit(fun=None, *, fast_compile: bool = False, loop_emitters=False, **jit_kwargs):
     """``jax.jit`` with :func:`soa_compiler_options`, built at the first call.
 
     The probe needs a JAX backend, which must not start at import (a user may still set
@@ -382,17 +386,23 @@ def soa_jit(fun=None, *, fast_compile: bool = False, **jit_kwargs):
     ``_cache_size()`` and ``lower`` like a jitted function. Called inside another transformation
     (an outer ``jax.jit``, ``jax.grad``, ``jax.vmap``: any argument is a tracer) it uses a plain
     ``jax.jit``, since XLA accepts compiler options only on a top-level jit; the outer
-    computation's options then apply. ``fast_compile``: see :func:`soa_compiler_options`.
+    computation's options then apply. ``fast_compile``: see :func:`soa_compiler_options`;
+    ``loop_emitters``: a bool, or a function of the call's ``(args, kwargs)`` deciding it per
+    call (e.g. from a static argument: one jitted function per choice).
     """
     if fun is None:
-        return functools.partial(soa_jit, fast_compile=fast_compile, **jit_kwargs)
+        return functools.partial(soa_jit, fast_compile=fast_compile,
+                                 loop_emitters=loop_emitters, **jit_kwargs)
     cell: dict = {}
 
-    def jitted():
-        if "soa" not in cell:
-            cell["soa"] = jax.jit(fun, compiler_options=soa_compiler_options(fast_compile),
-                                  **jit_kwargs)
-        return cell["soa"]
+    def jitted(loop=False):
+        if loop not in cell:
+            cell[loop] = jax.jit(fun, compiler_options=soa_compiler_options(fast_compile, loop),
+                                 **jit_kwargs)
+        return cell[loop]
+
+    def choose(args, kwargs):
+        return bool(loop_emitters(args, kwargs) if callable(loop_emitters) else loop_emitters)
 
     def nested():
         if "plain" not in cell:
@@ -403,8 +413,19 @@ def soa_jit(fun=None, *, fast_compile: bool = False, **jit_kwargs):
     def call(*args, **kwargs):
         if is_traced(args, kwargs):
             return nested()(*args, **kwargs)
-        return jitted()(*args, **kwargs)
+        return jitted(choose(args, kwargs))(*args, **kwargs)
 
-    call._cache_size = lambda: jitted()._cache_size()
-    call.lower = lambda *a, **k: jitted().lower(*a, **k)
+    call._cache_size = lambda: sum(cell[k]._cache_size() for k in (False, True) if k in cell)
+    call.lower = lambda *a, **k: jitted(choose(a, k)).lower(*a, **k)
     return call
+
+
+def static_arg(name: str, position: int):
+    """``(args, kwargs) -> value`` of a jitted function's argument ``name`` at ``position`` (for
+    :func:`soa_jit`'s per-call ``loop_emitters``)."""
+
+    def get(args, kwargs):
+        return kwargs[name] if name in kwargs else (args[position] if len(args) > position
+                                                    else None)
+
+    return get

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import default_float, soa_jit
+from ._numerics import default_float, soa_jit, static_arg
 
 __all__ = ["CEM", "Adam", "Hybrid", "SearchResult", "resolve_search", "search_to_dict",
            "search_from_dict"]
@@ -87,6 +87,13 @@ def _number(name, v, lo, hi):
         raise ValueError(f"{name}: expected a number, got {v!r}") from None
     if not (math.isfinite(x) and lo < x <= hi):
         raise ValueError(f"{name}: expected a finite number in ({lo:g}, {hi:g}], got {v!r}")
+
+
+def _loop_emitters(position):
+    """Per call: compile with the loop emitters where the objective asks for them (its
+    ``loop_emitters`` attribute; see :func:`robustgrasp._numerics.soa_compiler_options`)."""
+    get = static_arg("objective", position)
+    return lambda args, kwargs: bool(getattr(get(args, kwargs), "loop_emitters", False))
 
 
 # =============================================================================== CEM
@@ -152,7 +159,7 @@ class CEM:
         return SearchResult(best_z, best_v, el, ev, _history(hist), evals)
 
 
-@soa_jit(static_argnames=("objective", "n", "n_elite"))
+@soa_jit(static_argnames=("objective", "n", "n_elite"), loop_emitters=_loop_emitters(6))
 def _cem_step(key, it, mean, std, min_std, data, objective, n, n_elite):
     """CEM batch ``it``: sample n points, score them, refit the Gaussian to the n_elite best.
 
@@ -281,7 +288,7 @@ def _total(z, data, objective):
     return jnp.sum(jnp.where(ok, vals, 0.0)), (vals, ok)
 
 
-@soa_jit(static_argnames=("objective", "n_steps"))
+@soa_jit(static_argnames=("objective", "n_steps"), loop_emitters=_loop_emitters(5))
 def _adam_chunk(state, offset, total, lr, data, objective, n_steps):
     """n_steps safeguarded Adam steps for every start; ``lr`` = (initial, final, jump)."""
     grad_fn = jax.value_and_grad(_total, has_aux=True)
@@ -315,7 +322,7 @@ def _score(z, data, objective):
     return objective.score(z, data)
 
 
-_score_jit = soa_jit(_score, static_argnames=("objective",))
+_score_jit = soa_jit(_score, static_argnames=("objective",), loop_emitters=_loop_emitters(2))
 
 
 # =============================================================================== Hybrid

@@ -51,7 +51,7 @@ from . import _search
 from ._batched import _Config, _make_config, _min_preload_batch_jit, evaluate_blocks, kappa_data
 from ._contacts import Contacts
 from ._design import Constraints, GraspDesign, GraspProblem
-from ._numerics import default_float, is_traced, soa_jit
+from ._numerics import default_float, is_traced, soa_jit, static_arg
 from ._robust import PreloadResult
 from ._search import CEM, Adam, Hybrid
 from ._wrenches import WrenchSet
@@ -162,7 +162,8 @@ def grasp_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objecti
                               model, cfg)
 
 
-@functools.partial(soa_jit, static_argnames=("model", "cfg"))
+@functools.partial(soa_jit, static_argnames=("model", "cfg"),
+                   loop_emitters=lambda a, k: static_arg("cfg", 6)(a, k).method == "vertex")
 def _grasp_preload_jit(p, shape, wrenches, mu, kappa, model, cfg):
     """:func:`grasp_preload` after validation: one compiled program per shape structure and
     options; params, the shape's leaves, W, mu and a finite kappa are traced."""
@@ -466,6 +467,13 @@ class _Objective:
     def latent_shape(self):
         return self.space.latent_shape
 
+    @property
+    def loop_emitters(self) -> bool:
+        """The search kernels compile with XLA:CPU's loop emitters (the vertex-enumeration
+        kernel; not the spatial dual simplex): see
+        :func:`robustgrasp._numerics.soa_compiler_options`."""
+        return self.wkind is None and self.cfg.method == "vertex"
+
     def params(self, z, data: _Data):
         return _latent_to_params(z, self.space, data.shape, data.angles)
 
@@ -535,7 +543,8 @@ class _Objective:
                                    axis=1)[:, 0]
 
 
-@functools.partial(soa_jit, fast_compile=True, static_argnames=("objective",))
+@functools.partial(soa_jit, fast_compile=True, loop_emitters=True,
+                   static_argnames=("objective",))
 def _final_jit(z, data, objective: _Objective):
     """The best latent's parameters, frame angles and contacts (one compile)."""
     params, angles = objective.params(z[None], data)
