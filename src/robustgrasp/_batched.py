@@ -20,8 +20,9 @@ placement is scored by it) and of :func:`min_preload_batch`.
   than one block of 8192.
 * Compilation (:func:`robustgrasp._numerics.soa_jit`): XLA:CPU's YNNPACK fusions are turned off
   for these executables (YNNPACK transposes around every reduction over a small major axis and
-  ran these kernels 3-4x slower), and so are its MLIR fusion emitters (the classic loop emitters
-  compile them with ~2/3 of the CPU time and run them 1.2-1.4x faster, same values).
+  ran these kernels 3-4x slower), and the vertex enumeration compiles with the classic LLVM loop
+  emitters instead of the MLIR fusion emitters (~2/3 of the compile CPU, 1.2-1.4x faster runs,
+  same values).
 
 Measured (benchmarks/bench_synthesis.py, bench_startup.py and bench_preload.py, 2 shared CPU
 cores, float64, planar k = 3, |W| = 8): 1.5-1.8e5 placements/s at load ~3 for the max objective
