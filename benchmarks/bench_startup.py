@@ -80,10 +80,11 @@ cfg = S._make_config(shape, 3, "point", math.inf, "max", "pyramid", 8, True, 0.5
 mu = jnp.full(3, 0.5)
 kernel = lambda p: S._evaluate(lambda q: S._make_contacts(shape, q, None, mu, "point"), p, W,
                                cfg)[0]
-try:  # the compiler options of the search's vertex-enumeration kernels
-    f = soa_jit(kernel, loop_emitters=True)
-except TypeError:  # a tree without the option
-    f = soa_jit(kernel)
+import inspect
+# the compiler options of the search's vertex-enumeration kernels (a tree without the option: its
+# soa_jit defaults)
+f = (soa_jit(kernel, loop_emitters=True) if "loop_emitters" in inspect.signature(
+    soa_jit).parameters else soa_jit(kernel))
 B = {B}
 P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
 v = f(P).block_until_ready()

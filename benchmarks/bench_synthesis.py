@@ -14,6 +14,7 @@ on another checkout's ``src`` (e.g. ``git archive main src``) in the same run, f
 from __future__ import annotations
 
 import argparse
+import inspect
 import itertools
 import math
 import os
@@ -218,10 +219,10 @@ def main(argv=None):
                            cfg)[0]
 
     soa_rates = []
-    try:  # the options of the search's vertex-enumeration kernels (loop emitters)
-        ours = soa_jit(kernel, loop_emitters=True)
-    except TypeError:  # a baseline tree without the option
-        ours = soa_jit(kernel)
+    # the options of the search's vertex-enumeration kernels (loop emitters; a baseline tree
+    # without the option: its soa_jit defaults)
+    ours = (soa_jit(kernel, loop_emitters=True) if "loop_emitters" in inspect.signature(
+        soa_jit).parameters else soa_jit(kernel))
     for label, f in (("", ours), (", XLA default options", jax.jit(kernel))):
         for B in (1024, args.batch):
             P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
