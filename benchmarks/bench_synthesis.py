@@ -14,6 +14,7 @@ on another checkout's ``src`` (e.g. ``git archive main src``) in the same run, f
 from __future__ import annotations
 
 import argparse
+import inspect
 import itertools
 import math
 import os
@@ -218,7 +219,11 @@ def main(argv=None):
                            cfg)[0]
 
     soa_rates = []
-    for label, f in (("", soa_jit(kernel)), (", XLA default options", jax.jit(kernel))):
+    # the options of the search's vertex-enumeration kernels (loop emitters; a baseline tree
+    # without the option: its soa_jit defaults)
+    ours = (soa_jit(kernel, loop_emitters=True) if "loop_emitters" in inspect.signature(
+        soa_jit).parameters else soa_jit(kernel))
+    for label, f in (("", ours), (", XLA default options", jax.jit(kernel))):
         for B in (1024, args.batch):
             P = jax.random.uniform(jax.random.PRNGKey(0), (B, 3))
             f(P).block_until_ready()

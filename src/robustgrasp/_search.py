@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import soa_jit
+from ._numerics import default_float, soa_jit, static_arg
 
 __all__ = ["CEM", "Adam", "Hybrid", "SearchResult", "resolve_search", "search_to_dict",
            "search_from_dict"]
@@ -89,6 +89,13 @@ def _number(name, v, lo, hi):
         raise ValueError(f"{name}: expected a finite number in ({lo:g}, {hi:g}], got {v!r}")
 
 
+def _loop_emitters(position):
+    """Per call: compile with the loop emitters where the objective asks for them (its
+    ``loop_emitters`` attribute; see :func:`robustgrasp._numerics.soa_compiler_options`)."""
+    get = static_arg("objective", position)
+    return lambda args, kwargs: bool(getattr(get(args, kwargs), "loop_emitters", False))
+
+
 # =============================================================================== CEM
 @dataclasses.dataclass(frozen=True)
 class CEM:
@@ -130,7 +137,7 @@ class CEM:
         n_elite = n_elite or self.n_elite(n_first)
         n_iters = self.n_iters if n_iters is None else n_iters
         # host-side state is numpy: an eager jnp operation compiles a kernel of its own
-        dt = jnp.zeros(()).dtype
+        dt = default_float()
         mean = np.zeros(objective.latent_shape, dt)
         std = np.ones(objective.latent_shape, dt)
         best_z, best_v, evals = None, math.inf, 0
@@ -152,7 +159,7 @@ class CEM:
         return SearchResult(best_z, best_v, el, ev, _history(hist), evals)
 
 
-@soa_jit(static_argnames=("objective", "n", "n_elite"))
+@soa_jit(static_argnames=("objective", "n", "n_elite"), loop_emitters=_loop_emitters(6))
 def _cem_step(key, it, mean, std, min_std, data, objective, n, n_elite):
     """CEM batch ``it``: sample n points, score them, refit the Gaussian to the n_elite best.
 
@@ -246,7 +253,7 @@ class Adam:
             hist["evaluations"] += (evals + B * (1 + np.arange(n))).tolist()
             done, evals = done + n, evals + n * B
             if report is not None:
-                report("adam", done, self.steps, min(float(np.min(hb)), best0))
+                report("adam", done, self.steps, min(float(np.min(np.asarray(hb))), best0))
         # every start's best scored point (the last step, at the decayed step size, is not
         # scored: scoring it would compile the scorer once more for this batch size)
         best_z, best_v = np.asarray(state[1]), np.asarray(state[2])
@@ -281,7 +288,7 @@ def _total(z, data, objective):
     return jnp.sum(jnp.where(ok, vals, 0.0)), (vals, ok)
 
 
-@soa_jit(static_argnames=("objective", "n_steps"))
+@soa_jit(static_argnames=("objective", "n_steps"), loop_emitters=_loop_emitters(5))
 def _adam_chunk(state, offset, total, lr, data, objective, n_steps):
     """n_steps safeguarded Adam steps for every start; ``lr`` = (initial, final, jump)."""
     grad_fn = jax.value_and_grad(_total, has_aux=True)
@@ -315,7 +322,7 @@ def _score(z, data, objective):
     return objective.score(z, data)
 
 
-_score_jit = soa_jit(_score, static_argnames=("objective",))
+_score_jit = soa_jit(_score, static_argnames=("objective",), loop_emitters=_loop_emitters(2))
 
 
 # =============================================================================== Hybrid
@@ -344,7 +351,9 @@ class Hybrid:
     def run(self, objective, data, key, *, report: Report | None = None) -> SearchResult:
         # no warm-up of Adam's kernel on a second thread: two XLA:CPU executions from two Python
         # threads deadlocked (a 4-contact kappa = 10 mesh fixture hung in the CEM step, every
-        # XLA thread waiting); the real call compiles by itself
+        # XLA thread waiting), and compiling it there (Lowered.compile only) during the CEM
+        # step's compile did not overlap (the two compiles took as long as in sequence); the
+        # real call compiles by itself
         first = self.cem.run(objective, data, key, report=report)
         if not math.isfinite(first.value) or self.adam.steps == 0:
             return first

@@ -51,7 +51,7 @@ from . import _search
 from ._batched import _Config, _make_config, _min_preload_batch_jit, evaluate_blocks, kappa_data
 from ._contacts import Contacts
 from ._design import Constraints, GraspDesign, GraspProblem
-from ._numerics import default_float, is_traced, soa_jit
+from ._numerics import default_float, is_traced, soa_jit, static_arg
 from ._robust import PreloadResult
 from ._search import CEM, Adam, Hybrid
 from ._wrenches import WrenchSet
@@ -80,12 +80,13 @@ def _make_contacts(shape, params, angles, mu, model) -> Contacts:
     return c if angles is None else _rotate_frames(c, angles)
 
 
-def _evaluate(make_contacts, inputs, wrenches, cfg, kappa=None):
+def _evaluate(make_contacts, inputs, wrenches, cfg, kappa=None, scores_only=False):
     """The one path from candidates to the preload engine: (value, feasible, forces, status,
     violation, tol_newton, safety_factor) for a batch ``inputs`` (leading axis B) whose
-    contacts ``make_contacts(block)`` builds. ``kappa``: the finite stiffness ratio as data
+    contacts ``make_contacts(block)`` builds (``scores_only``: (value, feasible) only, the
+    search's scores). ``kappa``: the finite stiffness ratio as data
     (:func:`robustgrasp._batched.kappa_data`; None for kappa = inf)."""
-    return evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa)
+    return evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa, scores_only)
 
 
 def _check_params(params, shape, k=None):
@@ -161,7 +162,8 @@ def grasp_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objecti
                               model, cfg)
 
 
-@functools.partial(soa_jit, static_argnames=("model", "cfg"))
+@functools.partial(soa_jit, static_argnames=("model", "cfg"),
+                   loop_emitters=lambda a, k: static_arg("cfg", 6)(a, k).method == "vertex")
 def _grasp_preload_jit(p, shape, wrenches, mu, kappa, model, cfg):
     """:func:`grasp_preload` after validation: one compiled program per shape structure and
     options; params, the shape's leaves, W, mu and a finite kappa are traced."""
@@ -465,6 +467,13 @@ class _Objective:
     def latent_shape(self):
         return self.space.latent_shape
 
+    @property
+    def loop_emitters(self) -> bool:
+        """The search kernels compile with XLA:CPU's loop emitters (the vertex-enumeration
+        kernel; not the spatial dual simplex): see
+        :func:`robustgrasp._numerics.soa_compiler_options`."""
+        return self.wkind is None and self.cfg.method == "vertex"
+
     def params(self, z, data: _Data):
         return _latent_to_params(z, self.space, data.shape, data.angles)
 
@@ -477,7 +486,7 @@ class _Objective:
                 c = _make_contacts(shape, p, a, data.mu, model)
                 return _spatial_scores(c, data.kernel_w, self.cfg, self.wkind, data.kappa)
             return _evaluate(lambda q: _make_contacts(shape, q[0], q[1], data.mu, model),
-                             (p, a), data.wrenches, self.cfg, data.kappa)
+                             (p, a), data.wrenches, self.cfg, data.kappa, scores_only=True)
 
         # a shape wrapped by robustgrasp._margins.PlacementSamples (synthesize(margins=...) with
         # a placement tolerance) scores the worst of its perturbed placements per candidate
@@ -534,7 +543,8 @@ class _Objective:
                                    axis=1)[:, 0]
 
 
-@functools.partial(jax.jit, static_argnames=("objective",))
+@functools.partial(soa_jit, fast_compile=True, loop_emitters=True,
+                   static_argnames=("objective",))
 def _final_jit(z, data, objective: _Objective):
     """The best latent's parameters, frame angles and contacts (one compile)."""
     params, angles = objective.params(z[None], data)
@@ -734,14 +744,15 @@ def _search_objective(problem: GraspProblem, solver):
     cfg = _make_config(p.shape, p.n_contacts, p.model, p.stiffness_ratio, p.objective, p.cone,
                        p.facets, p.include_unloaded, p.mu, _solver_method(solver))
     dt = default_float()
-    angles = jnp.zeros(p.n_contacts, dt) if p.frames is None or p.optimize_frames else \
-        jnp.asarray(p.frames, dt)
+    # host arrays (numpy): an eager jnp conversion would compile a program of its own
+    angles = np.zeros(p.n_contacts, dt) if p.frames is None or p.optimize_frames else \
+        np.asarray(p.frames, dt)
     wkind = kernel_w = None
     if _spatial_kernel_applies(p, solver):
         from ._soa_spatial import wrench_data
 
         wkind, kernel_w = wrench_data(p.wrenches, dt)
-    data = _Data(p.shape, jnp.asarray(p.mu, dt), p.wrenches, angles, kernel_w,
+    data = _Data(p.shape, np.asarray(p.mu, dt), p.wrenches, angles, kernel_w,
                  kappa_data(p.stiffness_ratio, dt))
     return _Objective(cfg, _build_space(p), wkind), data
 
