@@ -49,7 +49,15 @@ from ._grasp import grasp_matrix
 from ._linalg import esum as _esum
 from ._linalg import safe_inverse_last as _safe_inverse
 from ._linalg import safe_solve_last as _safe_solve
-from ._numerics import contact_length, is_traced, lp_rtol, singular_tol, soa_jit, static_arg
+from ._numerics import (
+    contact_length,
+    is_traced,
+    lp_rtol,
+    singular_tol,
+    soa_jit,
+    static_arg,
+    stiffness_data,
+)
 from ._problem import _singular_tol, _unit_rows, precision_blind
 from ._robust import (
     PreloadResult,
@@ -134,11 +142,9 @@ def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, includ
 
 
 def kappa_data(stiffness_ratio, dtype):
-    """The traced form of a validated stiffness ratio: a scalar array of ``dtype`` holding kappa
-    where it is finite, a placeholder 1 for kappa = inf (then unused: ``_Config.finite`` is
-    False). The value never enters a jit cache key (one compilation for every finite kappa)."""
-    kappa = float(stiffness_ratio)
-    return jnp.asarray(kappa if math.isfinite(kappa) else 1.0, dtype)
+    """The traced form of a validated stiffness ratio (:func:`robustgrasp._numerics.
+    stiffness_data`; ``_Config.finite`` holds whether it is finite)."""
+    return stiffness_data(stiffness_ratio, dtype)[0]
 
 
 def _kappa_of(cfg, kappa):

@@ -49,6 +49,7 @@ import numpy as np
 from ._bound import _maps, polyhedral_bound
 from ._contacts import Contacts
 from ._grasp import grasp_matrix
+from ._numerics import stiffness_data, stiffness_value
 from ._wrenches import WrenchSet
 
 __all__ = ["Margins", "MarginSpec", "margins"]
@@ -395,7 +396,7 @@ def _path_ends(contacts: Contacts, U, V, cone: str, facets: int):
 def _bound_points(contacts: Contacts, vertices, kappa):
     """(P, D) bound points A_n w_j over all wrench vertices j and supports / corners n, and the
     vertex index of each (P,). ``kappa``: a Python number, or a finite ratio as a JAX scalar
-    (data, possibly traced: :func:`_kappa_args`)."""
+    (data, possibly traced: :func:`robustgrasp._numerics.stiffness_data`)."""
     G = grasp_matrix(contacts)
     if isinstance(kappa, jax.Array):
         # polyhedral_bound's finite-kappa branch (the 2^D - 1 corner maps, invalid slots
@@ -410,18 +411,6 @@ def _bound_points(contacts: Contacts, vertices, kappa):
     return pts.reshape(m * N, D), np.repeat(np.arange(m), N)
 
 
-def _kappa_args(kappa, dtype=np.float64):
-    """(kappa_data, finite) of a validated ratio: a finite kappa is data (one compilation for
-    every finite value), only whether it is finite is static. See :func:`_kappa_of`."""
-    finite = not math.isinf(kappa)
-    return jnp.asarray(kappa if finite else 1.0, dtype), finite
-
-
-def _kappa_of(kappa_data, finite):
-    """Inside a jitted function: the traced finite kappa, or math.inf (static)."""
-    return kappa_data if finite else math.inf
-
-
 def _project(contacts: Contacts, f0):
     """The nearest equilibrium f0 - G^+ G f0 of the grasp (orthogonal projection onto ker G)."""
     G = grasp_matrix(contacts)
@@ -431,7 +420,7 @@ def _project(contacts: Contacts, f0):
 @functools.partial(jax.jit, static_argnames=("finite", "cone", "facets"))
 def _exact_jit(c, f0, V, kappa_data, finite, cone, facets):
     """Bound points and the three families of path intervals (load, preload band, f0 alone)."""
-    P, _ = _bound_points(c, V, _kappa_of(kappa_data, finite))
+    P, _ = _bound_points(c, V, stiffness_value(kappa_data, finite))
     F0 = jnp.broadcast_to(f0, P.shape)
     load = _path_intervals(c, F0, P, cone, facets)
     band = _path_intervals(c, P, F0, cone, facets)
@@ -559,7 +548,7 @@ def _placement_capacity(shape, params, mu, model, f0, vertices, kappa_data, fini
                         include_unloaded, offsets, delta):
     """(M,) load capacity of the grasp with contacts moved by delta * offsets and f0 projected
     onto each moved grasp's equilibria."""
-    kappa = _kappa_of(kappa_data, finite)
+    kappa = stiffness_value(kappa_data, finite)
     pp = perturb_params(shape, jnp.asarray(params), offsets, delta)
 
     def one(p):
@@ -657,7 +646,8 @@ def _margins64(contacts, f0_np, wrenches, kappa, cone, facets, include_unloaded,
     V = jnp.asarray(np.asarray(wrenches.vertices, np.float64))
     f0 = jnp.asarray(f0_np)
     k = c.k
-    P, (lo, hi), (bl, bh), (l0, h0) = _exact_jit(c, f0, V, *_kappa_args(kappa), cone, facets)
+    P, (lo, hi), (bl, bh), (l0, h0) = _exact_jit(c, f0, V, *stiffness_data(kappa, np.float64),
+                                                 cone, facets)
     vid = np.repeat(np.arange(V.shape[0]), P.shape[0] // V.shape[0])
     Pn = np.asarray(P)
     # ---- load capacity
@@ -766,7 +756,8 @@ def _placement(shape, params, c, f0, V, kappa, cone, facets, include_unloaded, d
     offs = jnp.asarray(unit_offsets(c.k, shape.dim, n_samples, seed))
 
     def cap(d):
-        return np.asarray(_placement_capacity(shape, p, mu, model, f0, V, *_kappa_args(kappa),
+        return np.asarray(_placement_capacity(shape, p, mu, model, f0, V,
+                                              *stiffness_data(kappa, np.float64),
                                               cone, facets, include_unloaded, offs,
                                               jnp.asarray(d)))
 
@@ -807,7 +798,7 @@ def _placement(shape, params, c, f0, V, kappa, cone, facets, include_unloaded, d
 def _capacity_jac(shape, p, mu, model, f0, V, kappa_data, finite, cone, facets, include_unloaded):
     """Every path end lambda_a (a = bound point x contact) and its derivative with respect to
     the placement offsets (forward mode: few offsets, many ends)."""
-    kappa = _kappa_of(kappa_data, finite)
+    kappa = stiffness_value(kappa_data, finite)
     k = p.shape[0]
     zero = jnp.zeros((1, k) if shape.dim == 2 else (1, k, 2), p.dtype)
 
@@ -831,8 +822,8 @@ def _first_order(shape, p, mu, model, f0, V, kappa, cone, facets, include_unload
         return math.inf
     if load_hi < 1.0:
         return 0.0
-    hi, J = _capacity_jac(shape, p, mu, model, f0, V, *_kappa_args(kappa), cone, facets,
-                          include_unloaded)
+    hi, J = _capacity_jac(shape, p, mu, model, f0, V, *stiffness_data(kappa, np.float64), cone,
+                          facets, include_unloaded)
     hi, J = np.asarray(hi), np.asarray(J)  # J: (A, k) planar / (A, k, 2) spatial [1/m]
     active = hi <= load_hi * (1 + 1e-6) + 1e-12
     Ja = J[active]

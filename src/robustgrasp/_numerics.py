@@ -33,8 +33,26 @@ __all__ = [
     "Tolerances", "tolerances", "singular_tol", "feas_tol", "load_rtol", "lp_rtol",
     "equilibrium_tol", "torque_length", "contact_length", "raw_rank_ok",
     "nondimensional", "lower_precision", "safe_norm", "safe_normalize", "is_traced",
-    "default_float", "soa_jit", "soa_compiler_options", "MU_MAX",
+    "default_float", "soa_jit", "soa_compiler_options", "MU_MAX", "stiffness_data",
+    "stiffness_value",
 ]
+
+
+def stiffness_data(stiffness_ratio, dtype):
+    """(data, finite) of a validated stiffness ratio kappa, for a jitted function.
+
+    Only whether kappa is finite is static (a jit's static argument); a finite value is data, a
+    scalar array of ``dtype``, so every finite kappa shares one compilation. kappa = inf carries
+    a placeholder 1 that is never read (see :func:`stiffness_value`).
+    """
+    kappa = float(stiffness_ratio)
+    finite = math.isfinite(kappa)
+    return jnp.asarray(kappa if finite else 1.0, dtype), finite
+
+
+def stiffness_value(data, finite: bool):
+    """Inside a jitted function: the traced finite kappa, or math.inf (static)."""
+    return data if finite else math.inf
 
 
 def default_float():

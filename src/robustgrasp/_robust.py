@@ -40,6 +40,8 @@ from ._numerics import (
     lower_precision,
     nondimensional,
     singular_tol,
+    stiffness_data,
+    stiffness_value,
     tolerances,
 )
 from ._problem import (
@@ -442,8 +444,7 @@ def min_preload(
         )
     # decided here, outside the jit boundary, where a mu given as a number is still concrete
     normal_rows = _needs_normal_rows(contacts)
-    finite = not math.isinf(kappa)
-    kappa_data = jnp.asarray(kappa if finite else 1.0, contacts.points.dtype)
+    kappa_data, finite = stiffness_data(kappa, contacts.points.dtype)
     return _min_preload_jit(
         contacts, wrenches, kappa_data, finite, objective, include_unloaded, spatial_exact,
         facets, method, int(cut_rounds), normal_rows,
@@ -456,7 +457,7 @@ def _min_preload_jit(
     method, cut_rounds, normal_rows,
 ):
     # a finite kappa is data (one compilation for every finite value), inf is static
-    kappa = kappa_data if finite else math.inf
+    kappa = stiffness_value(kappa_data, finite)
     # the LP data from the one builder (robustgrasp._problem), as every solver of it
     Gbar, A, valid, sup_had, full, C, _, c, E, atol, blind = lp_data(
         contacts, wrenches, kappa, cone="exact" if spatial_exact else "pyramid", facets=facets,
@@ -822,16 +823,13 @@ def robust_margin(
 
 def _kappa_as_data(args):
     """(..., kappa, ...) -> (..., kappa_data, finite, ...): a finite kappa traced, inf static."""
-    kappa = args[3]
-    finite = not math.isinf(kappa)
-    data = jnp.asarray(kappa if finite else 1.0, args[1].dtype)
-    return args[:3] + (data, finite) + args[4:]
+    return args[:3] + stiffness_data(args[3], args[1].dtype) + args[4:]
 
 
 @functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8))
 def _margin_jit(contacts, preload, wrenches, kappa_data, finite, include_unloaded, cone, facets,
                 eq_tol):
-    kappa = kappa_data if finite else math.inf
+    kappa = stiffness_value(kappa_data, finite)
     raw, _, scale, _, eq = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone,
                                    facets)
     return jnp.where(eq <= eq_tol, jnp.min(raw) / scale, -jnp.inf)
@@ -924,7 +922,7 @@ def is_robust(contacts, preload, wrenches, stiffness_ratio=math.inf, tol=None, *
 @functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
 def _is_robust_jit(contacts, preload, wrenches, kappa_data, finite, include_unloaded, cone,
                    facets, eq_tol, tol):
-    kappa = kappa_data if finite else math.inf
+    kappa = stiffness_value(kappa_data, finite)
     _, dist, scale, load, eq = _slacks(contacts, preload, wrenches, kappa, include_unloaded, cone,
                                        facets)
     tol_n = tol * jnp.where(load > 0, load, scale)

@@ -66,7 +66,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import is_traced, singular_tol, soa_jit
+from ._numerics import is_traced, singular_tol, soa_jit, stiffness_data
 from ._soa_lp import INFEASIBLE, NOT_CONVERGED, OPTIMAL, _solve_lp, solve_lp_soa  # noqa: F401
 from ._wrenches import WrenchSet, box_of
 
@@ -1433,8 +1433,10 @@ def kernel_config(k, kappa, objective, cone, facets, include_unloaded, normal_ro
     :func:`spatial_preload_batch` (arguments already validated). ``kappa``: a Python number
     (math.inf or finite) or a JAX scalar (a finite ratio given as data, possibly traced); the
     result carries it as the pytree leaf ``_Cfg.kappa`` of ``dtype``."""
-    finite = isinstance(kappa, jax.Array) or not math.isinf(float(kappa))
-    kappa = jnp.asarray(kappa if finite else 1.0).astype(dtype)
+    if isinstance(kappa, jax.Array):  # a finite ratio given as data
+        kappa, finite = kappa.astype(dtype), True
+    else:
+        kappa, finite = stiffness_data(kappa, dtype)
     D = 3 * k
     if facets is None:
         facets = 16 if cone == "exact" else 8
