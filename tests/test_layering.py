@@ -2,7 +2,7 @@
 
 Layers, lowest first (a module may import its own layer and those below):
 
-0. numerics: ``_numerics``, ``_linalg``, ``_status``, ``_typing``, ``lie``
+0. numerics: ``_numerics``, ``_linalg``, ``_highs``, ``_status``, ``_typing``, ``lie``
 1. geometry: ``_contacts``, ``_grasp``, ``_friction``, ``_wrenches``, ``cones``, ``kinematics``
 2. bound: ``_bound``, ``_pieces``, ``_closure``
 3. preload: ``_problem``, ``_solvers``, ``_preload``, ``_lp``, ``_soa_lp``, ``_soa_spatial``,
@@ -24,7 +24,7 @@ import pytest
 SRC = Path(__file__).parent.parent / "src" / "robustgrasp"
 
 LAYERS = {
-    0: ("_numerics", "_linalg", "_status", "_typing", "lie"),
+    0: ("_numerics", "_linalg", "_highs", "_status", "_typing", "lie"),
     1: ("_contacts", "_grasp", "_friction", "_wrenches", "cones", "kinematics"),
     2: ("_bound", "_pieces", "_closure"),
     3: ("_problem", "_solvers", "solvers", "_preload", "_lp", "_soa_lp", "_soa_spatial",

@@ -692,3 +692,32 @@ def test_random_params_area_uniform(key):
     zs = np.sort(_bnd(sph, sph.random_params(key, 2000))[0][:, 2])
     ks = np.abs((zs / 1.3 + 1) / 2 - (np.arange(2000) + 0.5) / 2000).max()
     assert ks < 0.04  # KS 1 % critical value 1.63 / sqrt(2000)
+
+
+@pytest.mark.parametrize("m", [3, 8, 257])
+def test_periodic_spline_matches_scipy(m, rng):
+    """The arc-length table's numpy periodic spline (FFT on the circulant system) is scipy's
+    ``CubicSpline(..., bc_type="periodic")`` on uniform knots."""
+    from scipy.interpolate import CubicSpline
+
+    from robustgrasp.shapes._planar import _periodic_spline
+
+    y = rng.normal(size=m + 1)
+    y[-1] = y[0]
+    ref = CubicSpline(np.arange(m + 1) / m, y, bc_type="periodic").c.T
+    np.testing.assert_allclose(_periodic_spline(y), ref, rtol=1e-10, atol=1e-10 * m ** 3)
+
+
+def test_inverse_arc_length_by_newton_on_hermite():
+    """t(s) on a closed curve with a known arc length: x = t + 0.1 sin(2 pi t) / (2 pi) has
+    L(t) = x, so the inverse must solve x(t) = s to round-off."""
+    from robustgrasp.shapes._planar import _inverse_arc
+
+    n = 64
+    t = np.arange(n + 1) / n
+    L = t + 0.1 * np.sin(2 * np.pi * t) / (2 * np.pi)
+    dL = 1 + 0.1 * np.cos(2 * np.pi * t)
+    s = np.linspace(0, 1, 1001)
+    tt = _inverse_arc(L, dL, s)
+    x = tt + 0.1 * np.sin(2 * np.pi * tt) / (2 * np.pi)
+    assert np.max(np.abs(x - s)) < 1e-8  # the Hermite interpolant's error at h = 1/64: 4e-9

@@ -665,3 +665,41 @@ def test_optimised_frames_match_brute_force_over_angles():
     axes = np.asarray(model.jnt_axis[lay.finger_joint])
     want = np.asarray(d.contacts.frames).transpose(0, 2, 1).reshape(-1, 3)
     np.testing.assert_allclose(axes, want, atol=1e-9)
+
+
+def test_adam_traced_ahead_on_a_thread_is_the_program_adam_runs(monkeypatch):
+    """Hybrid traces Adam's program on a second thread while the CEM step compiles (a first
+    design in a fresh process): the traced program must be the one Adam calls (no second trace
+    on the main thread), and the design must equal the one without the trace-ahead."""
+    import logging
+    import threading
+
+    from robustgrasp import _search
+
+    W = rg.WrenchSet.box([-1.0, -1.0, -0.02], [1.0, 1.0, 0.02])
+    # sizes no other test uses: every program here is new to this process
+    search = rg.Hybrid(rg.CEM(n_samples=72, n_iters=2), rg.Adam(steps=6, n_starts=3, chunk=3))
+    problem = rg.GraspProblem(shapes.Ellipse(0.05, 0.025), 3, W, mu=0.5)
+    traces = []
+
+    class Handler(logging.Handler):
+        def emit(self, record):
+            msg = record.getMessage()
+            if msg.startswith("Finished tracing") and "_adam_chunk" in msg:
+                traces.append(threading.current_thread().name)
+
+    handler, logger = Handler(), logging.getLogger("jax")  # JAX's compile log
+    logger.addHandler(handler)
+    monkeypatch.setattr(_search._adam_chunk, "_cache_size", lambda: 0)  # as in a fresh process
+    jax.config.update("jax_log_compiles", True)  # globally: the context manager is per thread
+    try:
+        ahead = rg.synthesize(problem, search=search, seed=3)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+        logger.removeHandler(handler)
+    assert traces == ["robustgrasp-trace-adam"]
+    monkeypatch.setattr(rg.Hybrid, "_trace_adam_ahead", lambda self, *a: None)
+    plain = rg.synthesize(problem, search=search, seed=3)
+    assert ahead.status == plain.status == "certified"
+    assert float(ahead.value) == float(plain.value)
+    np.testing.assert_array_equal(np.asarray(ahead.params), np.asarray(plain.params))

@@ -898,13 +898,13 @@ def robust_placement_preload(contacts, params, shape, wrenches, mu, spec, stiffn
                              objective="max", cone="pyramid", facets=8, include_unloaded=True,
                              n_samples=None):
     """The least preload f0 (an equilibrium of the nominal grasp) whose projection onto every
-    perturbed grasp's equilibria is robust there: one LP (scipy HiGHS), float64.
+    perturbed grasp's equilibria is robust there: one LP (HiGHS), float64.
 
     Rows at each perturbed placement m: C_m Pi_m f0 >= c_m, with C_m the cone rows (planar
     exact, spatial the inscribed pyramid), Pi_m = I - G_m^+ G_m and c_m the largest -C_m b over
     the bound points b of the design W at placement m. Returns (f0 (D,), value) or (None, inf).
     """
-    from scipy.optimize import linprog
+    from ._highs import linprog
 
     n = 2 * spec.placement_samples if n_samples is None else n_samples
     offs = unit_offsets(contacts.k, shape.dim, n, spec.seed + 1)
@@ -950,7 +950,7 @@ def robust_placement_preload(contacts, params, shape, wrenches, mu, spec, stiffn
         obj[ni] = 1.0
         A_ub, b_ub, A_eq = -A, -b, G0
     res = linprog(obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.zeros(r),
-                  bounds=[(None, None)] * len(obj), method="highs")
+                  bounds=[(None, None)] * len(obj))
     if res.status != 0:
         return None, math.inf
     return res.x[:D], float(res.fun)

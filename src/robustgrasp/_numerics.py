@@ -47,7 +47,7 @@ def stiffness_data(stiffness_ratio, dtype):
     """
     kappa = float(stiffness_ratio)
     finite = math.isfinite(kappa)
-    return jnp.asarray(kappa if finite else 1.0, dtype), finite
+    return as_array(kappa if finite else 1.0, dtype), finite
 
 
 def stiffness_value(data, finite: bool):
@@ -348,6 +348,18 @@ def safe_norm(x, axis=-1, keepdims=False):
 def is_traced(*xs) -> bool:
     """True if any argument is a JAX tracer (value checks are then skipped; shapes are not)."""
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
+
+
+def as_array(x, dtype=None):
+    """``jnp.asarray(x, dtype)`` (default: the default float) without compiling anything for a
+    concrete value: it is cast in numpy and transferred by ``jax.device_put``. (A device-side cast
+    compiles a ``convert_element_type`` program, and with jax 0.10 ``jnp.asarray`` of a numpy
+    array a ``stage`` program, per shape: 5-20 ms each in a fresh process.) Tracers pass through
+    ``jnp.asarray``."""
+    dtype = default_float() if dtype is None else dtype
+    if isinstance(x, jax.core.Tracer):
+        return jnp.asarray(x, dtype)
+    return jax.device_put(np.asarray(x, dtype))
 
 
 # XLA:CPU (jaxlib >= 0.10) hands reductions to YNNPACK ("__ynn_fusion"). For the batch-last

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -136,10 +137,8 @@ class CEM:
         n_first = n_first or self.n_samples
         n_elite = n_elite or self.n_elite(n_first)
         n_iters = self.n_iters if n_iters is None else n_iters
-        # host-side state is numpy: an eager jnp operation compiles a kernel of its own
         dt = default_float()
-        mean = np.zeros(objective.latent_shape, dt)
-        std = np.ones(objective.latent_shape, dt)
+        mean, std = self._initial(objective)
         best_z, best_v, evals = None, math.inf, 0
         hist = dict(best=[], phase=[], feasible_fraction=[], evaluations=[])
         for it in range(n_iters):
@@ -157,6 +156,20 @@ class CEM:
             if it == 0 and not math.isfinite(best_v):
                 break  # nothing feasible in a uniform batch: the Gaussian has nothing to fit
         return SearchResult(best_z, best_v, el, ev, _history(hist), evals)
+
+    @staticmethod
+    def _initial(objective):
+        """The first batch's Gaussian (unused by it: batch 0 is uniform). Host-side state is
+        numpy: an eager jnp operation would compile a kernel of its own."""
+        dt = default_float()
+        return np.zeros(objective.latent_shape, dt), np.ones(objective.latent_shape, dt)
+
+    def lower(self, objective, data, key):
+        """Trace and lower the step program :meth:`run` calls (fills JAX's caches: the first
+        call then only compiles)."""
+        mean, std = self._initial(objective)
+        _cem_step.lower(key, np.int32(0), mean, std, mean.dtype.type(self.min_std), data,
+                        objective, self.n_samples, self.n_elite())
 
 
 @soa_jit(static_argnames=("objective", "n", "n_elite"), loop_emitters=_loop_emitters(6))
@@ -264,6 +277,14 @@ class Adam:
                             _history(*parts, hist), evals)
 
 
+    def lower(self, objective, data, n_starts):
+        """Trace and lower the chunk program :meth:`run` calls for ``n_starts`` starts."""
+        dt = default_float()
+        z = np.zeros((min(n_starts, self.n_starts),) + tuple(objective.latent_shape), dt)
+        _adam_chunk.lower(self._init(z, np.zeros(z.shape[0], dt)), np.int32(0),
+                          np.int32(self.steps), self._rates(dt), data, objective,
+                          min(self.chunk, self.steps))
+
     def _init(self, z0, v0):
         """(z, best z, best value, Adam state, step factors) as numpy (no eager compiles)."""
         from optax import ScaleByAdamState
@@ -349,12 +370,12 @@ class Hybrid:
             raise ValueError("search: Hybrid(cem, adam) takes a CEM and an Adam")
 
     def run(self, objective, data, key, *, report: Report | None = None) -> SearchResult:
-        # no warm-up of Adam's kernel on a second thread: two XLA:CPU executions from two Python
-        # threads deadlocked (a 4-contact kappa = 10 mesh fixture hung in the CEM step, every
-        # XLA thread waiting), and compiling it there (Lowered.compile only) during the CEM
-        # step's compile did not overlap (the two compiles took as long as in sequence); the
-        # real call compiles by itself
-        first = self.cem.run(objective, data, key, report=report)
+        ahead = self._trace_adam_ahead(objective, data, key)
+        try:
+            first = self.cem.run(objective, data, key, report=report)
+        finally:
+            if ahead is not None:
+                ahead.join()
         if not math.isfinite(first.value) or self.adam.steps == 0:
             return first
 
@@ -370,6 +391,34 @@ class Hybrid:
         best = second if second.value < first.value else first
         return SearchResult(best.z, best.value, second.elites, second.elite_values, h,
                             first.evaluations + second.evaluations)
+
+
+    def _trace_adam_ahead(self, objective, data, key):
+        """In a process that has not compiled Adam's program yet: trace and lower it on a second
+        Python thread while XLA compiles the CEM step (XLA's compile releases the GIL), so that
+        Adam's first call only compiles. A fresh process' first design: ~0.5 s less.
+
+        Only tracing and lowering run on that thread: never an XLA compile or execution (two
+        XLA:CPU executions from two Python threads deadlocked here once; two compiles did not
+        overlap). The CEM step is lowered first on this thread, so that the two traces do not
+        share the GIL; the thread is joined before Adam runs, and any error there is dropped
+        (the real call then traces again and raises it).
+        """
+        if self.adam.steps == 0 or _adam_chunk._cache_size():
+            return None
+        self.cem.lower(objective, data, key)
+        x64 = bool(jax.config.jax_enable_x64)  # a thread does not inherit `with enable_x64`
+
+        def work():
+            try:
+                if bool(jax.config.jax_enable_x64) == x64:
+                    self.adam.lower(objective, data, self.cem.n_elite())
+            except Exception:  # noqa: BLE001 -- a warm-up only
+                pass
+
+        t = threading.Thread(target=work, name="robustgrasp-trace-adam", daemon=True)
+        t.start()
+        return t
 
 
 #: the ``search=`` names: today's defaults of each strategy

@@ -252,10 +252,10 @@ class Auto(_Solver):
 
 
 def _highs_one(contacts, wrenches, problem, tol):
-    """One grasp with HiGHS: a :class:`robustgrasp.PreloadResult` in float64."""
-    from scipy.optimize import linprog
-
-    from ._numerics import default_float
+    """One grasp with HiGHS (:mod:`robustgrasp._highs`): a :class:`robustgrasp.PreloadResult`
+    in float64."""
+    from ._highs import linprog
+    from ._numerics import as_array, default_float
     from ._robust import PreloadResult, PreloadStatus, _needs_normal_rows
 
     D = contacts.n_coords
@@ -266,17 +266,17 @@ def _highs_one(contacts, wrenches, problem, tol):
     def result(status, f=None, value=math.inf, viol=math.inf, tol_n=math.nan):
         f = np.full(D, np.nan) if f is None else f
         return PreloadResult(
-            forces=jnp.asarray(f, dt), value=jnp.asarray(value, dt),
-            feasible=jnp.asarray(status == PreloadStatus.OPTIMAL),
-            status=jnp.asarray(int(status), jnp.int32), violation=jnp.asarray(viol, dt),
-            tol_newton=jnp.asarray(tol_n, dt), safety_factor=jnp.ones((), dt),
+            forces=as_array(f, dt), value=as_array(value, dt),
+            feasible=as_array(status == PreloadStatus.OPTIMAL, bool),
+            status=as_array(int(status), np.int32), violation=as_array(viol, dt),
+            tol_newton=as_array(tol_n, dt), safety_factor=as_array(1.0, dt),
             tolerances=tolerances(np.float64, contacts.precision))
 
     if data is None:
         return result(PreloadStatus.RANK_DEFICIENT)
     res = linprog(data["c"], A_ub=data["A_ub"], b_ub=data["b_ub"], A_eq=data["A_eq"],
-                  b_eq=data["b_eq"], bounds=[(None, None)] * len(data["c"]), method="highs",
-                  options=dict(primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol))
+                  b_eq=data["b_eq"], bounds=[(None, None)] * len(data["c"]),
+                  primal_feasibility_tolerance=tol, dual_feasibility_tolerance=tol)
     tol_n = tolerances(np.float64).lp * data["load"]
     if res.status == 2:
         return result(PreloadStatus.INFEASIBLE, tol_n=tol_n)

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import default_float, is_traced
+from ._numerics import as_array, default_float, is_traced
 from ._typing import (
     Array,
     Directions,
@@ -109,7 +109,7 @@ class WrenchSet:
         if is_traced(vertices):
             V = jnp.asarray(vertices, default_float())
         else:
-            V = jnp.asarray(_as_float(vertices, "vertices"), default_float())
+            V = as_array(_as_float(vertices, "vertices"))
         if V.ndim == 1:
             V = V[None, :]
         if V.ndim != 2 or V.shape[-1] not in (3, 6) or V.shape[0] == 0:

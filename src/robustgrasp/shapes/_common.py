@@ -15,10 +15,9 @@ import functools
 import inspect
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from .._numerics import default_float, safe_norm
+from .._numerics import as_array, safe_norm
 
 _static = dict(static=True)
 
@@ -116,7 +115,7 @@ def real(x, name) -> float:
 
 def leaf(x):
     """A pytree leaf of the default float dtype."""
-    return jnp.asarray(x, default_float())
+    return as_array(x)
 
 
 def norm(x, xp):

@@ -88,10 +88,54 @@ def _pp_eval(coefs, s, xp):
     return ((c[..., 0] * x + c[..., 1]) * x + c[..., 2]) * x + c[..., 3]
 
 
+def _periodic_spline(y):
+    """Coefficients (m, 4), highest power first, of the C^2 periodic cubic spline through
+    y (m + 1,) (y[m] = y[0]) at the uniform knots i / m of [0, 1].
+
+    Its second derivatives M solve M_{i-1} + 4 M_i + M_{i+1} = 6 m^2 (y_{i+1} - 2 y_i + y_{i-1}),
+    a circulant system (eigenvalues 4 + 2 cos(2 pi j / m) in [2, 6]) solved by FFT: the same
+    spline as ``scipy.interpolate.CubicSpline(..., bc_type="periodic")`` without its import.
+    """
+    m = y.shape[0] - 1
+    h = 1.0 / m
+    yp = y[:-1]
+    rhs = 6.0 * m * m * (np.roll(yp, -1) - 2.0 * yp + np.roll(yp, 1))
+    lam = 4.0 + 2.0 * np.cos(2.0 * np.pi * np.arange(m // 2 + 1) / m)
+    M = np.fft.irfft(np.fft.rfft(rhs) / lam, n=m)
+    Mn = np.roll(M, -1)
+    dy = np.roll(yp, -1) - yp
+    return np.stack([(Mn - M) / (6.0 * h), M / 2.0, dy / h - h * (2.0 * M + Mn) / 6.0, yp],
+                    axis=1)
+
+
+def _inverse_arc(L, dL, target, n_newton=3):
+    """t in [0, 1] with L(t) = target, L the cubic Hermite interpolant of (L, dL) at the
+    uniform nodes j / n of [0, 1] (L increasing, dL > 0): linear start, Newton steps."""
+    n = L.shape[0] - 1
+    t = np.interp(target, L, np.arange(n + 1) / n)
+    for _ in range(n_newton):
+        j = np.clip(np.floor(t * n).astype(np.int64), 0, n - 1)
+        h = 1.0 / n
+        x = (t - j * h) / h
+        y0, y1, d0, d1 = L[j], L[j + 1], dL[j] * h, dL[j + 1] * h
+        h00, h10 = (1 + 2 * x) * (1 - x) ** 2, x * (1 - x) ** 2
+        h01, h11 = x * x * (3 - 2 * x), x * x * (x - 1)
+        val = h00 * y0 + h10 * d0 + h01 * y1 + h11 * d1
+        der = (6 * x * x - 6 * x) * (y0 - y1) + (3 * x * x - 4 * x + 1) * d0 + (
+            3 * x * x - 2 * x) * d1
+        t = np.clip(t - (val - target) * h / der, 0.0, 1.0)
+    return t
+
+
 def _arc_table(native):
     """Arc-length reparametrisation of the closed curve ``native(t) -> (..., 2)``, t in [0, 1].
 
     Returns (coefs (M, 4) of g = t(s) - s, perimeter, measured max relative speed error).
+    Arc length L(t) on a fine uniform grid in t: Richardson-extrapolated chord sums, and
+    L'(t) = |p'(t)| by Richardson-extrapolated central differences; t(s) by Newton on their
+    cubic Hermite interpolant; g on M uniform knots in s by a periodic cubic spline, M doubled
+    until the speed |dp/ds| / perimeter is within ``ARC_LENGTH_TOL`` of 1 everywhere sampled.
+    Plain numpy (no scipy: its import is a quarter of a fresh process' first design).
     """
     t2 = np.arange(2 * _FINE + 1) / (2 * _FINE)
     P2 = native(t2)
@@ -104,23 +148,26 @@ def _arc_table(native):
     per = float(L[-1])
     if not np.all(np.diff(L) > 0):
         raise ValueError("the curve is degenerate (arc length not increasing)")
-    from scipy.interpolate import CubicSpline  # lazy: 1 s of import time (scipy.optimize)
-
-    inverse = CubicSpline(L / per, t2[::2])
-    delta = 1e-6
+    # |p'(t)| at the nodes t2[::2] of the closed curve (periodic: p(1) = p(0)), O(h^4)
+    Pc = P2[:-1]
+    h2 = 1.0 / (2 * _FINE)
+    d1 = (np.roll(Pc, -1, axis=0) - np.roll(Pc, 1, axis=0)) / (2 * h2)
+    d2 = (np.roll(Pc, -2, axis=0) - np.roll(Pc, 2, axis=0)) / (4 * h2)
+    speed = np.linalg.norm((4.0 * d1 - d2) / 3.0, axis=-1)[::2]
+    dL = np.concatenate([speed, speed[:1]])
     m = _M_MIN
+    delta = 1e-6
     while True:
         sk = np.arange(m + 1) / m
-        g = inverse(sk) - sk
+        g = _inverse_arc(L / per, dL / per, sk) - sk
         g[0] = g[-1] = 0.0
-        spl = CubicSpline(sk, g, bc_type="periodic")
-        coefs = np.ascontiguousarray(spl.c.T)
+        coefs = _periodic_spline(g)
         st = (np.arange(4 * m) + 0.5) / (4 * m)
         sp, sm = st + delta, st - delta
         pp = native(sp + _pp_eval(coefs, np.mod(sp, 1.0), np))
         pm = native(sm + _pp_eval(coefs, np.mod(sm, 1.0), np))
-        speed = np.linalg.norm(pp - pm, axis=-1) / (2 * delta * per)
-        err = float(np.max(np.abs(speed - 1.0)))
+        speed_s = np.linalg.norm(pp - pm, axis=-1) / (2 * delta * per)
+        err = float(np.max(np.abs(speed_s - 1.0)))
         if err <= ARC_LENGTH_TOL or m >= _M_MAX:
             return coefs, per, err
         m *= 2
