@@ -52,10 +52,10 @@ from ._linalg import safe_solve_last as _safe_solve
 from ._numerics import (
     contact_length,
     is_traced,
+    loop_emitters_of,
     lp_rtol,
     singular_tol,
     soa_jit,
-    static_arg,
     stiffness_data,
 )
 from ._problem import _singular_tol, _unit_rows, precision_blind
@@ -94,6 +94,12 @@ class _Config:
     include_unloaded: bool
     normal_rows: bool
     method: str  # "vertex" (SoA enumeration), "spatial" (spatial kernel) or "ipm" (fallback)
+
+    @property
+    def loop_emitters(self) -> bool:
+        """The vertex-enumeration kernel compiles with XLA:CPU's loop emitters
+        (:func:`robustgrasp._numerics.soa_compiler_options`)."""
+        return self.method == "vertex"
 
 
 def _make_config(obj, k, model, stiffness_ratio, objective, cone, facets, include_unloaded,
@@ -515,8 +521,7 @@ def evaluate_blocks(make_contacts, inputs, wrenches, cfg, kappa=None, scores_onl
     return tuple(o.reshape((nc * _CHUNK,) + o.shape[2:])[:B] for o in out)
 
 
-@soa_jit(static_argnames=("cfg",),
-         loop_emitters=lambda a, k: static_arg("cfg", 3)(a, k).method == "vertex")
+@soa_jit(static_argnames=("cfg",), loop_emitters=loop_emitters_of("cfg", 3))
 def _min_preload_batch_jit(contacts, wrenches, kappa, cfg):
     # a finite kappa is data (one compilation for every finite value), inf is static (cfg)
     value, feasible, forces, status, viol, tol, factor = evaluate_blocks(

@@ -459,3 +459,10 @@ def static_arg(name: str, position: int):
                                                     else None)
 
     return get
+
+
+def loop_emitters_of(name: str, position: int):
+    """For :func:`soa_jit`'s per-call ``loop_emitters``: the ``loop_emitters`` attribute of the
+    jitted function's static argument ``name`` at ``position`` (False where it has none)."""
+    get = static_arg(name, position)
+    return lambda args, kwargs: bool(getattr(get(args, kwargs), "loop_emitters", False))

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import default_float, soa_jit, static_arg
+from ._numerics import default_float, loop_emitters_of, soa_jit
 
 __all__ = ["CEM", "Adam", "Hybrid", "SearchResult", "resolve_search", "search_to_dict",
            "search_from_dict"]
@@ -91,10 +91,8 @@ def _number(name, v, lo, hi):
 
 
 def _loop_emitters(position):
-    """Per call: compile with the loop emitters where the objective asks for them (its
-    ``loop_emitters`` attribute; see :func:`robustgrasp._numerics.soa_compiler_options`)."""
-    get = static_arg("objective", position)
-    return lambda args, kwargs: bool(getattr(get(args, kwargs), "loop_emitters", False))
+    """Per call: the loop emitters where the objective (static, at ``position``) asks for them."""
+    return loop_emitters_of("objective", position)
 
 
 # =============================================================================== CEM

@@ -51,7 +51,7 @@ from . import _search
 from ._batched import _Config, _make_config, _min_preload_batch_jit, evaluate_blocks, kappa_data
 from ._contacts import Contacts
 from ._design import Constraints, GraspDesign, GraspProblem
-from ._numerics import default_float, is_traced, soa_jit, static_arg
+from ._numerics import default_float, is_traced, loop_emitters_of, soa_jit
 from ._robust import PreloadResult
 from ._search import CEM, Adam, Hybrid
 from ._wrenches import WrenchSet
@@ -163,7 +163,7 @@ def grasp_preload(params, shape, wrenches, mu, stiffness_ratio=math.inf, objecti
 
 
 @functools.partial(soa_jit, static_argnames=("model", "cfg"),
-                   loop_emitters=lambda a, k: static_arg("cfg", 6)(a, k).method == "vertex")
+                   loop_emitters=loop_emitters_of("cfg", 6))
 def _grasp_preload_jit(p, shape, wrenches, mu, kappa, model, cfg):
     """:func:`grasp_preload` after validation: one compiled program per shape structure and
     options; params, the shape's leaves, W, mu and a finite kappa are traced."""
