@@ -373,9 +373,9 @@ _SOA_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 # and 1.2-1.4x the sampling rate, bitwise equal values (benchmarks/README.md, start-up and
 # sampling). Not for the spatial dual-simplex kernel, which ran slower with them.
 _LOOP_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
-# small programs run once per call (synthesis' final placement): LLVM's optimisation level 1
-# compiles them in about two thirds of the time. Not for the search kernels: the CEM step at
-# level 1 compiled in half the time but made every warm design ~13 % slower
+# small programs run once per call (synthesis' final placement) and Adam's chunk: LLVM's
+# optimisation level 1 compiles them in about two thirds of the time. Not for the CEM step: at
+# level 1 it compiled in half the time but made every warm design ~13 % slower
 _FAST_COMPILE = {"xla_backend_optimization_level": 1}
 
 
@@ -408,7 +408,7 @@ def soa_compiler_options(fast_compile: bool = False, loop_emitters: bool = False
                 **(_FAST_COMPILE if fast_compile else {}))
 
 
-def soa_jit(fun=None, *, fast_compile: bool = False, loop_emitters=False, **jit_kwargs):
+def soa_jit(fun=None, *, fast_compile=False, loop_emitters=False, **jit_kwargs):
     """``jax.jit`` with :func:`soa_compiler_options`, built at the first call.
 
     The probe needs a JAX backend, which must not start at import (a user may still set
@@ -416,23 +416,26 @@ def soa_jit(fun=None, *, fast_compile: bool = False, loop_emitters=False, **jit_
     ``_cache_size()`` and ``lower`` like a jitted function. Called inside another transformation
     (an outer ``jax.jit``, ``jax.grad``, ``jax.vmap``: any argument is a tracer) it uses a plain
     ``jax.jit``, since XLA accepts compiler options only on a top-level jit; the outer
-    computation's options then apply. ``fast_compile``: see :func:`soa_compiler_options`;
-    ``loop_emitters``: a bool, or a function of the call's ``(args, kwargs)`` deciding it per
-    call (e.g. from a static argument: one jitted function per choice).
+    computation's options then apply. ``fast_compile`` and ``loop_emitters`` (see
+    :func:`soa_compiler_options`): each a bool, or a function of the call's ``(args, kwargs)``
+    deciding it per call (e.g. from a static argument: one jitted function per choice).
     """
     if fun is None:
         return functools.partial(soa_jit, fast_compile=fast_compile,
                                  loop_emitters=loop_emitters, **jit_kwargs)
     cell: dict = {}
 
-    def jitted(loop=False):
-        if loop not in cell:
-            cell[loop] = jax.jit(fun, compiler_options=soa_compiler_options(fast_compile, loop),
-                                 **jit_kwargs)
-        return cell[loop]
+    def jitted(choice=(False, False)):
+        if choice not in cell:
+            cell[choice] = jax.jit(fun, compiler_options=soa_compiler_options(*choice),
+                                   **jit_kwargs)
+        return cell[choice]
+
+    def decide(option, args, kwargs):
+        return bool(option(args, kwargs) if callable(option) else option)
 
     def choose(args, kwargs):
-        return bool(loop_emitters(args, kwargs) if callable(loop_emitters) else loop_emitters)
+        return decide(fast_compile, args, kwargs), decide(loop_emitters, args, kwargs)
 
     def nested():
         if "plain" not in cell:
@@ -445,7 +448,7 @@ def soa_jit(fun=None, *, fast_compile: bool = False, loop_emitters=False, **jit_
             return nested()(*args, **kwargs)
         return jitted(choose(args, kwargs))(*args, **kwargs)
 
-    call._cache_size = lambda: sum(cell[k]._cache_size() for k in (False, True) if k in cell)
+    call._cache_size = lambda: sum(f._cache_size() for key, f in cell.items() if key != "plain")
     call.lower = lambda *a, **k: jitted(choose(a, k)).lower(*a, **k)
     return call
 

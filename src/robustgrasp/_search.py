@@ -307,7 +307,12 @@ def _total(z, data, objective):
     return jnp.sum(jnp.where(ok, vals, 0.0)), (vals, ok)
 
 
-@soa_jit(static_argnames=("objective", "n_steps"), loop_emitters=_loop_emitters(5))
+# the planar chunk at LLVM optimisation level 1 (fast_compile, with the loop emitters): it
+# compiled in 1.4 s instead of 1.8 s and ran no slower (warm planar designs 0.08 vs 0.095 s, a
+# loaded machine); a float32 trajectory may differ by rounding (2 of 6 seeds: -6e-5 and +1e-7
+# relative in the final value)
+@soa_jit(static_argnames=("objective", "n_steps"), loop_emitters=_loop_emitters(5),
+         fast_compile=_loop_emitters(5))
 def _adam_chunk(state, offset, total, lr, data, objective, n_steps):
     """n_steps safeguarded Adam steps for every start; ``lr`` = (initial, final, jump)."""
     grad_fn = jax.value_and_grad(_total, has_aux=True)
