@@ -274,7 +274,6 @@ class Adam:
         return SearchResult(best_z[i], float(best_v[i]), best_z[order], best_v[order],
                             _history(*parts, hist), evals)
 
-
     def lower(self, objective, data, n_starts):
         """Trace and lower the chunk program :meth:`run` calls for ``n_starts`` starts."""
         dt = default_float()
@@ -394,7 +393,6 @@ class Hybrid:
         best = second if second.value < first.value else first
         return SearchResult(best.z, best.value, second.elites, second.elite_values, h,
                             first.evaluations + second.evaluations)
-
 
     def _trace_adam_ahead(self, objective, data, key):
         """In a process that has not compiled Adam's program yet: trace and lower it on a second
