@@ -188,7 +188,7 @@ def _mjcf_pin_scenes():
 #: generated model text must be deliberate.
 MJCF_DIGESTS = {
     "planar_ellipse": "b223fe912ea4c52b",
-    "planar_mesh": "cdacd1dbec23229c",
+    "planar_mesh": "404336e205a03e27",
     "planar_disc_frictionless": "95a70ca0e5eb38c2",
     "spatial_sphere": "b809d194887ca474",
     "spatial_soft_ellipsoid": "c0f15ce3cea90477",
