@@ -170,7 +170,10 @@ def _cem_step(key, it, mean, std, min_std, data, objective, n, n_elite):
     z0 = objective.sample(k1, n, data).astype(mean.dtype)
     eps = jax.random.normal(k2, (n,) + mean.shape, mean.dtype)
     z = jnp.where(first, z0, mean[None] + std[None] * eps)
-    vals, ok = objective.score(z, data)
+    # an objective may decide the elites without scoring every candidate exactly (its
+    # ``score_elites``: exact values where needed, +inf for candidates proven worse)
+    screen = getattr(objective, "score_elites", None)
+    vals, ok = (objective.score(z, data) if screen is None else screen(z, data, n_elite))
     order = jnp.argsort(vals)[:n_elite]
     elite, ev = z[order], vals[order]
     anchor = elite[0]

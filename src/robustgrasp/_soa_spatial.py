@@ -491,6 +491,33 @@ def _corner_table(D, inner):
     return ia.astype(np.float64), ob.astype(np.float64)
 
 
+def _gram_parts(G):
+    """Rank-one Gram terms of G Sigma G^T: (tri, g, gg, base) on (1, B) arrays; gg[t][d] =
+    g_i,d g_j,d for the lower-triangle entry t = (i, j), base[t] = sum_d gg[t][d]."""
+    r, D, _ = G.shape
+    tri = [(i, j) for i in range(r) for j in range(i + 1)]
+    g = [[G[q, d][None] for d in range(D)] for q in range(r)]  # (1, B)
+    gg = {(i, j): [g[i][d] * g[j][d] for d in range(D)] for i, j in tri}
+    base = {t: sum(v) for t, v in gg.items()}
+    return tri, g, gg, base
+
+
+def _maps_from(g, base, Qa, Qb, sig, kappa, r, D):
+    """(P[d][q], ok) of one group of corners from the Gram's split sums Qa + Qb (lower
+    triangle) and the per-coordinate stiffnesses ``sig`` (list over d)."""
+    Ml = [[None] * r for _ in range(r)]
+    for t in base:
+        Ml[t[0]][t[1]] = base[t] + (kappa - 1.0) * (Qa[t] + Qb[t])
+    Ml = [[Ml[i][j] if j <= i else Ml[j][i] for j in range(r)] for i in range(r)]
+    X, det, clamped = _ldl_solve(Ml, g)
+    # G Sigma G^T is SPD whenever G-bar has full rank (checked once, on G G^T): a corner
+    # fails only if its factorisation breaks down numerically. (Its Hadamard ratio is no
+    # test: at kappa = 1e6 a corner with 3 stiff coordinates has ratio ~1e-18 and is fine.)
+    ok = ~clamped
+    P = [[jnp.where(ok, sig[d] * X[q][d], 0.0) for q in range(r)] for d in range(D)]
+    return P, ok
+
+
 def _corner_maps(G, cfg):
     """A function step -> (maps P[d][q] (na, B), ok (na, B)) over the corner stiffness solutions,
     and the number of steps. Corner = (inner bits, outer bits of ``step``); P[d] = sigma_d
@@ -502,10 +529,7 @@ def _corner_maps(G, cfg):
     kappa = cfg.kappa
     inner = min(cfg.chunk, D - 1)
     ia, ob = _corner_table(D, inner)
-    tri = [(i, j) for i in range(r) for j in range(i + 1)]
-    g = [[G[q, d][None] for d in range(D)] for q in range(r)]  # (1, B)
-    gg = {(i, j): [g[i][d] * g[j][d] for d in range(D)] for i, j in tri}
-    base = {t: sum(v) for t, v in gg.items()}
+    tri, g, gg, base = _gram_parts(G)
     Ia = [jnp.asarray(ia[:, d:d + 1], dtype) for d in range(inner)]  # (na, 1)
     Qa = {t: sum(Ia[d] * v[d] for d in range(inner)) for t, v in gg.items()}  # (na, B)
     sig_in = [jnp.where(jnp.asarray(ia[:, d:d + 1] > 0), kappa, 1.0).astype(dtype)
@@ -515,20 +539,27 @@ def _corner_maps(G, cfg):
     def maps(step):
         bits = obj[step]
         Qb = {t: sum(bits[d - inner] * v[d] for d in range(inner, D)) for t, v in gg.items()}
-        Ml = [[None] * r for _ in range(r)]
-        for t in tri:
-            Ml[t[0]][t[1]] = base[t] + (kappa - 1.0) * (Qa[t] + Qb[t])
-        Ml = [[Ml[i][j] if j <= i else Ml[j][i] for j in range(r)] for i in range(r)]
-        X, det, clamped = _ldl_solve(Ml, g)
-        # G Sigma G^T is SPD whenever G-bar has full rank (checked once, on G G^T): a corner
-        # fails only if its factorisation breaks down numerically. (Its Hadamard ratio is no
-        # test: at kappa = 1e6 a corner with 3 stiff coordinates has ratio ~1e-18 and is fine.)
-        ok = ~clamped
         sig = sig_in + [1.0 + (kappa - 1.0) * bits[d - inner] for d in range(inner, D)]
-        P = [[jnp.where(ok, sig[d] * X[q][d], 0.0) for q in range(r)] for d in range(D)]
-        return P, ok
+        return _maps_from(g, base, Qa, Qb, sig, kappa, r, D)
 
     return maps, ob.shape[0]
+
+
+def _corner_maps_at(G, cfg, pats):
+    """(maps P[d][q] (s, B), ok (s, B)) at s given corner patterns ``pats`` (s,) int32 (bit d
+    set: sigma_d = kappa), with the arithmetic of :func:`_corner_maps` (the same inner / outer
+    split of the Gram sums, so a pattern's maps equal the scan's)."""
+    r, D, Bsz = G.shape
+    dtype = G.dtype
+    kappa = cfg.kappa
+    inner = min(cfg.chunk, D - 1)
+    tri, g, gg, base = _gram_parts(G)
+    bits = [((pats >> d) & 1).astype(dtype)[:, None] for d in range(D)]  # (s, 1)
+    Qa = {t: sum(bits[d] * v[d] for d in range(inner)) for t, v in gg.items()}
+    Qb = {t: sum(bits[d] * v[d] for d in range(inner, D)) for t, v in gg.items()}
+    sig = [jnp.where(bits[d] > 0, kappa, 1.0).astype(dtype) for d in range(inner)] + [
+        1.0 + (kappa - 1.0) * bits[d] for d in range(inner, D)]
+    return _maps_from(g, base, Qa, Qb, sig, kappa, r, D)
 
 
 def _rank_ok_gram(G):
@@ -586,6 +617,40 @@ def _corner_scan(G, mu, W, cfg, inscribed, with_arg):
             jnp.zeros((L, Bsz) if with_arg else (), jnp.int32), jnp.ones(Bsz, bool))
     (c, arg, allok), _ = jax.lax.scan(body, init, jnp.arange(steps, dtype=jnp.int32))
     return c, (arg if with_arg else None), allok
+
+
+def _corner_groups_max(G, mu, W, cfg, groups, n_groups, inscribed=True):
+    """(c (L, B), arg (L, B) int32, allok (B,)): each pyramid row's max of h_W over the corner
+    patterns ``groups[:n_groups]`` ((NG, na) int32, bit d set: sigma_d = kappa; n_groups a
+    traced count), its first maximising pattern, and whether every visited corner factorised.
+    The same arithmetic at each pattern as :func:`_corner_scan` (:func:`_corner_maps_at`)."""
+    k = cfg.k
+    na = groups.shape[1]
+    iota = jnp.arange(na, dtype=jnp.int32)[:, None]
+
+    def body(gi, carry):
+        cmax, arg, allok = carry
+        pg = groups[gi]
+        P, ok = _corner_maps_at(G, cfg, pg)
+        cols, args = [], []
+        for i in range(k):
+            maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]
+            for h in _h_pyramid(maps, mu[i][None], cfg, inscribed):
+                hm = jnp.where(ok, h, -jnp.inf)
+                mx = jnp.max(hm, axis=0)
+                cols.append(mx)
+                args.append(jnp.min(jnp.where(hm == mx[None], iota, na), axis=0))
+        cols = jnp.stack(cols)
+        better = cols > cmax
+        pick = pg[jnp.minimum(jnp.stack(args), na - 1)]
+        return (jnp.where(better, cols, cmax), jnp.where(better, pick, arg),
+                allok & jnp.all(ok, axis=0))
+
+    L = k * (cfg.facets + (1 if cfg.normal_rows else 0))
+    Bsz = G.shape[-1]
+    init = (jnp.full((L, Bsz), -jnp.inf, G.dtype), jnp.zeros((L, Bsz), jnp.int32),
+            jnp.ones(Bsz, bool))
+    return jax.lax.fori_loop(0, n_groups, body, init)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5))
@@ -712,9 +777,14 @@ def _offsets(G, mu, W, cfg, inscribed=True):
 def _solve_block(P, F, mu, W, cfg):
     """One block, batch-last: P (k, 3, B), F (k, 3, 3, B), mu (k, B)."""
     G = _grasp_matrix_soa(P, F)
+    c, rank_ok, _ = _offsets(G, mu, W, cfg)
+    return _lp_block(G, mu, cfg, c, rank_ok)
+
+
+def _lp_block(G, mu, cfg, c, rank_ok):
+    """The pyramid preload LP of a block from its offsets c (L, B): _solve_block's outputs."""
     dtype = G.dtype
     owner, a1, a2, an = _pyramid_coeffs(cfg, mu)
-    c, rank_ok, _ = _offsets(G, mu, W, cfg)
     E = _null_basis_soa(G)
     cobj, A, b = _lp_rows(E, cfg, owner, a1, a2, an, c)
     sol = solve_lp_soa(cobj, A, b)
@@ -729,6 +799,25 @@ def _solve_block(P, F, mu, W, cfg):
     f = jnp.where(feasible[None], f, jnp.nan)
     gap = jnp.where(feasible, 0.0, jnp.nan).astype(dtype)
     return value, feasible, f.T, status, sol.primal_residual, jnp.zeros_like(status), gap
+
+
+def _solve_block_groups(P, F, mu, W, cfg, groups, n_groups):
+    """The pyramid LP over the corners of ``groups[:n_groups]`` only: (value, status, arg).
+
+    ``groups`` (NG, na) int32 corner patterns, ``n_groups`` () int32 (traced: one program for
+    a few corners or all of them, :func:`_corner_groups_max`). With every corner (the scan's
+    order) this is the exact LP; with fewer, each offset is a lower bound of the exact one, so
+    the LP's value is a lower bound of the exact minimal preload and its infeasibility proves
+    the exact LP infeasible. ``rank_ok`` over a subset is the exact test's necessary part.
+    arg (L, B) int32: each row's maximising corner pattern among those visited."""
+    G = _grasp_matrix_soa(P, F)
+    c, arg, allok = _corner_groups_max(G, mu, W, cfg, groups, n_groups)
+    if cfg.include_unloaded:
+        c = jnp.maximum(c, 0.0)
+    rank_ok = allok & _rank_ok_gram(G)
+    c = jnp.where(jnp.isfinite(c), c, 0.0)  # rank-deficient grasps: masked by rank_ok
+    out = _lp_block(G, mu, cfg, c, rank_ok)
+    return out[0], out[3], arg
 
 
 # =============================================================================== exact cones

@@ -462,6 +462,7 @@ class _Objective:
     cfg: _Config
     space: _Space
     wkind: str | None = None  # set: score with the spatial kernel (W of this kind in data)
+    screen: bool = True  # score_elites may screen (tests compare with False: every score exact)
 
     @property
     def latent_shape(self):
@@ -495,6 +496,49 @@ class _Objective:
                            else worst(params, angles, evaluate))[:2]
         ok = feasible & _spacing_ok(params, self.space, data.shape)
         return jnp.where(ok, value, jnp.inf), ok
+
+    def score_elites(self, z, data: _Data, n_elite: int):
+        """(value (B,), ok (B,)) for a search step that keeps only the n_elite best
+        (:mod:`robustgrasp._search`'s optional hook): the same elites, in the same order, as
+        :meth:`score`, with exact values for the candidates needed to decide them.
+
+        At a finite stiffness ratio on the spatial kernel (pyramid cones) the batch is screened
+        (:func:`robustgrasp._screen.screened_kernel_scores`): lower bounds of every candidate's
+        exact minimal preload from a subset of the stiffness corners, exact scores in
+        lower-bound order until the n_elite-th best exact value is below every bound left.
+        ``value`` is exact where evaluated and +inf for the candidates left out (each is
+        provably worse than every elite, or proven infeasible); ``ok`` is the exact
+        feasibility where evaluated and "not proven infeasible" elsewhere. Everything else
+        (planar, kappa = inf, the engine's path, placement samples) is :meth:`score`.
+        """
+        if not self._screens(data, z.shape[0], n_elite):
+            return self.score(z, data)
+        return self._screened(z, data, n_elite)[:2]
+
+    def _screens(self, data: _Data, n: int, n_elite: int) -> bool:
+        return (self.screen and self.wkind is not None and self.cfg.finite
+                and self.cfg.cone == "pyramid"
+                and getattr(data.shape, "evaluate_worst", None) is None and n_elite < n // 2)
+
+    def _screened(self, z, data: _Data, n_elite: int):
+        """(value, ok, n_exact, lb, corners) of :meth:`score_elites`'s screening
+        (:func:`robustgrasp._screen.screened_kernel_scores`)."""
+        from ._screen import screened_kernel_scores
+        from ._soa_spatial import kernel_config
+
+        params, angles = self.params(z, data)
+        c = _make_contacts(data.shape, params, angles, data.mu, self.cfg.model)
+        B, k = c.points.shape[:2]
+        dtype = c.points.dtype
+        mu = jnp.broadcast_to(jnp.asarray(c.mu, dtype), (B, k))
+        cfg = self.cfg
+
+        def cfg_of(n):
+            return kernel_config(k, data.kappa, cfg.objective, cfg.cone, cfg.facets,
+                                 cfg.include_unloaded, cfg.normal_rows, self.wkind, n, dtype)
+
+        return screened_kernel_scores(c.points, c.frames, mu, data.kernel_w, cfg_of, n_elite,
+                                      _spacing_ok(params, self.space, data.shape))
 
     def sample(self, key, n, data: _Data):
         sp, dt = self.space, default_float()
