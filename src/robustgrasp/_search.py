@@ -10,6 +10,11 @@ A strategy minimises a *search objective* over a batch of latent points z (B, F[
 * ``align(z, anchor) -> z``: each candidate's contacts permuted to best match ``anchor`` (the
   value is invariant under relabelling contacts, a mean of unaligned elites is meaningless);
 
+and optionally ``score_elites(z, data, n_elite) -> (value (B,), ok (B,))``: scores from which
+the n_elite best candidates (and their order) are the same as from ``score``, exact for those
+and +inf for candidates proven worse (:class:`CEM` uses it; the synthesis objective screens
+finite-stiffness batches with certified lower bounds, :mod:`robustgrasp._screen`);
+
 and ``data``, a pytree of arrays the objective reads (traced: a new shape size, friction or wrench
 set of the same structure reuses the compiled kernels). :func:`robustgrasp.synthesize` builds the
 objective of a :class:`robustgrasp.GraspProblem`: the exact minimal robust preload of the
@@ -57,8 +62,11 @@ class SearchResult:
         elite_values: (E,) their values.
         history: dict of numpy arrays, one entry per iteration / Adam step: ``best`` (best value
             so far), ``phase`` (0 CEM, 1 Adam), ``feasible_fraction``, ``evaluations``
-            (cumulative).
-        evaluations: objective evaluations spent.
+            (cumulative). With a screening objective (``score_elites``) a CEM batch's
+            ``feasible_fraction`` counts the candidates not proven infeasible: exact for those
+            scored exactly, an upper bound over the rest.
+        evaluations: candidates scored (a screened batch counts whole: every candidate is
+            decided, the elites exactly).
     """
 
     z: Any
@@ -102,7 +110,8 @@ class CEM:
     """The cross-entropy method over contact placements.
 
     Args:
-        n_samples: candidates per batch (each scored exactly).
+        n_samples: candidates per batch (the elites scored exactly; an objective with
+            ``score_elites`` may prove the other candidates worse instead of scoring them).
         n_iters: batches; the first is uniform over the admissible set, the later ones Gaussian
             around the aligned elites of the previous one.
         elite_fraction: fraction of a batch the Gaussian is refitted to (at least 2 points).

@@ -243,6 +243,7 @@ def _ldl_solve(Ml, R):
     tiny = float(jnp.finfo(dtype).tiny)
     Lm = [[None] * n for _ in range(n)]
     d = [None] * n
+    dinv = [None] * n  # reciprocal pivots: q right-hand sides multiply (a division costs ~10x)
     clamped = None
     det = None
     for j in range(n):
@@ -256,6 +257,7 @@ def _ldl_solve(Ml, R):
         d[j] = s
         det = s if det is None else det * s
         inv = 1.0 / s
+        dinv[j] = inv
         for i in range(j + 1, n):
             a = Ml[i][j]
             for t in range(j):
@@ -270,7 +272,7 @@ def _ldl_solve(Ml, R):
                 acc = acc - Lm[i][t] * z[t]
             z[i] = acc
         for i in reversed(range(n)):
-            acc = z[i] / d[i]
+            acc = z[i] * dinv[i]
             for t in range(i + 1, n):
                 acc = acc - Lm[t][i] * X[t][c]
             X[i][c] = acc
@@ -502,9 +504,11 @@ def _gram_parts(G):
     return tri, g, gg, base
 
 
-def _maps_from(g, base, Qa, Qb, sig, kappa, r, D):
+def _maps_from(g, base, Qa, Qb, sig, kappa, r, D, zero=True):
     """(P[d][q], ok) of one group of corners from the Gram's split sums Qa + Qb (lower
-    triangle) and the per-coordinate stiffnesses ``sig`` (list over d)."""
+    triangle) and the per-coordinate stiffnesses ``sig`` (list over d). ``zero``: maps of
+    corners whose factorisation failed are 0 (else finite but meaningless: a caller that masks
+    its results with ``ok`` saves the selects)."""
     Ml = [[None] * r for _ in range(r)]
     for t in base:
         Ml[t[0]][t[1]] = base[t] + (kappa - 1.0) * (Qa[t] + Qb[t])
@@ -514,11 +518,13 @@ def _maps_from(g, base, Qa, Qb, sig, kappa, r, D):
     # fails only if its factorisation breaks down numerically. (Its Hadamard ratio is no
     # test: at kappa = 1e6 a corner with 3 stiff coordinates has ratio ~1e-18 and is fine.)
     ok = ~clamped
+    if not zero:
+        return [[sig[d] * X[q][d] for q in range(r)] for d in range(D)], ok
     P = [[jnp.where(ok, sig[d] * X[q][d], 0.0) for q in range(r)] for d in range(D)]
     return P, ok
 
 
-def _corner_maps(G, cfg):
+def _corner_maps(G, cfg, zero=True):
     """A function step -> (maps P[d][q] (na, B), ok (na, B)) over the corner stiffness solutions,
     and the number of steps. Corner = (inner bits, outer bits of ``step``); P[d] = sigma_d
     (G Sigma G^T)^{-1} g_d, so that -A^T C_l^T = sum_d C_l[d] P[d] (kappa-corner solution
@@ -540,12 +546,12 @@ def _corner_maps(G, cfg):
         bits = obj[step]
         Qb = {t: sum(bits[d - inner] * v[d] for d in range(inner, D)) for t, v in gg.items()}
         sig = sig_in + [1.0 + (kappa - 1.0) * bits[d - inner] for d in range(inner, D)]
-        return _maps_from(g, base, Qa, Qb, sig, kappa, r, D)
+        return _maps_from(g, base, Qa, Qb, sig, kappa, r, D, zero)
 
     return maps, ob.shape[0]
 
 
-def _corner_maps_at(G, cfg, pats):
+def _corner_maps_at(G, cfg, pats, zero=True):
     """(maps P[d][q] (s, B), ok (s, B)) at s given corner patterns ``pats`` (s,) int32 (bit d
     set: sigma_d = kappa), with the arithmetic of :func:`_corner_maps` (the same inner / outer
     split of the Gram sums, so a pattern's maps equal the scan's)."""
@@ -559,7 +565,7 @@ def _corner_maps_at(G, cfg, pats):
     Qb = {t: sum(bits[d] * v[d] for d in range(inner, D)) for t, v in gg.items()}
     sig = [jnp.where(bits[d] > 0, kappa, 1.0).astype(dtype) for d in range(inner)] + [
         1.0 + (kappa - 1.0) * bits[d] for d in range(inner, D)]
-    return _maps_from(g, base, Qa, Qb, sig, kappa, r, D)
+    return _maps_from(g, base, Qa, Qb, sig, kappa, r, D, zero)
 
 
 def _rank_ok_gram(G):
@@ -586,7 +592,7 @@ def _corner_scan(G, mu, W, cfg, inscribed, with_arg):
     """(c (L, B) = max over the 2^D corners of every pyramid row's h_W, arg (L, B) int32 each
     row's maximising corner pattern or None, allok (B,)): the scan of :func:`_offsets_corners`
     (no derivative: the caller differentiates the arg-max corner's re-read)."""
-    maps_of, steps = _corner_maps(G, cfg)
+    maps_of, steps = _corner_maps(G, cfg, zero=False)  # h is masked with ok below
     k = cfg.k
     inner = min(cfg.chunk, G.shape[1] - 1)
     na = 2 ** inner
@@ -631,7 +637,7 @@ def _corner_groups_max(G, mu, W, cfg, groups, n_groups, inscribed=True):
     def body(gi, carry):
         cmax, arg, allok = carry
         pg = groups[gi]
-        P, ok = _corner_maps_at(G, cfg, pg)
+        P, ok = _corner_maps_at(G, cfg, pg, zero=False)  # h is masked with ok below
         cols, args = [], []
         for i in range(k):
             maps = [_prep_maps(P[3 * i + c], W, cfg.wkind) for c in range(3)]

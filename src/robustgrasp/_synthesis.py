@@ -634,9 +634,11 @@ def synthesize(
     defaults).
 
     Steps: the problem is turned into a search objective over latent placements; ``search``
-    minimises it, scoring every candidate with the exact minimal robust preload (batched LP); the
-    best placement's preload LP is re-solved in float64 by scipy HiGHS and checked by
-    :func:`robustgrasp.certify`.
+    minimises it, scoring every candidate with the exact minimal robust preload (batched LP; at
+    a finite stiffness ratio on the spatial kernel a CEM batch is screened: lower bounds from a
+    few stiffness corners prove most candidates worse than the elites, which are scored exactly,
+    so the elites are those of scoring every candidate); the best placement's preload LP is
+    re-solved in float64 by scipy HiGHS and checked by :func:`robustgrasp.certify`.
 
     Args:
         problem: a :class:`robustgrasp.GraspProblem`, or a shape (convenience form).
