@@ -7,7 +7,7 @@ Layers, lowest first (a module may import its own layer and those below):
 2. bound: ``_bound``, ``_pieces``, ``_closure``
 3. preload: ``_problem``, ``_solvers``, ``_preload``, ``_lp``, ``_soa_lp``, ``_soa_spatial``,
    ``_batched``, ``_robust``, ``_certify``, ``_margins``
-4. design: ``shapes``, ``_design``, ``_search``, ``_synthesis``
+4. design: ``shapes``, ``_design``, ``_search``, ``_screen``, ``_synthesis``
 5. applications: ``sim``, ``sweep``, ``plot``, ``cli``, ``_cache``
 
 The package ``__init__`` re-exports every layer and is exempt. The sub-packages of layer 5 (and
@@ -29,7 +29,7 @@ LAYERS = {
     2: ("_bound", "_pieces", "_closure"),
     3: ("_problem", "_solvers", "solvers", "_preload", "_lp", "_soa_lp", "_soa_spatial",
         "_batched", "_robust", "_certify", "_margins"),
-    4: ("shapes", "_design", "_search", "_synthesis"),
+    4: ("shapes", "_design", "_search", "_screen", "_synthesis"),
     5: ("sim", "sweep", "plot", "cli", "_cache", "__main__"),
 }
 LAYER = {name: layer for layer, names in LAYERS.items() for name in names}
