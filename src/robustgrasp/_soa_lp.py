@@ -129,8 +129,11 @@ def solve_lp_soa(c, A, b, max_pivots: int | None = None) -> LPBatch:
     return _solve_lp(c, A, b, max_pivots)[0]
 
 
-def _solve_lp(c, A, b, max_pivots=None, warm=None):
+def _solve_lp(c, A, b, max_pivots=None, warm=None, active=None):
     """:func:`solve_lp_soa` with an optional warm start; returns (LPBatch, basis inverse).
+
+    ``active`` (B,) bool: problems where it is False take no pivot (their results are
+    meaningless; a batch whose lanes hold no problem does not wait for them).
 
     ``warm = (basis (m, B) int32, Binv (m, m, B), use (B,) bool)``: where ``use``, start the dual
     simplex from that basis (row indices of this A, the artificial rows L..L+m-1 included) and its
@@ -184,8 +187,9 @@ def _solve_lp(c, A, b, max_pivots=None, warm=None):
         Binv0 = jnp.where(use[None, None], wBinv, Binv0)
         x0 = jnp.where(use[None], xw, x0)
         y0 = jnp.where(use[None], yw, y0)
+    done0 = dead_bad if active is None else dead_bad | ~sg(active)
     state0 = dict(basis=basis0, Binv=Binv0, x=x0, y=y0,
-                  done=dead_bad, infeas=dead_bad, it=jnp.zeros((), jnp.int32),
+                  done=done0, infeas=dead_bad, it=jnp.zeros((), jnp.int32),
                   piv=jnp.zeros(Bsz, jnp.int32), ray_l=jnp.zeros(Bsz, jnp.int32))
 
     def viol_of(x):

@@ -89,7 +89,8 @@ class SpatialPreload:
         violation: (B,) exact cones: worst violation of the exact cones by f0 + b over the
             bound points at the last LP's f0 (before the (1 + gap) scaling that makes the
             returned forces feasible), divided by the load scale (max_l |c_l| of the pyramid
-            offsets, at least tiny); pyramid cones: the LP's scaled primal residual.
+            offsets, at least tiny; +inf where the last LP had no optimum); pyramid cones: the
+            LP's scaled primal residual.
         rounds: (B,) cutting-plane rounds (0 for pyramids).
         gap: (B,) exact cones: a bound t on the relative optimality gap, value <= (1 + t) x the
             exact minimum (the returned forces are feasible for the exact cones; the last LP's
@@ -855,12 +856,14 @@ def _screen_tables(inf_maps, W, cfg):
         V = W
         cW = jnp.mean(V, axis=0)
         rW = jnp.max(jnp.abs(V - cW[None]), axis=0)  # the bounding box of the vertices
+    # per entry q on lists of (N, B) arrays (reductions over a stacked leading axis of 6 ran
+    # ~4x slower)
     tabs = []
     for i in range(cfg.k):
-        Pc = [Y[3 * i + c] for c in range(3)]  # (6, N, B)
-        q0 = [-jnp.sum(cW[:, None, None] * X, axis=0) for X in Pc]
-        rho = jnp.sum(rW[:, None, None] * jnp.sqrt(Pc[0] ** 2 + Pc[1] ** 2), axis=0)
-        sn = jnp.sum(rW[:, None, None] * jnp.abs(Pc[2]), axis=0)
+        Pc = [[Y[3 * i + c][q] for q in range(6)] for c in range(3)]
+        q0 = [-sum(cW[q] * Pc[c][q] for q in range(6)) for c in range(3)]
+        rho = sum(rW[q] * jnp.sqrt(Pc[0][q] * Pc[0][q] + Pc[1][q] * Pc[1][q]) for q in range(6))
+        sn = sum(rW[q] * jnp.abs(Pc[2][q]) for q in range(6))
         tabs.append((q0, rho, sn))
     return tabs
 
@@ -1056,6 +1059,78 @@ def _not_differentiable_jvp(primals, tangents):
         "cuts come from a loop); differentiate cone='pyramid', or the final LP at fixed cuts")
 
 
+def _cut_step(fz, ok, val, x, y, mu, scale, rnd, cfg, val_up=None):
+    """One round's decisions from the LP point fz (D, B) and the worst points (val, x, y) (k, B).
+
+    ``val_up`` (k, B): an upper bound on the worst violations where ``val`` is only a lower bound
+    (a screened check that did not certify its maximum), default ``val``: t and vmax are taken
+    from it (so (1 + t) f0 stays feasible), the cuts from (val, x, y) (violated bound points).
+
+    Returns (t, conv, stop, need, d1, d2, vmax): the inner-point factor t (B,) (``(1 + t) f0`` is
+    feasible), converged / stopped flags (B,), which contacts get cuts (k, B), the cut
+    directions (k, cuts, B) and the scaled worst violation (B,). ``rnd``: the round, () or (B,).
+    """
+    R, nc = cfg.max_rounds, cfg.cuts
+    eps = float(jnp.finfo(fz.dtype).eps)
+    up = val if val_up is None else val_up
+    vmax = jnp.max(up, axis=0) / scale
+    # inner point (1 + t) f0: t = max_i v_i / s_i over the violated contacts
+    f1, f2, fn_ = fz[0::3], fz[1::3], fz[2::3]
+    s0 = mu * fn_ - jnp.sqrt(f1 * f1 + f2 * f2)
+    if cfg.normal_rows:
+        s0 = jnp.minimum(s0, fn_)
+    vpos = up > 0
+    spos = s0 > 0
+    ti = jnp.where(vpos, jnp.where(spos, up / jnp.where(spos, s0, 1.0), jnp.inf), 0.0)
+    t = jnp.max(ti, axis=0)
+    t = jnp.where(jnp.isfinite(t), t * (1.0 + 1e3 * eps) + 1e2 * eps * (t > 0), t)
+    conv = ok & (t <= cfg.cut_tol)
+    stop = conv | ~ok | (rnd >= R)
+    need = (val / scale[None] > 1e2 * eps) & ~stop[None]  # (k, B)
+    nrm = jnp.sqrt(x * x + y * y)
+    pos = nrm > 0
+    phi = jnp.arctan2(jnp.where(pos, y, 0.0), jnp.where(pos, x, 1.0))
+    # the cone's circle (radius nrm - v) seen from the worst point: half-angle acos(1 - v/nrm)
+    rel = jnp.clip(jnp.where(pos, val / jnp.where(pos, nrm, 1.0), 0.0), 0.0, 1.0)
+    delta = 0.5 * jnp.arccos(1.0 - rel)
+    offs = [0.0, 1.0, -1.0, 2.0, -2.0][:nc]
+    ang = jnp.stack([phi + o * delta for o in offs], axis=1)  # (k, nc, B)
+    d1 = jax.lax.stop_gradient(jnp.cos(ang))
+    d2 = jax.lax.stop_gradient(jnp.sin(ang))
+    return t, conv, stop, need, d1, d2, vmax
+
+
+def _advance(st, sol, Binv, f, ok, step, cn, cfg):
+    """The cutting-plane state after a round: the new cuts in this round's slots of the
+    contacts that need them, the LP basis for the warm start, and the record (f, gap, ...) of
+    the grasps that stop now; grasps already done keep theirs. ``st["rnd"]``: () or (B,)."""
+    t, conv, stop, need, d1, d2, vmax = step
+    k, R, nc = cfg.k, cfg.max_rounds, cfg.cuts
+    Bsz = f.shape[-1]
+    per_c = R * nc
+    n_slots = k * per_c
+    slot_round = jnp.asarray((np.arange(n_slots) % per_c) // nc)[:, None]
+    rnd = jnp.reshape(jnp.minimum(st["rnd"], R - 1), (1, -1))
+    rep = lambda a: a.reshape(k, 1, nc, Bsz).repeat(R, axis=1).reshape(n_slots, Bsz)  # noqa: E731
+    put = ((slot_round == rnd) & jnp.repeat(need, per_c, axis=0) & ~st["done"][None])
+    keep = st["done"]
+    fin = jnp.where(ok[None], (1.0 + jnp.where(jnp.isfinite(t), t, 0.0))[None] * f, jnp.nan)
+    return dict(
+        st,
+        d1=jnp.where(put, rep(d1), st["d1"]), d2=jnp.where(put, rep(d2), st["d2"]),
+        c=jnp.where(put, rep(cn), st["c"]), live=jnp.where(put, 1.0, st["live"]),
+        basis=jnp.where(keep[None], st["basis"], sol.basis),
+        Binv=jnp.where(keep[None, None], st["Binv"], Binv),
+        warm=jnp.where(keep, st["warm"], ok),
+        done=keep | stop, conv=jnp.where(keep, st["conv"], conv),
+        lpst=jnp.where(keep, st["lpst"], sol.status),
+        f=jnp.where(keep[None], st["f"], fin),
+        gap=jnp.where(keep, st["gap"], t),
+        viol=jnp.where(keep, st["viol"], jnp.where(ok, vmax, jnp.inf)),
+        rounds=jnp.where(keep, st["rounds"], st["rnd"]), rnd=st["rnd"] + 1,
+    )
+
+
 def _solve_block_exact(P, F, mu, W, cfg):
     """Exact Coulomb cones by cutting planes, one block batch-last.
 
@@ -1091,8 +1166,6 @@ def _solve_block_exact(P, F, mu, W, cfg):
     n_slots = k * per_c
     owner_all = np.concatenate([owner, np.repeat(np.arange(k), per_c)])
     n_var = m + (1 if cfg.objective == "max" else 0)
-    slot_round = jnp.asarray((np.arange(n_slots) % per_c) // nc)[:, None]
-    eps = float(jnp.finfo(dtype).eps)
 
     def lp(cd1, cd2, cc, live, warm):
         # cut slots: rows mu f_n - d1 f_t1 - d2 f_t2 >= c; dead slots are the zero row 0 >= -1
@@ -1119,52 +1192,13 @@ def _solve_block_exact(P, F, mu, W, cfg):
         ok = sol.status == OPTIMAL
         fz = jnp.where(ok[None], f, 0.0)
         (val, x, y), sub = worst(fz)  # (k, B)
-        vmax = jnp.max(val, axis=0) / scale
-        # inner point (1 + t) f0: t = max_i v_i / s_i over the violated contacts
-        f1, f2, fn_ = fz[0::3], fz[1::3], fz[2::3]
-        s0 = mu * fn_ - jnp.sqrt(f1 * f1 + f2 * f2)
-        if cfg.normal_rows:
-            s0 = jnp.minimum(s0, fn_)
-        vpos = val > 0
-        spos = s0 > 0
-        ti = jnp.where(vpos, jnp.where(spos, val / jnp.where(spos, s0, 1.0), jnp.inf), 0.0)
-        t = jnp.max(ti, axis=0)
-        t = jnp.where(jnp.isfinite(t), t * (1.0 + 1e3 * eps) + 1e2 * eps * (t > 0), t)
-        conv = ok & (t <= cfg.cut_tol)
-        stop = conv | ~ok | (st["rnd"] >= R)
-        need = (val / scale[None] > 1e2 * eps) & ~stop[None]  # (k, B)
-        nrm = jnp.sqrt(x * x + y * y)
-        pos = nrm > 0
-        phi = jnp.arctan2(jnp.where(pos, y, 0.0), jnp.where(pos, x, 1.0))
-        # the cone's circle (radius nrm - v) seen from the worst point: half-angle acos(1 - v/nrm)
-        rel = jnp.clip(jnp.where(pos, val / jnp.where(pos, nrm, 1.0), 0.0), 0.0, 1.0)
-        delta = 0.5 * jnp.arccos(1.0 - rel)
-        offs = [0.0, 1.0, -1.0, 2.0, -2.0][:nc]
-        ang = jnp.stack([phi + o * delta for o in offs], axis=1)  # (k, nc, B)
-        d1 = jax.lax.stop_gradient(jnp.cos(ang))
-        d2 = jax.lax.stop_gradient(jnp.sin(ang))
+        t, conv, stop, need, d1, d2, vmax = _cut_step(fz, ok, val, x, y, mu, scale, st["rnd"],
+                                                       cfg)
         if sub is not None and cfg.sub_cuts:
             cn = _cut_offsets_sub(d1, d2, mu, W, cfg, sub)  # (k, nc, B)
         else:
             cn = _cut_offsets(d1, d2, mu, W, cfg, inf_maps, G)
-        rnd = jnp.minimum(st["rnd"], R - 1)
-        rep = lambda a: a.reshape(k, 1, nc, Bsz).repeat(R, axis=1).reshape(n_slots, Bsz)  # noqa: E731
-        put = ((slot_round == rnd) & jnp.repeat(need, per_c, axis=0) & ~st["done"][None])
-        keep = st["done"]
-        fin = jnp.where(ok[None], (1.0 + jnp.where(jnp.isfinite(t), t, 0.0))[None] * f, jnp.nan)
-        return dict(
-            d1=jnp.where(put, rep(d1), st["d1"]), d2=jnp.where(put, rep(d2), st["d2"]),
-            c=jnp.where(put, rep(cn), st["c"]), live=jnp.where(put, 1.0, st["live"]),
-            basis=jnp.where(keep[None], st["basis"], sol.basis),
-            Binv=jnp.where(keep[None, None], st["Binv"], Binv),
-            warm=jnp.where(keep, st["warm"], ok),
-            done=keep | stop, conv=jnp.where(keep, st["conv"], conv),
-            lpst=jnp.where(keep, st["lpst"], sol.status),
-            f=jnp.where(keep[None], st["f"], fin),
-            gap=jnp.where(keep, st["gap"], t),
-            viol=jnp.where(keep, st["viol"], vmax),
-            rounds=jnp.where(keep, st["rounds"], st["rnd"]), rnd=st["rnd"] + 1,
-        )
+        return _advance(st, sol, Binv, f, ok, (t, conv, stop, need, d1, d2, vmax), cn, cfg)
 
     z = jnp.zeros((n_slots, Bsz), dtype)
     st0 = dict(d1=z, d2=z, c=z, live=z,
@@ -1189,19 +1223,215 @@ def _solve_block_exact(P, F, mu, W, cfg):
     return value, feasible, f.T, status, st["viol"], st["rounds"], gap
 
 
+_POOL = 256  # kappa = inf exact cones: grasps per work queue (their preload-free data is kept)
+
+
+def _setup_exact_inf(P, F, mu, W, cfg):
+    """The preload-independent data of one block of grasps (batch-last), kappa = inf exact cones:
+    the circumscribed-pyramid offsets c0, rank flag, null basis E, load scale, the support maps
+    Y and validity ok, and the screening tables T (B, k, 5, N) grasp-major (per contact and
+    support: q0 (3 coordinates), rho, s of :func:`_screen_tables`, rho = -inf where the support
+    is singular)."""
+    G = _grasp_matrix_soa(P, F)
+    dtype = G.dtype
+    c0, rank_ok, (Y, ok) = _offsets(G, mu, W, cfg, inscribed=False)
+    E = _null_basis_soa(G)
+    scale = jnp.maximum(jnp.max(jnp.abs(c0), axis=0), jnp.finfo(dtype).tiny)  # (B,) [N]
+    tabs = _screen_tables((Y, ok), W, cfg)
+    T = jnp.stack([jnp.stack([q0[0], q0[1], q0[2], jnp.where(ok, rho, -jnp.inf), sn])
+                   for q0, rho, sn in tabs])  # (k, 5, N, B)
+    return dict(c0=c0, rank_ok=rank_ok, E=E, scale=scale, Y=Y, ok=ok,
+                T=jnp.moveaxis(T, -1, 0))
+
+
+def _solve_pool_exact(P, F, mu, W, cfg):
+    """Exact Coulomb cones at kappa = inf for a pool of nb blocks: P (nb, k, 3, S), F (nb, k, 3,
+    3, S), mu (nb, k, S) (S = ``cfg.block``), returning per grasp (nb * S, ...) what
+    :func:`_solve_block_exact` returns, with the same rounds and cuts per grasp.
+
+    The preload-independent data of every grasp is computed first, block by block. Then a work
+    queue: S slots each hold one grasp's cutting-plane state; every step runs one round of
+    :func:`_solve_block_exact` for all slots, and a slot whose grasp has stopped takes the next
+    grasp of the pool (cold LP, no cuts). A block no longer runs as many rounds as its slowest
+    grasp: the steps are about sum over grasps of (rounds + 1) / S plus the last grasps' tail.
+    """
+    k, R = cfg.k, cfg.max_rounds
+    P, F, mu = (_not_differentiable(x) for x in (P, F, mu))
+    nb, S = P.shape[0], P.shape[-1]
+    Bp = nb * S
+    D = 3 * k
+    dtype = P.dtype
+    pre = jax.lax.map(lambda a: _setup_exact_inf(*a, W, cfg), (P, F, mu))
+
+    def lanes(x):  # (nb, ..., S) -> (..., Bp), grasp g = b S + l
+        return jnp.moveaxis(x, 0, -2).reshape(x.shape[1:-1] + (Bp,))
+
+    c0p, rankp, Ep, scp = (lanes(pre[n]) for n in ("c0", "rank_ok", "E", "scale"))
+    mup = lanes(mu)
+    Tp = pre["T"].reshape((Bp,) + pre["T"].shape[2:])  # (Bp, k, 5, N)
+    Yp = [y.reshape(-1) for y in pre["Y"]]  # flat (nb, 6, N, S)
+    okp = pre["ok"].reshape(-1)  # flat (nb, N, S)
+    N = pre["ok"].shape[1]
+    K = min(_TOPK, N)
+    owner, a1, a2, _ = _pyramid_coeffs(cfg, mup[:, :1], inscribed=False)
+    nc = cfg.cuts
+    per_c = R * nc
+    n_slots = k * per_c
+    owner_all = np.concatenate([owner, np.repeat(np.arange(k), per_c)])
+    m = Ep.shape[1]
+    n_var = m + (1 if cfg.objective == "max" else 0)
+    q6 = jnp.arange(6)[:, None, None]
+
+    def take_Y(d, idx, g):  # maps of coordinate d at supports idx (K, S) of grasps g -> (6, K, S)
+        base = (g // S) * (6 * N * S) + g % S
+        return Yp[d][base[None, None] + (q6 * N + idx[None]) * S]
+
+    def take_ok(idx, g):
+        return okp[((g // S) * (N * S) + g % S)[None] + idx * S]
+
+    def check(fz, mu_s, g):
+        """Screened worst points: (val, x, y) over the selected supports (a lower bound, exact
+        where ``cert``), an upper bound ``up`` on the worst violation (k, S), the maps."""
+        T = Tp[g]  # (S, k, 5, N): one contiguous row per grasp
+        ubs = []
+        for i in range(k):
+            x = fz[3 * i][:, None] + T[:, i, 0]
+            y = fz[3 * i + 1][:, None] + T[:, i, 1]
+            z = fz[3 * i + 2][:, None] + T[:, i, 2]
+            mi = mu_s[i][:, None]
+            ub = jnp.sqrt(x * x + y * y) + T[:, i, 3] - mi * z + mi * T[:, i, 4]
+            if cfg.normal_rows:
+                ub = jnp.maximum(ub, -z + T[:, i, 4] + 0.0 * T[:, i, 3])
+            ubs.append(ub)
+        idx, valid, hi = _select_above(jnp.moveaxis(jnp.stack(ubs), 1, -1), K)  # (k, K, S)
+        sub_Y = [take_Y(3 * i + c, idx[i], g) for i in range(k) for c in range(3)]
+        val, x, y = _worst_points_vec(fz, mu_s, W, cfg, sub_Y, valid)
+        cert = hi <= val
+        up = jnp.where(cert, val, hi)
+        val, x, y = _with_unloaded(val, x, y, fz, mu_s, cfg)
+        return val, x, y, jnp.maximum(up, val), jnp.all(cert, axis=0), (sub_Y, valid)
+
+    def full(fz, mu_s, g):
+        every = jnp.broadcast_to(jnp.arange(N)[:, None], (N, S))
+        maps = ([take_Y(d, every, g) for d in range(D)], take_ok(every, g))
+        val, x, y = _worst_points(fz, mu_s, W, cfg, maps, jnp.zeros((6, D, 1), dtype),
+                                  unloaded=False)
+        return _with_unloaded(val, x, y, fz, mu_s, cfg)
+
+    def fresh(st, load, g_new):
+        """Slots where ``load``: reset for grasp g_new (no cuts, cold LP)."""
+        def rs(a, v):
+            ld = load.reshape((1,) * (a.ndim - 1) + (S,))
+            return jnp.where(ld, v, a)
+        return dict(
+            st, d1=rs(st["d1"], 0.0), d2=rs(st["d2"], 0.0), c=rs(st["c"], 0.0),
+            live=rs(st["live"], 0.0), basis=rs(st["basis"], 0), Binv=rs(st["Binv"], 0.0),
+            warm=rs(st["warm"], False), done=rs(st["done"], ~rankp[jnp.minimum(g_new, Bp - 1)]),
+            conv=rs(st["conv"], False), lpst=rs(st["lpst"], NOT_CONVERGED),
+            f=rs(st["f"], jnp.nan), gap=rs(st["gap"], jnp.inf), viol=rs(st["viol"], jnp.inf),
+            rounds=rs(st["rounds"], 0), rnd=rs(st["rnd"], 0), g=rs(st["g"], g_new))
+
+    rec_keys = ("f", "conv", "lpst", "gap", "viol", "rounds")
+
+    def write(out, st):  # every slot's record at its grasp (row Bp: the idle slots' dummy)
+        return {n: out[n].at[..., st["g"]].set(st[n]) for n in rec_keys}
+
+    def cond(carry):
+        st, _ = carry
+        return jnp.any(~st["done"]) | (st["head"] < Bp)
+
+    def body(carry):
+        st, out = carry
+        g = jnp.minimum(st["g"], Bp - 1)
+        mu_s, c0_s, E_s, sc = mup[:, g], c0p[:, g], Ep[:, :, g], scp[g]
+        active = ~st["done"]
+        _, _, _, an = _pyramid_coeffs(cfg, mu_s, inscribed=False)
+        live = st["live"]
+        a1s = list(a1) + [-st["d1"][s] * live[s] for s in range(n_slots)]
+        a2s = list(a2) + [-st["d2"][s] * live[s] for s in range(n_slots)]
+        ans = jnp.concatenate([an, mu_s[owner_all[len(owner):]] * live])
+        cs = jnp.concatenate([c0_s, jnp.where(live > 0, st["c"], -1.0)])
+        cobj, A, b = _lp_rows(E_s, cfg, owner_all, a1s, a2s, ans, cs)
+        sol, Binv = _solve_lp(cobj, A, b, warm=(st["basis"], st["Binv"], st["warm"]),
+                              active=active)
+        f = jnp.sum(E_s * sol.x[:m][None], axis=1)
+        ok = sol.status == OPTIMAL
+        fz = jnp.where(ok[None], f, 0.0)
+        val, x, y, up, cert, sub = check(fz, mu_s, g)
+        step = _cut_step(fz, ok, val, x, y, mu_s, sc, st["rnd"], cfg, val_up=up)
+        # an uncertified screen is enough while it finds a violated bound point (a valid cut;
+        # t from the upper bound keeps (1 + t) f0 feasible) and its lower bound does not say
+        # "converged"; a grasp that would stall (no cut, not stopped) or may have converged
+        # gets the exact check over every support this round
+        low = _cut_step(fz, ok, val, x, y, mu_s, sc, st["rnd"], cfg)[1]
+        stall = active & ~cert & ((~step[2] & ~jnp.any(step[3], axis=0)) | (low & ~step[1]))
+
+        def exact(_):
+            val, x, y = full(fz, mu_s, g)
+            return (val, x, y), _cut_step(fz, ok, val, x, y, mu_s, sc, st["rnd"], cfg)
+
+        (val, x, y), step = jax.lax.cond(jnp.any(stall), exact, lambda _: ((val, x, y), step),
+                                         None)
+        cn = _cut_offsets_sub(step[4], step[5], mu_s, W, cfg, sub)
+        st = _advance(st, sol, Binv, f, ok, step, cn, cfg)
+        out = write(out, st)
+        # refill: the stopped slots take the next grasps of the queue, in slot order
+        free = st["done"]
+        ng = (st["head"] + jnp.cumsum(free.astype(jnp.int32)) - 1).astype(jnp.int32)
+        load = free & (ng < Bp)
+        st = fresh(st, load, ng)
+        st["g"] = jnp.where(free & ~load, Bp, st["g"])
+        st["head"] = st["head"] + jnp.sum(load.astype(jnp.int32)).astype(jnp.int32)
+        return st, out
+
+    z = jnp.zeros((n_slots, S), dtype)
+    g0 = jnp.arange(S, dtype=jnp.int32)
+    st0 = dict(d1=z, d2=z, c=z, live=z, basis=jnp.zeros((n_var, S), jnp.int32),
+               Binv=jnp.zeros((n_var, n_var, S), dtype), warm=jnp.zeros(S, bool),
+               done=~rankp[g0], conv=jnp.zeros(S, bool),
+               lpst=jnp.full(S, NOT_CONVERGED, jnp.int32), f=jnp.full((D, S), jnp.nan, dtype),
+               gap=jnp.full(S, jnp.inf, dtype), viol=jnp.full(S, jnp.inf, dtype),
+               rounds=jnp.zeros(S, jnp.int32), rnd=jnp.zeros(S, jnp.int32), g=g0,
+               head=jnp.asarray(S, jnp.int32))
+    out0 = {n: jnp.zeros(st0[n].shape[:-1] + (Bp + 1,), st0[n].dtype) for n in rec_keys}
+    out0 = write(out0, st0)  # the records of grasps that never run a round (rank deficient)
+    st, out = jax.lax.while_loop(cond, body, (st0, out0))
+    out = write(out, st)
+    out = {n: v[..., :Bp] for n, v in out.items()}
+    f = out["f"]
+    status = jnp.where(out["lpst"] == OPTIMAL,
+                       jnp.where(out["conv"], OPTIMAL, NOT_CONVERGED), out["lpst"])
+    status = jnp.where(~rankp, RANK_DEFICIENT, status).astype(jnp.int32)
+    feasible = status == OPTIMAL
+    fn = f[2::3]
+    value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
+    value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
+    f = jnp.where(feasible[None], f, jnp.nan)
+    gap = jnp.where(feasible, out["gap"], jnp.nan)
+    return value, feasible, f.T, status, out["viol"], out["rounds"], gap
+
+
 def _batch(points, frames, mu, W, cfg):
     B = points.shape[0]
     nb = -(-B // cfg.block)
+    pool = cfg.cone == "exact" and not cfg.finite
+    if pool:  # work queues of npb blocks (balanced)
+        n_pools = -(-nb // max(1, _POOL // cfg.block))
+        npb = -(-nb // n_pools)
+        nb = n_pools * npb
     pad = nb * cfg.block - B
 
     def blocked(x):
         if pad:
             x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad,) + x.shape[1:])])
         x = x.reshape((nb, cfg.block) + x.shape[1:])
-        return jnp.moveaxis(x, 1, -1)  # batch last inside each block
+        x = jnp.moveaxis(x, 1, -1)  # batch last inside each block
+        return x.reshape((n_pools, npb) + x.shape[1:]) if pool else x
 
     def run(blk):
         P, F, m_ = blk
+        if pool:
+            return _solve_pool_exact(P, F, m_, W, cfg)
         if cfg.cone == "exact":
             return _solve_block_exact(P, F, m_, W, cfg)
         return _solve_block(P, F, m_, W, cfg)
