@@ -946,23 +946,17 @@ def _worst_points_pruned(f, mu, W, cfg, inf_maps, G, tabs, with_maps=False):
     return val, x, y
 
 
-def _vertex_signs(cfg, W, dtype):
-    """The vertices of W as (n_v, 6): box -> (signs (64, 6), centre, half-widths)."""
-    if cfg.wkind == "box":
-        sgn = np.array(list(itertools.product((-1.0, 1.0), repeat=6)))
-        return jnp.asarray(sgn, dtype)
-    return None
-
-
 def _worst_points_vec(f, mu, W, cfg, sub_Y, okk):
     """Exact worst points when contact i has its own maps sub_Y[3 i + c] (6, K, B), okk[i]:
-    every vertex of W against every selected map at once (arrays (n_v, K, B), no loop)."""
+    every vertex of W against every selected map at once (arrays (n_v, K, B), no loop). A box's
+    64 vertices as 8 x 8 sums of half-sign patterns (3 + 3 entries of w: 2x fewer flops than
+    6 per vertex); the maximiser by a min-index mask (XLA:CPU's arg-max reduction and
+    take_along_axis ran ~1.2x slower)."""
     k = cfg.k
-    dtype = f.dtype
     vals, xs, ys = [], [], []
     if cfg.wkind == "box":
         cW, rW = W
-        sgn = _vertex_signs(cfg, W, dtype)  # (64, 6)
+        half = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))  # (8, 3)
     else:
         V = W
     for i in range(k):
@@ -971,9 +965,11 @@ def _worst_points_vec(f, mu, W, cfg, sub_Y, okk):
             Yc = sub_Y[3 * i + c]  # (6, K, B)
             if cfg.wkind == "box":
                 lin = sum(cW[j] * Yc[j] for j in range(6))  # (K, B)
-                acc = lin[None]
-                for j in range(6):
-                    acc = acc + sgn[:, j, None, None] * (rW[j] * Yc[j])[None]
+                u = [rW[j] * Yc[j] for j in range(6)]
+                hi_ = jnp.stack([lin + sum(float(sg[t]) * u[t] for t in range(3)) for sg in half])
+                lo_ = jnp.stack([sum(float(sg[t]) * u[3 + t] for t in range(3)) for sg in half])
+                # vertex a * 8 + b: signs of w_0..2 from a, of w_3..5 from b (product order)
+                acc = (hi_[:, None] + lo_[None, :]).reshape((64,) + lin.shape)
             else:
                 acc = sum(V[:, j, None, None] * Yc[j][None] for j in range(6))
             q.append(-acc)  # (n_v, K, B): b_c at every vertex and map
@@ -988,10 +984,12 @@ def _worst_points_vec(f, mu, W, cfg, sub_Y, okk):
         v = jnp.where(okk[i][None], v, -jnp.inf)
         nv_, K_, B_ = v.shape
         vf = v.reshape(nv_ * K_, B_)
-        arg = jnp.argmax(vf, axis=0)
-        vals.append(jnp.max(vf, axis=0))
-        xs.append(jnp.take_along_axis(x.reshape(nv_ * K_, B_), arg[None], axis=0)[0])
-        ys.append(jnp.take_along_axis(y.reshape(nv_ * K_, B_), arg[None], axis=0)[0])
+        vm = jnp.max(vf, axis=0)
+        io = jnp.arange(nv_ * K_, dtype=jnp.int32)[:, None]
+        hit = io == jnp.min(jnp.where(vf == vm[None], io, nv_ * K_), axis=0)[None]
+        vals.append(vm)
+        xs.append(jnp.sum(jnp.where(hit, x.reshape(nv_ * K_, B_), 0.0), axis=0))
+        ys.append(jnp.sum(jnp.where(hit, y.reshape(nv_ * K_, B_), 0.0), axis=0))
     return jnp.stack(vals), jnp.stack(xs), jnp.stack(ys)
 
 
@@ -1240,6 +1238,8 @@ def _setup_exact_inf(P, F, mu, W, cfg):
     tabs = _screen_tables((Y, ok), W, cfg)
     T = jnp.stack([jnp.stack([q0[0], q0[1], q0[2], jnp.where(ok, rho, -jnp.inf), sn])
                    for q0, rho, sn in tabs])  # (k, 5, N, B)
+    # computed batch-last, then transposed: fused into the grasp-major store it ran ~10x slower
+    T = jax.lax.optimization_barrier(T)
     return dict(c0=c0, rank_ok=rank_ok, E=E, scale=scale, Y=Y, ok=ok,
                 T=jnp.moveaxis(T, -1, 0))
 
@@ -1272,7 +1272,7 @@ def _solve_pool_exact(P, F, mu, W, cfg):
     Yp = [y.reshape(-1) for y in pre["Y"]]  # flat (nb, 6, N, S)
     okp = pre["ok"].reshape(-1)  # flat (nb, N, S)
     N = pre["ok"].shape[1]
-    K = min(_TOPK, N)
+    K, K2 = min(_TOPK, N), min(4 * _TOPK, N)
     owner, a1, a2, _ = _pyramid_coeffs(cfg, mup[:, :1], inscribed=False)
     nc = cfg.cuts
     per_c = R * nc
@@ -1289,9 +1289,8 @@ def _solve_pool_exact(P, F, mu, W, cfg):
     def take_ok(idx, g):
         return okp[((g // S) * (N * S) + g % S)[None] + idx * S]
 
-    def check(fz, mu_s, g):
-        """Screened worst points: (val, x, y) over the selected supports (a lower bound, exact
-        where ``cert``), an upper bound ``up`` on the worst violation (k, S), the maps."""
+    def bounds(fz, mu_s, g):
+        """The screening bounds (k, N, S) of every support's worst violation."""
         T = Tp[g]  # (S, k, 5, N): one contiguous row per grasp
         ubs = []
         for i in range(k):
@@ -1303,7 +1302,15 @@ def _solve_pool_exact(P, F, mu, W, cfg):
             if cfg.normal_rows:
                 ub = jnp.maximum(ub, -z + T[:, i, 4] + 0.0 * T[:, i, 3])
             ubs.append(ub)
-        idx, valid, hi = _select_above(jnp.moveaxis(jnp.stack(ubs), 1, -1), K)  # (k, K, S)
+        return jnp.moveaxis(jnp.stack(ubs), 1, -1)
+
+    def check(fz, mu_s, g, ub, K):
+        """Screened worst points over the K supports of largest bound per contact: (val, x, y)
+        (a lower bound, exact where ``cert``), an upper bound ``up`` on the worst violation
+        (k, S), cert (S,), the maps."""
+        # 20 bisection steps (not 40): a threshold a little above the K-th largest bound only
+        # leaves a grasp uncertified when that bound is within 1e-6 of the range of the maximum
+        idx, valid, hi = _select_above(ub, K, iters=20)
         sub_Y = [take_Y(3 * i + c, idx[i], g) for i in range(k) for c in range(3)]
         val, x, y = _worst_points_vec(fz, mu_s, W, cfg, sub_Y, valid)
         cert = hi <= val
@@ -1357,22 +1364,36 @@ def _solve_pool_exact(P, F, mu, W, cfg):
         f = jnp.sum(E_s * sol.x[:m][None], axis=1)
         ok = sol.status == OPTIMAL
         fz = jnp.where(ok[None], f, 0.0)
-        val, x, y, up, cert, sub = check(fz, mu_s, g)
-        step = _cut_step(fz, ok, val, x, y, mu_s, sc, st["rnd"], cfg, val_up=up)
-        # an uncertified screen is enough while it finds a violated bound point (a valid cut;
-        # t from the upper bound keeps (1 + t) f0 feasible) and its lower bound does not say
-        # "converged"; a grasp that would stall (no cut, not stopped) or may have converged
-        # gets the exact check over every support this round
-        low = _cut_step(fz, ok, val, x, y, mu_s, sc, st["rnd"], cfg)[1]
-        stall = active & ~cert & ((~step[2] & ~jnp.any(step[3], axis=0)) | (low & ~step[1]))
+        ub = bounds(fz, mu_s, g)
+        rnd = st["rnd"]
+        val, x, y, up, cert, sub = check(fz, mu_s, g, ub, K)
+        step = _cut_step(fz, ok, val, x, y, mu_s, sc, rnd, cfg, val_up=up)
 
-        def exact(_):
-            val, x, y = full(fz, mu_s, g)
-            return (val, x, y), _cut_step(fz, ok, val, x, y, mu_s, sc, st["rnd"], cfg)
+        def stalls(val, x, y, step, cert):
+            # an uncertified screen is enough while it finds a violated bound point (a valid
+            # cut; t from the upper bound keeps (1 + t) f0 feasible) and its lower bound does
+            # not say "converged"; otherwise (no cut and not stopped, or maybe converged) the
+            # grasp needs a wider check this round
+            low = _cut_step(fz, ok, val, x, y, mu_s, sc, rnd, cfg)[1]
+            return active & ~cert & ((~step[2] & ~jnp.any(step[3], axis=0)) | (low & ~step[1]))
 
-        (val, x, y), step = jax.lax.cond(jnp.any(stall), exact, lambda _: ((val, x, y), step),
-                                         None)
-        cn = _cut_offsets_sub(step[4], step[5], mu_s, W, cfg, sub)
+        def wider(_):
+            # 4 K supports per contact, then (rarely) every support
+            val, x, y, up, cert, sub = check(fz, mu_s, g, ub, K2)
+            step = _cut_step(fz, ok, val, x, y, mu_s, sc, rnd, cfg, val_up=up)
+
+            def every(_):
+                val, x, y = full(fz, mu_s, g)
+                return (val, x, y), _cut_step(fz, ok, val, x, y, mu_s, sc, rnd, cfg)
+
+            (val, x, y), step = jax.lax.cond(jnp.any(stalls(val, x, y, step, cert)), every,
+                                             lambda _: ((val, x, y), step), None)
+            return step, _cut_offsets_sub(step[4], step[5], mu_s, W, cfg, sub)
+
+        def screened(_):
+            return step, _cut_offsets_sub(step[4], step[5], mu_s, W, cfg, sub)
+
+        step, cn = jax.lax.cond(jnp.any(stalls(val, x, y, step, cert)), wider, screened, None)
         st = _advance(st, sol, Binv, f, ok, step, cn, cfg)
         out = write(out, st)
         # refill: the stopped slots take the next grasps of the queue, in slot order
