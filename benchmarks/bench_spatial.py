@@ -17,7 +17,11 @@ Run: ``python benchmarks/bench_spatial.py [--quick] [--exact]`` (``--exact``: on
 rows, box k = 4 at kappa = inf and kappa = 10); ``--synthesis [--no-designs]``: the synthesis
 rows (search scoring on the batch kernel vs the engine's path, warm design time);
 ``--designs [--baseline PATH] [--cases sphere_inf,box_10] [--rounds N]``: warm certified designs
-with default settings and their time split, this tree vs a baseline tree in the same run.
+with default settings and their time split, this tree vs a baseline tree in the same run;
+``--exact --baseline PATH [--rounds N] [--grasps B]``: the exact-cone kernel at kappa = inf
+(box k = 4, 512 grasps) in this tree vs a baseline tree, alternating fresh processes: rate (wall
+and CPU time), compile time, the rounds per grasp, statuses and the largest relative difference
+of the values between the trees.
 """
 
 from __future__ import annotations
@@ -253,8 +257,101 @@ def main(argv=None):
     return rows
 
 
-if __name__ == "__main__" and "--synthesis" not in sys.argv and "--designs" not in sys.argv:
+if (__name__ == "__main__" and "--synthesis" not in sys.argv and "--designs" not in sys.argv
+        and not ("--exact" in sys.argv and "--baseline" in sys.argv)):
     print("\n".join(main()))
+
+
+# ----------------------------------------------------------------------------- exact cones A/B
+_EXACT_SNIPPET = r"""
+import json, math, os, time
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+import robustgrasp as rg
+from robustgrasp import shapes
+from robustgrasp._soa_spatial import spatial_preload_batch
+B = %(B)d
+W = rg.WrenchSet.box(%(lo)r, %(hi)r)
+shape = shapes.Box([0.04, 0.03, 0.02])
+u = jax.random.uniform(jax.random.PRNGKey(0), (B, 4, 2))
+bnd = jax.jit(jax.vmap(jax.vmap(shape.boundary)))
+def ours():
+    p, n = bnd(u)
+    return spatial_preload_batch(p, n, None, 0.5, W, math.inf, "max", cone="exact")
+t = time.perf_counter(); r = ours(); jax.block_until_ready(r); first = time.perf_counter() - t
+wall = cpu = math.inf
+for _ in range(2):
+    t, c = time.perf_counter(), time.process_time()
+    r = ours(); jax.block_until_ready(r)
+    wall, cpu = min(wall, time.perf_counter() - t), min(cpu, time.process_time() - c)
+rd, st = np.asarray(r.rounds), np.asarray(r.status)
+print(json.dumps(dict(wall=wall, cpu=cpu, compile=first - wall, rounds=rd.tolist(),
+                      status=np.bincount(st, minlength=4).tolist(),
+                      value=[float(v) for v in np.asarray(r.value)],
+                      gap=float(np.nanmax(np.asarray(r.gap))), load=os.getloadavg()[0])))
+"""
+
+
+def exact_rows(argv):
+    """The exact-cone kernel (kappa = inf, box k = 4), this tree vs ``--baseline`` in one run."""
+    import json
+
+    from _ab import ab, baseline_src, load_average
+
+    base = baseline_src(argv)
+    rounds = int(argv[argv.index("--rounds") + 1]) if "--rounds" in argv else 2
+    B = int(argv[argv.index("--grasps") + 1]) if "--grasps" in argv else 512
+    res = ab(_EXACT_SNIPPET % dict(B=B, lo=LO, hi=HI), base, rounds, "wall")
+    peak = 2 * 2.6e9 * 32
+    rows = [f"load average at start: {load_average()}; {B} grasps, best of 2 calls per process, "
+            f"{rounds} processes per tree",
+            "| tree | grasps/s (wall) | grasps/s (CPU) | compile s | rounds mean (max) "
+            "| rounds histogram 0.. | optimal / infeasible / not converged | max gap "
+            "| MFLOP / grasp | % of peak | load |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for side in ("base", "new"):
+        r = res[side]
+        if r is None:
+            continue
+        rd = np.array(r["rounds"])
+        fl = _exact_flops(float(np.mean(rd)))
+        rate = B / r["wall"]
+        rows.append(
+            f"| {'baseline' if side == 'base' else 'this tree'} | {rate:.0f} | "
+            f"{B / r['cpu']:.0f} | {r['compile']:.0f} | {np.mean(rd):.2f} ({rd.max()}) | "
+            f"{' '.join(str(x) for x in np.bincount(rd))} | "
+            f"{' / '.join(str(x) for x in r['status'][:3])} | {r['gap']:.1e} | "
+            f"{fl / 1e6:.2f} | {100 * fl * rate / peak:.2f} | {r['load']:.1f} |")
+    if res["base"] is not None:
+        a, b = np.array(res["base"]["value"]), np.array(res["new"]["value"])
+        both = np.isfinite(a) & np.isfinite(b)
+        rel = np.abs(a[both] - b[both]) / np.abs(a[both])
+        rows.append(f"values, both trees finite: {both.sum()} grasps, max relative difference "
+                    f"{rel.max():.1e}, {int(np.sum(rel > 1e-9))} above 1e-9; finite in one tree "
+                    f"only: {int(np.sum(np.isfinite(a) != np.isfinite(b)))}; speed-up (wall) "
+                    f"{res['base']['wall'] / res['new']['wall']:.2f}x")
+    print(json.dumps([(s, {k: v for k, v in r.items() if k not in ("value", "rounds")})
+                      for s, r in res["runs"]]), file=sys.stderr)
+    return rows
+
+
+def _exact_flops(r_mean, k=4):
+    """Flops per grasp of the kappa = inf exact-cone kernel, counted from the algorithm: the
+    16-facet pyramid bound (as the pyramid kernel) and per round (r_mean + 1 rounds: rounds are
+    counted from 0) an LP warm-started from the last basis (~6 pivots), the screening bound
+    (~15 flops per map and contact, 20 bisection steps), the exact check on <= 32 supports per
+    contact (2^6 vertices x ~25 flops with the 8 x 8 half-sign sums) and 3 cuts (~60 flops
+    each)."""
+    kappa = math.inf
+    fl = flops_per_candidate(k, kappa, facets=16, pivots=20)
+    lp = flops_per_candidate(k, kappa, pivots=6) - flops_per_candidate(k, kappa, pivots=0)
+    n_maps = math.comb(3 * k, 6)
+    per_round = n_maps * k * (15 + 20 * 2) + 32 * k * (64 * 25 + 3 * 60) + lp
+    return fl + (r_mean + 1) * per_round
+
+
+if __name__ == "__main__" and "--exact" in sys.argv and "--baseline" in sys.argv:
+    print("\n".join(exact_rows(sys.argv[1:])))
 
 
 # ----------------------------------------------------------------------------- synthesis scoring
