@@ -1227,9 +1227,8 @@ _POOL = 256  # kappa = inf exact cones: grasps per work queue (their preload-fre
 def _setup_exact_inf(P, F, mu, W, cfg):
     """The preload-independent data of one block of grasps (batch-last), kappa = inf exact cones:
     the circumscribed-pyramid offsets c0, rank flag, null basis E, load scale, the support maps
-    Y and validity ok, and the screening tables T (B, k, 5, N) grasp-major (per contact and
-    support: q0 (3 coordinates), rho, s of :func:`_screen_tables`, rho = -inf where the support
-    is singular)."""
+    Y and validity ok, and the screening tables T (k, 5, N, B) (per contact and support: q0 (3
+    coordinates), rho, s of :func:`_screen_tables`; rho = -inf where the support is singular)."""
     G = _grasp_matrix_soa(P, F)
     dtype = G.dtype
     c0, rank_ok, (Y, ok) = _offsets(G, mu, W, cfg, inscribed=False)
@@ -1238,10 +1237,7 @@ def _setup_exact_inf(P, F, mu, W, cfg):
     tabs = _screen_tables((Y, ok), W, cfg)
     T = jnp.stack([jnp.stack([q0[0], q0[1], q0[2], jnp.where(ok, rho, -jnp.inf), sn])
                    for q0, rho, sn in tabs])  # (k, 5, N, B)
-    # computed batch-last, then transposed: fused into the grasp-major store it ran ~10x slower
-    T = jax.lax.optimization_barrier(T)
-    return dict(c0=c0, rank_ok=rank_ok, E=E, scale=scale, Y=Y, ok=ok,
-                T=jnp.moveaxis(T, -1, 0))
+    return dict(c0=c0, rank_ok=rank_ok, E=E, scale=scale, Y=Y, ok=ok, T=T)
 
 
 def _solve_pool_exact(P, F, mu, W, cfg):
@@ -1268,7 +1264,9 @@ def _solve_pool_exact(P, F, mu, W, cfg):
 
     c0p, rankp, Ep, scp = (lanes(pre[n]) for n in ("c0", "rank_ok", "E", "scale"))
     mup = lanes(mu)
-    Tp = pre["T"].reshape((Bp,) + pre["T"].shape[2:])  # (Bp, k, 5, N)
+    # grasp-major (Bp, k, 5, N): one transpose of the pool (per block, or fused into the
+    # block's store, it took ~1/3 of the preload-free part)
+    Tp = jnp.moveaxis(pre["T"], -1, 1).reshape((Bp,) + pre["T"].shape[1:-1])
     Yp = [y.reshape(-1) for y in pre["Y"]]  # flat (nb, 6, N, S)
     okp = pre["ok"].reshape(-1)  # flat (nb, N, S)
     N = pre["ok"].shape[1]
