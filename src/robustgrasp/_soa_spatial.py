@@ -23,7 +23,8 @@ normal preloads:
   the circumscribed 16-facet pyramid, 3 cuts per violated contact and round, the dual simplex
   warm-started from the previous round's basis, an exact check over every bound point (screened,
   kappa = inf) and a feasible inner point (1 + t) f0 with a proven relative gap t (see
-  :func:`_solve_block_exact`).
+  :func:`_solve_block_exact`). At kappa = inf the rounds run as a work queue
+  (:func:`_solve_pool_exact`): slots that take the next grasp when theirs stops.
 * **LP.** f0 = E nu over ker G-bar (m = D - 6 coordinates, E from Gauss-Jordan elimination with
   complete pivoting), solved by :func:`robustgrasp._soa_lp.solve_lp_soa` (dual simplex + exact
   vertex polish + certificates).
@@ -47,11 +48,14 @@ box W: 2.8e3 grasps/s at kappa = inf and ~4-5e2 at kappa = 10 (33x and 24x today
 k = 3: 2.1e4 and 5.4e3 (before the forward-only corner scan, which scored 1024 box k = 4
 candidates at kappa = 10 2.8x faster in the same run: benchmarks/README.md). Exact cones k = 4
 (machine heavily shared, load 11-15): 34 grasps/s at kappa = inf (43x today's path in the same
-run), 15 at kappa = 10 (6x); both below the 1e3 target (benchmarks/README.md gives the ceiling:
-latency of the rounds, and every corner per round at finite kappa).
+run), 15 at kappa = 10 (6x); since then kappa = inf runs as a work queue, 564 grasps/s against
+181 for the lockstep blocks in the same run (load ~2); both below the 1e3 target
+(benchmarks/README.md gives the ceiling: latency of the rounds, and every corner per round at
+finite kappa).
 
 Entry points: :func:`spatial_preload_batch` (B grasps, leading axis) and, for a block already
-batch-last, ``_solve_block`` / ``_solve_block_exact`` (P (k, 3, B), F (k, 3, 3, B), mu (k, B)).
+batch-last, ``_solve_block`` / ``_solve_block_exact`` (P (k, 3, B), F (k, 3, 3, B), mu (k, B));
+``_solve_pool_exact`` for nb such blocks (P (nb, k, 3, B), ...).
 """
 
 from __future__ import annotations
@@ -1146,7 +1150,9 @@ def _solve_block_exact(P, F, mu, W, cfg):
     (the cone is convex and closed under addition: (1 + t) f0 + b = (f0 + b) + t f0) and still an
     equilibrium. So LB <= exact minimum <= (1 + t) LB; a grasp stops when t <= ``cut_tol`` and
     returns (1 + t) f0, a feasible preload within the relative gap t of the optimum.
-    ``NOT_CONVERGED`` after ``max_rounds`` rounds.
+    ``NOT_CONVERGED`` after ``max_rounds`` rounds. (:func:`spatial_preload_batch` runs kappa = inf
+    through :func:`_solve_pool_exact`, the same rounds as a work queue; this lockstep form is the
+    finite-kappa kernel.)
     """
     k, R, nc = cfg.k, cfg.max_rounds, cfg.cuts
     P, F, mu = (_not_differentiable(x) for x in (P, F, mu))
@@ -1222,6 +1228,7 @@ def _solve_block_exact(P, F, mu, W, cfg):
 
 
 _POOL = 256  # kappa = inf exact cones: grasps per work queue (their preload-free data is kept)
+_POOL_BYTES = 192 << 20  # and at most this much of maps and tables per queue (k = 4: 0.7 MB/grasp)
 
 
 def _setup_exact_inf(P, F, mu, W, cfg):
@@ -1243,13 +1250,21 @@ def _setup_exact_inf(P, F, mu, W, cfg):
 def _solve_pool_exact(P, F, mu, W, cfg):
     """Exact Coulomb cones at kappa = inf for a pool of nb blocks: P (nb, k, 3, S), F (nb, k, 3,
     3, S), mu (nb, k, S) (S = ``cfg.block``), returning per grasp (nb * S, ...) what
-    :func:`_solve_block_exact` returns, with the same rounds and cuts per grasp.
+    :func:`_solve_block_exact` returns (the same cutting planes, stop rule and inner point).
 
     The preload-independent data of every grasp is computed first, block by block. Then a work
-    queue: S slots each hold one grasp's cutting-plane state; every step runs one round of
-    :func:`_solve_block_exact` for all slots, and a slot whose grasp has stopped takes the next
-    grasp of the pool (cold LP, no cuts). A block no longer runs as many rounds as its slowest
-    grasp: the steps are about sum over grasps of (rounds + 1) / S plus the last grasps' tail.
+    queue: S slots each hold one grasp's cutting-plane state; every step runs one round for all
+    slots, and a slot whose grasp has stopped takes the next grasp of the pool (cold LP, no
+    cuts). A block no longer runs as many rounds as its slowest grasp: the steps are about the
+    sum over grasps of (rounds + 1) / S plus the last grasps' tail.
+
+    The check of a round: the exact worst points over the ``_TOPK`` supports of largest
+    screening bound per contact. Where that maximum is not certified (some other support's bound
+    is above it) the round still cuts at the violated point it found, with t taken from the upper
+    bound max(maximum, largest other bound), so the returned (1 + t) f0 stays feasible; only a
+    grasp that would stall (no violated point found, not stopped) or whose lower bound says
+    "converged" gets a 4x wider screen, and the check over every support if that does not decide
+    either. Slots without an LP optimum are not checked (they stop).
     """
     k, R = cfg.k, cfg.max_rounds
     P, F, mu = (_not_differentiable(x) for x in (P, F, mu))
@@ -1297,8 +1312,8 @@ def _solve_pool_exact(P, F, mu, W, cfg):
             z = fz[3 * i + 2][:, None] + T[:, i, 2]
             mi = mu_s[i][:, None]
             ub = jnp.sqrt(x * x + y * y) + T[:, i, 3] - mi * z + mi * T[:, i, 4]
-            if cfg.normal_rows:
-                ub = jnp.maximum(ub, -z + T[:, i, 4] + 0.0 * T[:, i, 3])
+            if cfg.normal_rows:  # rho = -inf marks a singular support
+                ub = jnp.where(T[:, i, 3] > -jnp.inf, jnp.maximum(ub, -z + T[:, i, 4]), -jnp.inf)
             ubs.append(ub)
         return jnp.moveaxis(jnp.stack(ubs), 1, -1)
 
@@ -1434,8 +1449,11 @@ def _batch(points, frames, mu, W, cfg):
     B = points.shape[0]
     nb = -(-B // cfg.block)
     pool = cfg.cone == "exact" and not cfg.finite
-    if pool:  # work queues of npb blocks (balanced)
-        n_pools = -(-nb // max(1, _POOL // cfg.block))
+    if pool:  # work queues of npb blocks (balanced), their maps and tables <= _POOL_BYTES
+        N = math.comb(3 * cfg.k, 6)
+        per_grasp = (3 * cfg.k * 6 + 5 * cfg.k) * N * points.dtype.itemsize
+        per_pool = min(_POOL, _POOL_BYTES // per_grasp) // cfg.block
+        n_pools = -(-nb // max(1, per_pool))
         npb = -(-nb // n_pools)
         nb = n_pools * npb
     pad = nb * cfg.block - B
