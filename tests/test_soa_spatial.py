@@ -345,6 +345,17 @@ def test_exact_cones_more_match_clarabel(rng, k, kappa):
     res = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="exact")
     n_ok = check_exact(p, n, F, mu, kappa, res, pyr, 1e-5)
     assert n_ok >= 1
+    if k == 4:
+        # kappa = inf runs as a work queue; with one slot (block=1) every grasp after the first
+        # takes the slot its predecessor freed: the same answers as just checked against
+        # Clarabel (within both certified gaps), each preload certified robust
+        q = spatial_preload_batch(p, n, F, mu, W6, kappa, "max", cone="exact", block=1)
+        np.testing.assert_array_equal(np.asarray(q.status), np.asarray(res.status))
+        ok = np.asarray(res.feasible)
+        np.testing.assert_allclose(np.asarray(q.value)[ok], np.asarray(res.value)[ok], rtol=2e-6)
+        for b in np.flatnonzero(ok):
+            C = rg.Contacts.spatial(jnp.asarray(p[b]), jnp.asarray(n[b]), mu=jnp.asarray(mu[b]))
+            assert rg.certify(C, np.asarray(q.forces[b]), W6, kappa).robust
     if k == 3:  # the grasp the pyramid does not hold is infeasible for the exact cones too
         assert n_ok < len(p)
 
