@@ -46,15 +46,17 @@ def _highs():
     if _BANNER_SHOWN:
         return highspy.Highs()
     _BANNER_SHOWN = True
-    sys.stdout.flush()
     try:
+        libc = ctypes.CDLL(None)  # POSIX; elsewhere (or without fd 1) the banner is accepted
+        if sys.stdout is not None:
+            sys.stdout.flush()
         saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    except OSError:  # no file descriptor 1 (an embedded interpreter): accept the banner
+    except (OSError, TypeError, AttributeError, ValueError):
         return highspy.Highs()
     try:
         os.dup2(null, 1)
         h = highspy.Highs()
-        ctypes.CDLL(None).fflush(None)  # C stdio may hold the banner in its buffer
+        libc.fflush(None)  # C stdio may hold the banner in its buffer
     finally:
         os.dup2(saved, 1)
         os.close(saved)
