@@ -1309,17 +1309,23 @@ def _solve_block_exact(P, F, mu, W, cfg):
                viol=jnp.full(Bsz, jnp.inf, dtype), rounds=jnp.zeros(Bsz, jnp.int32),
                rnd=jnp.zeros((), jnp.int32))
     st = jax.lax.while_loop(cond, body, st0)
-    f = st["f"]
-    status = jnp.where(st["lpst"] == OPTIMAL,
-                       jnp.where(st["conv"], OPTIMAL, NOT_CONVERGED), st["lpst"])
+    return _exact_result(st, rank_ok, cfg)
+
+
+def _exact_result(rec, rank_ok, cfg):
+    """The kernel's outputs (value, feasible, f (B, D), status, violation, rounds, gap) from a
+    cutting-plane record (f, lpst, conv, gap, viol, rounds; batch last)."""
+    f = rec["f"]
+    status = jnp.where(rec["lpst"] == OPTIMAL,
+                       jnp.where(rec["conv"], OPTIMAL, NOT_CONVERGED), rec["lpst"])
     status = jnp.where(~rank_ok, RANK_DEFICIENT, status).astype(jnp.int32)
     feasible = status == OPTIMAL
     fn = f[2::3]
     value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
     value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
     f = jnp.where(feasible[None], f, jnp.nan)
-    gap = jnp.where(feasible, st["gap"], jnp.nan)
-    return value, feasible, f.T, status, st["viol"], st["rounds"], gap
+    gap = jnp.where(feasible, rec["gap"], jnp.nan)
+    return value, feasible, f.T, status, rec["viol"], rec["rounds"], gap
 
 
 _POOL = 256  # kappa = inf exact cones: grasps per work queue (their preload-free data is kept)
@@ -1527,17 +1533,7 @@ def _solve_pool_exact(P, F, mu, W, cfg):
     st, out = jax.lax.while_loop(cond, body, (st0, out0))
     out = write(out, st)
     out = {n: v[..., :Bp] for n, v in out.items()}
-    f = out["f"]
-    status = jnp.where(out["lpst"] == OPTIMAL,
-                       jnp.where(out["conv"], OPTIMAL, NOT_CONVERGED), out["lpst"])
-    status = jnp.where(~rankp, RANK_DEFICIENT, status).astype(jnp.int32)
-    feasible = status == OPTIMAL
-    fn = f[2::3]
-    value = jnp.max(fn, axis=0) if cfg.objective == "max" else jnp.sum(fn, axis=0)
-    value = jnp.where(feasible, value, jnp.where(status == INFEASIBLE, jnp.inf, jnp.nan))
-    f = jnp.where(feasible[None], f, jnp.nan)
-    gap = jnp.where(feasible, out["gap"], jnp.nan)
-    return value, feasible, f.T, status, out["viol"], out["rounds"], gap
+    return _exact_result(out, rankp, cfg)
 
 
 def _batch(points, frames, mu, W, cfg):
